@@ -1,0 +1,9 @@
+//! `toposurfel bench` (not built yet: the subcommand reports that instead of pretending to work).
+
+/// Flags of `toposurfel bench`.
+#[derive(clap::Args)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("'toposurfel bench' is not implemented in this version")
+}

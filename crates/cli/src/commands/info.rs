@@ -1,0 +1,9 @@
+//! `toposurfel info` (not built yet: the subcommand reports that instead of pretending to work).
+
+/// Flags of `toposurfel info`.
+#[derive(clap::Args)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("'toposurfel info' is not implemented in this version")
+}

@@ -1,0 +1,11 @@
+//! One module per subcommand: its flags (`Args`) and its `run`.
+
+pub mod bench;
+pub mod eval;
+pub mod extract;
+pub mod info;
+pub mod metrics;
+pub mod poisson;
+pub mod render;
+pub mod synth;
+pub mod train;

@@ -1,0 +1,9 @@
+//! `toposurfel poisson` (not built yet: the subcommand reports that instead of pretending to work).
+
+/// Flags of `toposurfel poisson`.
+#[derive(clap::Args)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("'toposurfel poisson' is not implemented in this version")
+}

@@ -1,0 +1,9 @@
+//! `toposurfel synth` (not built yet: the subcommand reports that instead of pretending to work).
+
+/// Flags of `toposurfel synth`.
+#[derive(clap::Args)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("'toposurfel synth' is not implemented in this version")
+}

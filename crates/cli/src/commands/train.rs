@@ -1,0 +1,9 @@
+//! `toposurfel train` (not built yet: the subcommand reports that instead of pretending to work).
+
+/// Flags of `toposurfel train`.
+#[derive(clap::Args)]
+pub struct Args {}
+
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("'toposurfel train' is not implemented in this version")
+}

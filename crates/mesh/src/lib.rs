@@ -1,0 +1,8 @@
+//! The geometry floor of toposurfel: the triangle mesh and its file formats, marching cubes (plain
+//! and differentiable), sparse TSDF fusion, the differentiable Poisson solve (DPSR), the
+//! differentiable mesh rasteriser, spatial queries and mesh cleanup. Training calls into this
+//! crate; it never imports training.
+
+pub mod mesh;
+
+pub use mesh::Mesh;
