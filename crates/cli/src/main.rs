@@ -2,6 +2,7 @@
 //! Each subcommand lives in its own module under `commands/`; library errors are reported here
 //! with the file and the reason, and the process exits with status 1.
 
+mod benches;
 mod commands;
 
 use clap::{Parser, Subcommand};
@@ -50,7 +51,10 @@ fn main() {
         .with_writer(std::io::stderr)
         .init();
     if let Some(n) = cli.threads {
-        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
+        if let Err(e) = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+        {
             eprintln!("error: cannot start {n} threads: {e}");
             std::process::exit(1);
         }

@@ -38,7 +38,11 @@ pub struct Camera {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum CameraError {
     #[error("camera '{name}': image size {width}x{height} must be positive")]
-    EmptyImage { name: String, width: u32, height: u32 },
+    EmptyImage {
+        name: String,
+        width: u32,
+        height: u32,
+    },
     #[error("camera '{name}': focal lengths must be finite and positive (fx = {fx}, fy = {fy})")]
     BadFocal { name: String, fx: f64, fy: f64 },
     #[error("camera '{name}': principal point ({cx}, {cy}) is not finite")]
@@ -64,7 +68,11 @@ impl Camera {
     ) -> Result<Self, CameraError> {
         let name = name.into();
         if width == 0 || height == 0 {
-            return Err(CameraError::EmptyImage { name, width, height });
+            return Err(CameraError::EmptyImage {
+                name,
+                width,
+                height,
+            });
         }
         if !(fx.is_finite() && fy.is_finite() && fx > 0.0 && fy > 0.0) {
             return Err(CameraError::BadFocal { name, fx, fy });
@@ -80,7 +88,17 @@ impl Camera {
         if !finite || !(error < 1e-4) || rotation.determinant() < 0.0 {
             return Err(CameraError::BadPose { name, error });
         }
-        Ok(Self { name, width, height, fx, fy, cx, cy, rotation, translation })
+        Ok(Self {
+            name,
+            width,
+            height,
+            fx,
+            fy,
+            cx,
+            cy,
+            rotation,
+            translation,
+        })
     }
 
     /// Builds a camera from a camera-to-world matrix in Blender/OpenGL axes (x right, y up,
@@ -131,7 +149,10 @@ impl Camera {
         if p_cam.z <= 0.0 {
             return None;
         }
-        Some([self.fx * p_cam.x / p_cam.z + self.cx, self.fy * p_cam.y / p_cam.z + self.cy])
+        Some([
+            self.fx * p_cam.x / p_cam.z + self.cx,
+            self.fy * p_cam.y / p_cam.z + self.cy,
+        ])
     }
 
     /// Projects a world point to continuous pixel coordinates; `None` behind the camera.
@@ -201,8 +222,18 @@ mod tests {
         let x = z.cross(DVec3::new(0.0, 0.0, -1.0)).normalize();
         let y = z.cross(x);
         let rotation = DMat3::from_cols(x, y, z).transpose();
-        Camera::new("t", 64, 48, 50.0, 50.0, 32.0, 24.0, rotation, -(rotation * centre))
-            .expect("valid camera")
+        Camera::new(
+            "t",
+            64,
+            48,
+            50.0,
+            50.0,
+            32.0,
+            24.0,
+            rotation,
+            -(rotation * centre),
+        )
+        .expect("valid camera")
     }
 
     #[test]

@@ -23,7 +23,11 @@ impl ImageRgb {
         for _ in 0..n {
             data.extend_from_slice(&rgb);
         }
-        Self { width, height, data }
+        Self {
+            width,
+            height,
+            data,
+        }
     }
 
     /// Pixel (x, y) as RGB.
@@ -88,7 +92,10 @@ pub fn camera_extent(cameras: &[&Camera]) -> (DVec3, f64) {
     }
     let centres: Vec<DVec3> = cameras.iter().map(|c| c.centre()).collect();
     let mean = centres.iter().copied().sum::<DVec3>() / centres.len() as f64;
-    let radius = centres.iter().map(|c| (*c - mean).length()).fold(0.0, f64::max);
+    let radius = centres
+        .iter()
+        .map(|c| (*c - mean).length())
+        .fold(0.0, f64::max);
     let radius = if radius > 0.0 { radius } else { 1.0 };
     (mean, radius * 1.1)
 }

@@ -4,6 +4,7 @@
 
 pub mod camera;
 pub mod dataset;
+pub mod test_data;
 
 pub use camera::{Camera, CameraError};
 pub use dataset::{camera_extent, ImageGray, ImageRgb, PointCloud, Scene, SceneFormat, View};

@@ -1,9 +1,57 @@
-//! `toposurfel bench` (not built yet: the subcommand reports that instead of pretending to work).
+//! `toposurfel bench`: runs named benchmarks (all, or those whose name contains a given word) and
+//! prints one JSON object per benchmark, or a table.
+
+use crate::benches;
 
 /// Flags of `toposurfel bench`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Run only benchmarks whose name contains one of these words (default: all).
+    pub names: Vec<String>,
+    /// Print JSON lines instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// List the benchmarks and exit.
+    #[arg(long)]
+    pub list: bool,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("'toposurfel bench' is not implemented in this version")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let all = benches::all();
+    let selected: Vec<_> = all
+        .iter()
+        .filter(|b| args.names.is_empty() || args.names.iter().any(|n| b.name.contains(n.as_str())))
+        .collect();
+    if selected.is_empty() {
+        let names: Vec<_> = all.iter().map(|b| b.name).collect();
+        anyhow::bail!(
+            "no benchmark matches {:?}; available: {}",
+            args.names,
+            names.join(", ")
+        );
+    }
+    if args.list {
+        for b in selected {
+            println!("{}\t{}", b.name, b.size);
+        }
+        return Ok(());
+    }
+    if !args.json {
+        println!(
+            "{:<32} {:<32} {:>7} {:>11} {:>11} {:>11}",
+            "name", "size", "threads", "median ms", "min ms", "max ms"
+        );
+    }
+    for b in selected {
+        let r = eval::bench::run(b);
+        if args.json {
+            println!("{}", serde_json::to_string(&r)?);
+        } else {
+            println!(
+                "{:<32} {:<32} {:>7} {:>11.3} {:>11.3} {:>11.3}",
+                r.name, r.size, r.threads, r.median_ms, r.min_ms, r.max_ms
+            );
+        }
+    }
+    Ok(())
 }
