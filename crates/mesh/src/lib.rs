@@ -3,6 +3,14 @@
 //! differentiable mesh rasteriser, spatial queries and mesh cleanup. Training calls into this
 //! crate; it never imports training.
 
+pub mod dpsr;
+pub mod isosurface;
+pub mod cleanup;
+pub mod io;
 pub mod mesh;
+pub mod points;
+pub mod raster;
+pub mod spatial;
+pub mod tsdf;
 
 pub use mesh::Mesh;

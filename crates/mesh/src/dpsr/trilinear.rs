@@ -1,0 +1,140 @@
+//! Periodic trilinear scatter and sampling on an `R^3` grid with node `i` at `i / R`, and their
+//! adjoints.
+//!
+//! A point `p` in `[0, 1]^3` has grid coordinate `x = p R`; its cell is `floor(x)` (wrapped mod R)
+//! and its weights `(1 - f, f)` per axis with `f = x - floor(x)`. Scatter adds `w_c v` at the 8
+//! corners; sampling reads `sum_c w_c grid[c]`. The two are adjoint in the values (scatter^T =
+//! sample), and the position gradient of either is the gradient of the weights, `dw/dp = +-R`.
+//!
+//! Scatter runs in parallel over fixed chunks of axis-0 planes: points are bucketed by their cell
+//! plane once ([`PlaneBuckets`]), and each chunk adds only the corners inside its own planes, so
+//! writes never collide and the sum order is fixed (deterministic for any thread count).
+
+use num_traits::Float;
+use rayon::prelude::*;
+
+/// Planes per scatter task.
+const CHUNK_PLANES: usize = 2;
+
+/// The 8 corner indices and weights of `p`, with the weights' gradients w.r.t. `p`.
+#[inline]
+pub(crate) fn corners<T: Float>(p: [T; 3], r: usize) -> ([usize; 8], [T; 8], [[T; 3]; 8]) {
+    let rf = T::from(r).unwrap_or_else(T::one);
+    let mut lo = [0usize; 3];
+    let mut hi = [0usize; 3];
+    let mut f = [T::zero(); 3];
+    for a in 0..3 {
+        let x = p[a] * rf;
+        let fl = x.floor();
+        f[a] = x - fl;
+        let i = fl.to_i64().unwrap_or(0).rem_euclid(r as i64) as usize;
+        lo[a] = i;
+        hi[a] = (i + 1) % r;
+    }
+    let mut idx = [0usize; 8];
+    let mut w = [T::zero(); 8];
+    let mut dw = [[T::zero(); 3]; 8];
+    for c in 0..8 {
+        let b = [c & 1, (c >> 1) & 1, (c >> 2) & 1];
+        let n = [0, 1, 2].map(|a| if b[a] == 1 { hi[a] } else { lo[a] });
+        let wa = [0, 1, 2].map(|a| if b[a] == 1 { f[a] } else { T::one() - f[a] });
+        let da = [0, 1, 2].map(|a| if b[a] == 1 { rf } else { -rf });
+        idx[c] = (n[0] * r + n[1]) * r + n[2];
+        w[c] = wa[0] * wa[1] * wa[2];
+        dw[c] = [
+            da[0] * wa[1] * wa[2],
+            wa[0] * da[1] * wa[2],
+            wa[0] * wa[1] * da[2],
+        ];
+    }
+    (idx, w, dw)
+}
+
+/// Points bucketed by their cell's axis-0 plane (counting sort), reused by every scatter.
+#[derive(Default)]
+pub(crate) struct PlaneBuckets {
+    start: Vec<usize>,
+    order: Vec<u32>,
+}
+
+impl PlaneBuckets {
+    pub(crate) fn build<T: Float>(&mut self, points: &[[T; 3]], r: usize) {
+        let rf = T::from(r).unwrap_or_else(T::one);
+        let plane = |p: &[T; 3]| {
+            (p[0] * rf)
+                .floor()
+                .to_i64()
+                .unwrap_or(0)
+                .rem_euclid(r as i64) as usize
+        };
+        self.start.clear();
+        self.start.resize(r + 1, 0);
+        for p in points {
+            self.start[plane(p) + 1] += 1;
+        }
+        for i in 0..r {
+            self.start[i + 1] += self.start[i];
+        }
+        self.order.clear();
+        self.order.resize(points.len(), 0);
+        let mut fill = self.start.clone();
+        for (n, p) in points.iter().enumerate() {
+            let i = plane(p);
+            self.order[fill[i]] = n as u32;
+            fill[i] += 1;
+        }
+    }
+
+    fn plane(&self, i: usize) -> &[u32] {
+        &self.order[self.start[i]..self.start[i + 1]]
+    }
+}
+
+/// `grid = 0`, then adds `w_c values[p]` at the corners of every point (`values[p]` a scalar per
+/// point; one channel at a time). `buckets` must be built from `points`.
+pub(crate) fn scatter<T: Float + Send + Sync>(
+    points: &[[T; 3]],
+    values: &[T],
+    buckets: &PlaneBuckets,
+    r: usize,
+    grid: &mut [T],
+) {
+    let plane_len = r * r;
+    grid.par_chunks_mut(CHUNK_PLANES * plane_len)
+        .enumerate()
+        .for_each(|(chunk, g)| {
+            g.fill(T::zero());
+            let a = chunk * CHUNK_PLANES;
+            let b = a + g.len() / plane_len;
+            // Cells whose lower plane is in a-1 ..= b-1 (mod R, each once) touch planes a..b.
+            for t in 0..(b - a + 1).min(r) {
+                for &n in buckets.plane((a + r - 1 + t) % r) {
+                    let n = n as usize;
+                    let (idx, w, _) = corners(points[n], r);
+                    for c in 0..8 {
+                        let plane = idx[c] / plane_len;
+                        if plane >= a && plane < b {
+                            let local = idx[c] - a * plane_len;
+                            g[local] = g[local] + w[c] * values[n];
+                        }
+                    }
+                }
+            }
+        });
+}
+
+/// Trilinear sample of `grid` at `p` and its gradient w.r.t. `p`.
+#[inline]
+pub(crate) fn sample_grad<T: Float>(grid: &[T], p: [T; 3], r: usize) -> (T, [T; 3]) {
+    let (idx, w, dw) = corners(p, r);
+    let mut v = T::zero();
+    let mut g = [T::zero(); 3];
+    for c in 0..8 {
+        let x = grid[idx[c]];
+        v = v + w[c] * x;
+        for a in 0..3 {
+            g[a] = g[a] + dw[c][a] * x;
+        }
+    }
+    (v, g)
+}

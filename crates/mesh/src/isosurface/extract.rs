@@ -1,0 +1,231 @@
+//! Marching-cubes extraction over a lattice of nodes, parallel over slabs of axis 0.
+//!
+//! Two passes keep the output deterministic and the memory small: pass 1 (parallel over slices
+//! `i`) emits one vertex per crossing edge owned by the nodes of slice `i` (the edges leaving a
+//! node toward +axis), in a fixed order; a prefix sum gives every slice its global vertex offset.
+//! Pass 2 (parallel over slabs `i..i+1`) rebuilds the two slices' edge-to-vertex maps in a
+//! per-thread scratch (`3 ny nz` entries each, nothing of size `nx ny nz`) and emits triangles
+//! from the generated case table. A lattice node may be invalid (masked out, or not finite):
+//! cells touching it produce nothing.
+
+use super::table::{cases, EDGE_CORNERS};
+use super::{EdgeCrossing, IsoMesh, NO_NODE};
+use rayon::prelude::*;
+
+/// A lattice of nodes that the extraction walks.
+pub(crate) trait Lattice: Sync {
+    /// Nodes per axis.
+    fn dims(&self) -> [usize; 3];
+    /// Value at node `(i, j, k)`, `None` if the node is invalid.
+    fn value(&self, i: usize, j: usize, k: usize) -> Option<f32>;
+    /// Index of node `(i, j, k)` in the caller's value buffer, [`NO_NODE`] for a constant node.
+    fn source(&self, i: usize, j: usize, k: usize) -> usize;
+    /// Output coordinates of node (0, 0, 0); node `(i, j, k)` sits at `origin + (i, j, k)`.
+    fn origin(&self) -> [i64; 3];
+    /// Whether valid crossing edges may lie only in skipped cells (so vertices need compaction).
+    fn may_skip_cells(&self) -> bool;
+}
+
+struct SliceVerts {
+    /// `(j nz + k) 3 + axis` of each vertex's edge.
+    keys: Vec<u32>,
+    positions: Vec<[f32; 3]>,
+    crossings: Vec<EdgeCrossing>,
+}
+
+fn slice_vertices<L: Lattice>(lat: &L, i: usize, iso: f32) -> SliceVerts {
+    let [nx, ny, nz] = lat.dims();
+    let o = lat.origin();
+    let mut out = SliceVerts {
+        keys: Vec::new(),
+        positions: Vec::new(),
+        crossings: Vec::new(),
+    };
+    for j in 0..ny {
+        for k in 0..nz {
+            let Some(v0) = lat.value(i, j, k) else {
+                continue;
+            };
+            let node = [i, j, k];
+            for axis in 0..3 {
+                let mut n = node;
+                n[axis] += 1;
+                if n[0] >= nx || n[1] >= ny || n[2] >= nz {
+                    continue;
+                }
+                let Some(v1) = lat.value(n[0], n[1], n[2]) else {
+                    continue;
+                };
+                if (v0 < iso) == (v1 < iso) {
+                    continue;
+                }
+                let t = (iso - v0) / (v1 - v0);
+                let node0 = [o[0] + i as i64, o[1] + j as i64, o[2] + k as i64];
+                let mut p = node0.map(|c| c as f32);
+                p[axis] += t;
+                out.keys.push(((j * nz + k) * 3 + axis) as u32);
+                out.positions.push(p);
+                out.crossings.push(EdgeCrossing {
+                    nodes: [lat.source(i, j, k), lat.source(n[0], n[1], n[2])],
+                    node0: node0.map(|c| c as i32),
+                    axis: axis as u8,
+                    t,
+                });
+            }
+        }
+    }
+    out
+}
+
+fn fill_map(map: &mut [u32], slice: &SliceVerts, offset: u32) {
+    for (n, &key) in slice.keys.iter().enumerate() {
+        map[key as usize] = offset + n as u32;
+    }
+}
+
+fn slab_triangles<L: Lattice>(
+    lat: &L,
+    i: usize,
+    iso: f32,
+    maps: (&[u32], &[u32]),
+    out: &mut Vec<[u32; 3]>,
+) {
+    let [_, ny, nz] = lat.dims();
+    let table = cases();
+    let mut vals = [0.0f32; 8];
+    for j in 0..ny - 1 {
+        'cell: for k in 0..nz - 1 {
+            let mut case = 0usize;
+            for (c, v) in vals.iter_mut().enumerate() {
+                let (di, dj, dk) = (c & 1, (c >> 1) & 1, (c >> 2) & 1);
+                let Some(x) = lat.value(i + di, j + dj, k + dk) else {
+                    continue 'cell;
+                };
+                *v = x;
+                case |= usize::from(x < iso) << c;
+            }
+            let count = usize::from(table.count[case]);
+            if count == 0 {
+                continue;
+            }
+            for tri in &table.tris[case][..count] {
+                out.push(tri.map(|e| {
+                    let c0 = usize::from(EDGE_CORNERS[usize::from(e)][0]);
+                    let axis = usize::from(e) / 4;
+                    let (di, dj, dk) = (c0 & 1, (c0 >> 1) & 1, (c0 >> 2) & 1);
+                    let key = ((j + dj) * nz + k + dk) * 3 + axis;
+                    if di == 0 {
+                        maps.0[key]
+                    } else {
+                        maps.1[key]
+                    }
+                }));
+            }
+        }
+    }
+}
+
+/// Runs marching cubes over `lat` at `iso`.
+pub(crate) fn extract<L: Lattice>(lat: &L, iso: f32) -> IsoMesh {
+    let [nx, ny, nz] = lat.dims();
+    if nx < 2 || ny < 2 || nz < 2 {
+        return IsoMesh::default();
+    }
+    let slices: Vec<SliceVerts> = (0..nx)
+        .into_par_iter()
+        .map(|i| slice_vertices(lat, i, iso))
+        .collect();
+    let mut offsets = Vec::with_capacity(nx);
+    let mut total = 0u32;
+    for s in &slices {
+        offsets.push(total);
+        total += s.keys.len() as u32;
+    }
+    let map_len = ny * nz * 3;
+    let slab_tris: Vec<Vec<[u32; 3]>> = (0..nx - 1)
+        .into_par_iter()
+        .map_init(
+            || (vec![u32::MAX; map_len], vec![u32::MAX; map_len]),
+            |(m0, m1), i| {
+                fill_map(m0, &slices[i], offsets[i]);
+                fill_map(m1, &slices[i + 1], offsets[i + 1]);
+                let mut tris = Vec::new();
+                slab_triangles(lat, i, iso, (m0, m1), &mut tris);
+                tris
+            },
+        )
+        .collect();
+    let mut mesh = IsoMesh {
+        positions: Vec::with_capacity(total as usize),
+        triangles: Vec::with_capacity(slab_tris.iter().map(Vec::len).sum()),
+        crossings: Vec::with_capacity(total as usize),
+    };
+    for s in slices {
+        mesh.positions.extend(s.positions);
+        mesh.crossings.extend(s.crossings);
+    }
+    for t in slab_tris {
+        mesh.triangles.extend(t);
+    }
+    if lat.may_skip_cells() {
+        mesh.drop_unused_vertices();
+    }
+    mesh
+}
+
+/// A dense grid, optionally masked and optionally padded by one constant node on every side.
+pub(crate) struct Dense<'a> {
+    pub(crate) values: &'a [f32],
+    pub(crate) valid: Option<&'a [bool]>,
+    /// Grid dims (without padding).
+    pub(crate) dims: [usize; 3],
+    pub(crate) pad: Option<f32>,
+}
+
+impl Dense<'_> {
+    #[inline]
+    fn grid_index(&self, i: usize, j: usize, k: usize) -> Option<usize> {
+        let [nx, ny, nz] = self.dims;
+        if self.pad.is_some() {
+            let (i, j, k) = (i.wrapping_sub(1), j.wrapping_sub(1), k.wrapping_sub(1));
+            (i < nx && j < ny && k < nz).then(|| (i * ny + j) * nz + k)
+        } else {
+            Some((i * ny + j) * nz + k)
+        }
+    }
+}
+
+impl Lattice for Dense<'_> {
+    fn dims(&self) -> [usize; 3] {
+        let p = if self.pad.is_some() { 2 } else { 0 };
+        self.dims.map(|d| d + p)
+    }
+
+    #[inline]
+    fn value(&self, i: usize, j: usize, k: usize) -> Option<f32> {
+        match self.grid_index(i, j, k) {
+            Some(n) => {
+                let v = self.values[n];
+                let ok = v.is_finite() && self.valid.is_none_or(|m| m[n]);
+                ok.then_some(v)
+            }
+            None => self.pad,
+        }
+    }
+
+    fn source(&self, i: usize, j: usize, k: usize) -> usize {
+        self.grid_index(i, j, k).unwrap_or(NO_NODE)
+    }
+
+    fn origin(&self) -> [i64; 3] {
+        if self.pad.is_some() {
+            [-1; 3]
+        } else {
+            [0; 3]
+        }
+    }
+
+    fn may_skip_cells(&self) -> bool {
+        self.valid.is_some() || self.values.iter().any(|v| !v.is_finite())
+    }
+}

@@ -1,0 +1,210 @@
+//! Frame integration: block allocation along the depth rays, then the per-voxel projective
+//! update over the touched blocks in parallel (semantics in the module docs of `tsdf`).
+
+use super::{Block, DepthFrame, TsdfError, TsdfVolume, BLOCK};
+use glam::{DVec3, Mat3, Vec3};
+use rayon::prelude::*;
+
+/// A pixel's depth if it is usable: positive, finite, within `depth_trunc`, not masked out.
+fn usable_depth(frame: &DepthFrame, pixel: usize, depth_trunc: f32) -> Option<f32> {
+    let d = *frame.depth.get(pixel)?;
+    let masked_out = frame
+        .mask
+        .is_some_and(|m| !m.get(pixel).copied().unwrap_or(false));
+    (d > 0.0 && d.is_finite() && d <= depth_trunc && !masked_out).then_some(d)
+}
+
+impl TsdfVolume {
+    /// Checks the frame's buffer sizes against its camera.
+    fn check_frame(frame: &DepthFrame) -> Result<usize, TsdfError> {
+        let cam = frame.camera;
+        let pixels = cam.width as usize * cam.height as usize;
+        let err = |what, got, expected| TsdfError::FrameSize {
+            camera: cam.name.clone(),
+            what,
+            got,
+            expected,
+            width: cam.width,
+            height: cam.height,
+        };
+        if frame.depth.len() != pixels {
+            return Err(err("depth", frame.depth.len(), pixels));
+        }
+        if let Some(c) = frame.color.filter(|c| c.len() != 3 * pixels) {
+            return Err(err("colour (3 floats per pixel)", c.len(), 3 * pixels));
+        }
+        if let Some(m) = frame.mask.filter(|m| m.len() != pixels) {
+            return Err(err("mask", m.len(), pixels));
+        }
+        Ok(pixels)
+    }
+
+    /// Block keys within `sdf_trunc` of every usable back-projected pixel, sorted and unique.
+    fn touched_keys(&self, frame: &DepthFrame) -> Vec<[i32; 3]> {
+        let cam = frame.camera;
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        let block_len = f64::from(self.params.voxel_length) * BLOCK as f64;
+        let trunc = f64::from(self.params.sdf_trunc);
+        let depth_trunc = self.params.depth_trunc;
+        #[allow(clippy::cast_possible_truncation)]
+        let key = |x: f64| (x / block_len).floor() as i32;
+        let mut keys: Vec<[i32; 3]> = (0..h)
+            .into_par_iter()
+            .flat_map_iter(|j| {
+                let mut row = Vec::new();
+                for i in 0..w {
+                    let Some(d) = usable_depth(frame, j * w + i, depth_trunc) else {
+                        continue;
+                    };
+                    let [u, v] = scene::Camera::pixel_centre(i as u32, j as u32);
+                    let p = cam.unproject(u, v, f64::from(d));
+                    let lo = (p - DVec3::splat(trunc)).to_array().map(key);
+                    let hi = (p + DVec3::splat(trunc)).to_array().map(key);
+                    for a in lo[0]..=hi[0] {
+                        for b in lo[1]..=hi[1] {
+                            for c in lo[2]..=hi[2] {
+                                row.push([a, b, c]);
+                            }
+                        }
+                    }
+                }
+                row.sort_unstable();
+                row.dedup();
+                row
+            })
+            .collect();
+        keys.par_sort_unstable();
+        keys.dedup();
+        keys
+    }
+
+    /// Integrates one frame (see the module docs).
+    pub fn integrate(&mut self, frame: &DepthFrame) -> Result<(), TsdfError> {
+        let _span = tracing::trace_span!("tsdf_integrate").entered();
+        Self::check_frame(frame)?;
+        let keys = self.touched_keys(frame);
+        let mut touched = vec![false; self.blocks.len()];
+        for key in keys {
+            let n = self.blocks.len();
+            let index = *self.block_from_key.entry(key).or_insert(n);
+            if index == n {
+                self.keys.push(key);
+                self.blocks.push(Block::new());
+                touched.push(true);
+            } else {
+                touched[index] = true;
+            }
+        }
+        let kernel = FrameKernel::new(frame, self);
+        let keys = &self.keys;
+        self.blocks
+            .par_iter_mut()
+            .zip(keys.par_iter())
+            .zip(touched.par_iter())
+            .filter(|(_, &t)| t)
+            .for_each(|((block, key), _)| kernel.update_block(block, *key));
+        Ok(())
+    }
+}
+
+/// Per-frame constants of the voxel update.
+struct FrameKernel<'a> {
+    frame: &'a DepthFrame<'a>,
+    rotation: Mat3,
+    translation: DVec3,
+    rotation64: glam::DMat3,
+    fx: f32,
+    fy: f32,
+    cx: f32,
+    cy: f32,
+    width: usize,
+    height: usize,
+    voxel: f32,
+    trunc: f32,
+    depth_trunc: f32,
+    /// `|ray| / z` at each pixel centre (Open3D's depth-to-camera-distance multiplier).
+    multiplier: Vec<f32>,
+}
+
+impl<'a> FrameKernel<'a> {
+    #[allow(clippy::cast_possible_truncation)]
+    fn new(frame: &'a DepthFrame<'a>, volume: &TsdfVolume) -> Self {
+        let cam = frame.camera;
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        let mut multiplier = Vec::with_capacity(w * h);
+        for j in 0..h {
+            for i in 0..w {
+                let [u, v] = scene::Camera::pixel_centre(i as u32, j as u32);
+                multiplier.push(cam.ray_camera(u, v).length() as f32);
+            }
+        }
+        Self {
+            frame,
+            rotation: cam.rotation.as_mat3(),
+            translation: cam.translation,
+            rotation64: cam.rotation,
+            fx: cam.fx as f32,
+            fy: cam.fy as f32,
+            cx: cam.cx as f32,
+            cy: cam.cy as f32,
+            width: w,
+            height: h,
+            voxel: volume.params.voxel_length,
+            trunc: volume.params.sdf_trunc,
+            depth_trunc: volume.params.depth_trunc,
+            multiplier,
+        }
+    }
+
+    /// Updates every voxel of the block with key `key`.
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    fn update_block(&self, block: &mut Block, key: [i32; 3]) {
+        let v = f64::from(self.voxel);
+        // Camera-space centre of voxel (0, 0, 0) of the block, in f64 then f32 offsets.
+        let origin = DVec3::from_array(key.map(|k| (f64::from(k) * BLOCK as f64 + 0.5) * v));
+        let base = (self.rotation64 * origin + self.translation).as_vec3();
+        let step = [0, 1, 2].map(|a| self.rotation.col(a) * self.voxel);
+        let inv_trunc = 1.0 / self.trunc;
+        let color = self.frame.color;
+        for i in 0..BLOCK {
+            for j in 0..BLOCK {
+                let row: Vec3 = base + step[0] * i as f32 + step[1] * j as f32;
+                for k in 0..BLOCK {
+                    let p = row + step[2] * k as f32;
+                    if p.z <= 0.0 {
+                        continue;
+                    }
+                    let u = self.fx * p.x / p.z + self.cx;
+                    let vv = self.fy * p.y / p.z + self.cy;
+                    if !(u >= 0.0 && vv >= 0.0 && u < self.width as f32 && vv < self.height as f32)
+                    {
+                        continue;
+                    }
+                    let (col, line) = (u as usize, vv as usize);
+                    if col >= self.width || line >= self.height {
+                        continue;
+                    }
+                    let pixel = line * self.width + col;
+                    let Some(d) = usable_depth(self.frame, pixel, self.depth_trunc) else {
+                        continue;
+                    };
+                    let sdf = (d - p.z) * self.multiplier[pixel];
+                    if sdf <= -self.trunc {
+                        continue;
+                    }
+                    let tsdf = (sdf * inv_trunc).min(1.0);
+                    let n = (i * BLOCK + j) * BLOCK + k;
+                    let w = block.weight[n];
+                    let inv = 1.0 / (w + 1.0);
+                    block.tsdf[n] = (block.tsdf[n] * w + tsdf) * inv;
+                    if let Some(c) = color {
+                        let rgb = [c[3 * pixel], c[3 * pixel + 1], c[3 * pixel + 2]];
+                        let old = block.color[n];
+                        block.color[n] = [0, 1, 2].map(|a| (old[a] * w + rgb[a]) * inv);
+                    }
+                    block.weight[n] = w + 1.0;
+                }
+            }
+        }
+    }
+}
