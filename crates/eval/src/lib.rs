@@ -3,3 +3,18 @@
 //! harness.
 
 pub mod bench;
+pub mod chamfer;
+pub mod dtu;
+pub mod error;
+pub mod f1;
+pub mod image_metrics;
+pub mod mat;
+pub mod nn;
+pub mod rng;
+pub mod sampling;
+pub mod synth;
+
+pub use chamfer::{chamfer, ChamferOptions, DistanceReport};
+pub use dtu::{evaluate_dtu, DtuGroundTruth, DtuOptions, DtuReport};
+pub use error::EvalError;
+pub use f1::{f1_mesh, F1Report, F1Source};

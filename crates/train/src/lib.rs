@@ -1,3 +1,26 @@
 //! Training for toposurfel: model state, Adam with schedules, losses (L1, SSIM, scale, single- and
 //! multi-view, mesh), density control, warm-up, re-initialisation, co-evolution, checkpoints and
 //! the resolved configuration.
+
+pub mod losses;
+pub mod rng;
+
+pub use losses::{psnr, ssim};
+pub mod adam;
+pub mod checkpoint;
+pub mod config;
+pub mod density;
+pub mod error;
+pub mod extract;
+pub mod init;
+pub mod model;
+pub mod step;
+pub mod synthetic;
+pub mod trainer;
+pub mod warmup;
+
+pub use config::{MeshConfig, Preset, TrainConfig};
+pub use error::TrainError;
+pub use model::Model;
+pub use trainer::{StepReport, Trainer, TrainerState};
+pub use warmup::{resume, warmup, RunOptions, RunSummary};

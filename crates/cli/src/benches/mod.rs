@@ -3,8 +3,13 @@
 
 use eval::bench::Benchmark;
 
+mod scene;
+mod splat;
+
 /// Every benchmark, in a stable order.
 pub fn all() -> Vec<Benchmark> {
-    let list = Vec::new();
+    let mut list = Vec::new();
+    splat::register(&mut list);
+    scene::register(&mut list);
     list
 }

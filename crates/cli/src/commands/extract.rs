@@ -1,9 +1,54 @@
-//! `toposurfel extract` (not built yet: the subcommand reports that instead of pretending to work).
+//! `toposurfel extract`: fuse a trained model's rendered plane depth into a TSDF mesh
+//! (`OUT/mesh/final.ply` unless `--output` says otherwise), with the run's scene and settings
+//! from its checkpoint and the mesh flags given here.
+
+use anyhow::Context;
+use std::path::PathBuf;
 
 /// Flags of `toposurfel extract`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Output folder of a `train` run (holds checkpoint.bin).
+    #[arg(short = 'm', long)]
+    model: PathBuf,
+    /// Scene folder the run was trained on.
+    #[arg(short = 's', long)]
+    source: PathBuf,
+    /// Mesh file to write (default MODEL/mesh/final.ply).
+    #[arg(short = 'o', long)]
+    output: Option<PathBuf>,
+    #[command(flatten)]
+    mesh: train::MeshConfig,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("'toposurfel extract' is not implemented in this version")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let config = train::warmup::checkpoint_config(&args.model)?;
+    let (_, state) = train::checkpoint::load(&args.model.join("checkpoint.bin"))?;
+    let options = scene::LoadOptions {
+        resolution: config.resolution,
+        eval: config.eval,
+        background: if config.white_background { [1.0; 3] } else { [0.0; 3] },
+        ..scene::LoadOptions::default()
+    };
+    let scene = scene::load_scene(&args.source, &options)
+        .with_context(|| format!("loading {}", args.source.display()))?;
+    let trainer = train::Trainer::from_state(&scene, config, state);
+    let mesh = train::extract::tsdf_mesh(
+        &trainer.model().surfels,
+        &scene,
+        &trainer.render_settings(),
+        &args.mesh,
+    )?;
+    let path = args
+        .output
+        .unwrap_or_else(|| args.model.join("mesh").join("final.ply"));
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    mesh::io::write_mesh_ply(&path, &mesh).with_context(|| format!("writing {}", path.display()))?;
+    println!(
+        "{}",
+        serde_json::json!({"mesh": path, "vertices": mesh.vertex_count(), "faces": mesh.face_count()})
+    );
+    Ok(())
 }

@@ -1,9 +1,112 @@
-//! `toposurfel train` (not built yet: the subcommand reports that instead of pretending to work).
+//! `toposurfel train`: load a scene, run the warm-up (stage 1) and write the outputs of
+//! ARCHITECTURE.md, or continue a stopped run with `--resume OUT`. Stage 2 (the proxy-mesh loop)
+//! is not built yet, so `--no-mesh-loop` is required and says what runs.
+
+use anyhow::Context;
+use clap::parser::ValueSource;
+use clap::CommandFactory;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use train::{Preset, RunOptions, StepReport, TrainConfig};
 
 /// Flags of `toposurfel train`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Scene folder (COLMAP, Blender, instant-ngp or DTU layout).
+    #[arg(short = 's', long)]
+    source: PathBuf,
+    /// Output folder.
+    #[arg(short = 'o', long, required_unless_present = "resume")]
+    output: Option<PathBuf>,
+    /// Continue the run in this output folder from its checkpoint.bin.
+    #[arg(long, conflicts_with = "output")]
+    resume: Option<PathBuf>,
+    /// Starting values for the configuration (flags given explicitly override them).
+    #[arg(long, value_enum)]
+    preset: Option<Preset>,
+    /// Train surfels only (stage 1) and fuse the final mesh from them; required until the
+    /// proxy-mesh loop (stage 2) exists.
+    #[arg(long)]
+    no_mesh_loop: bool,
+    /// Skip the final TSDF mesh.
+    #[arg(long)]
+    no_mesh: bool,
+    #[command(flatten)]
+    config: TrainConfig,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("'toposurfel train' is not implemented in this version")
+/// The ids of the train flags the user typed (clap ids are the field names).
+fn explicit_flags() -> Vec<String> {
+    let matches = crate::Cli::command().get_matches();
+    let Some(("train", m)) = matches.subcommand() else {
+        return Vec::new();
+    };
+    m.ids()
+        .filter(|id| m.value_source(id.as_str()) == Some(ValueSource::CommandLine))
+        .map(|id| id.to_string())
+        .collect()
+}
+
+fn load(source: &Path, config: &TrainConfig) -> anyhow::Result<scene::Scene> {
+    let options = scene::LoadOptions {
+        resolution: config.resolution,
+        eval: config.eval,
+        background: if config.white_background { [1.0; 3] } else { [0.0; 3] },
+        ..scene::LoadOptions::default()
+    };
+    scene::load_scene(source, &options).with_context(|| format!("loading {}", source.display()))
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if !args.no_mesh_loop {
+        anyhow::bail!(
+            "stage 2 (the proxy-mesh co-evolution) is not built yet: run with --no-mesh-loop to \
+             train the warm-up surfels and fuse the final mesh from them"
+        );
+    }
+    let bar = if std::io::stderr().is_terminal() {
+        let b = ProgressBar::new(0);
+        b.set_style(
+            ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} [{elapsed_precise} < {eta_precise}] {msg}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        Some(b)
+    } else {
+        None
+    };
+    let mut progress = |r: &StepReport, total: usize| {
+        if let Some(b) = &bar {
+            b.set_length(total as u64);
+            b.set_position(r.iteration as u64);
+            if r.iteration % 10 == 0 {
+                b.set_message(format!(
+                    "loss {:.4}  PSNR {:.2}  surfels {}",
+                    r.losses.total, r.psnr, r.surfels
+                ));
+            }
+        }
+    };
+    let options = RunOptions {
+        no_mesh: args.no_mesh,
+        ..RunOptions::default()
+    };
+    let summary = if let Some(out) = &args.resume {
+        let config = train::warmup::checkpoint_config(out)?;
+        let scene = load(&args.source, &config)?;
+        train::resume(&scene, out, &options, &mut progress)?
+    } else {
+        let out = args.output.as_deref().context("--output is required")?;
+        let config = TrainConfig::resolve(args.preset, &args.config, &explicit_flags());
+        config.validate()?;
+        let scene = load(&args.source, &config)?;
+        train::warmup(&scene, config, out, &options, &mut progress)?
+    };
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    Ok(())
 }

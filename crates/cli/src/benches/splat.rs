@@ -1,0 +1,159 @@
+//! Benchmarks of the surfel renderer (issue 3): forward and forward+backward of one 400x400 view
+//! (f = 555.6 px, the lego camera) with 100k, 200k and 500k random surfels of realistic screen
+//! size (sigma ~1-3 px, one thin axis), seed 3. The setup prints the intersection and visited
+//! splat-pixel counts so throughput can be derived from the median time.
+
+use eval::bench::Benchmark;
+use glam::{DMat3, DVec3};
+use scene::Camera;
+use splat::{
+    render, render_backward, RenderGrads, RenderSettings, RenderState, Surfels, SH_COEFFS,
+};
+
+/// SplitMix64, so the benchmark inputs are fixed without a dependency.
+struct Rng(u64);
+
+impl Rng {
+    fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        lo + (hi - lo) * ((z >> 40) as f32 / (1u64 << 24) as f32)
+    }
+}
+
+fn camera() -> Camera {
+    // At (0, -4, 0) looking at the origin, image y along world -z.
+    let rotation = DMat3::from_cols(DVec3::X, DVec3::NEG_Z, DVec3::Y).transpose();
+    Camera::new(
+        "bench",
+        400,
+        400,
+        555.6,
+        555.6,
+        200.0,
+        200.0,
+        rotation,
+        -(rotation * DVec3::new(0.0, -4.0, 0.0)),
+    )
+    .expect("valid benchmark camera")
+}
+
+fn surfels(n: usize) -> Surfels {
+    let mut rng = Rng(3);
+    let mut s = Surfels::default();
+    while s.count() < n {
+        let p = [0, 1, 2].map(|_| rng.uniform(-1.2, 1.2));
+        if p.iter().map(|v| v * v).sum::<f32>() > 1.44 {
+            continue;
+        }
+        let mut sh = [[0.0f32; 3]; SH_COEFFS];
+        for c in &mut sh {
+            *c = [0, 1, 2].map(|_| rng.uniform(-0.3, 0.3));
+        }
+        let thin = (rng.uniform(0.0, 2.999) as usize).min(2);
+        let ls = [0, 1, 2].map(|k| {
+            if k == thin {
+                -7.0
+            } else {
+                rng.uniform(-5.0, -4.0)
+            }
+        });
+        s.push(
+            p,
+            [0, 1, 2, 3].map(|_| rng.uniform(-1.0, 1.0)),
+            ls,
+            rng.uniform(-1.5, 2.5),
+            &sh,
+        );
+    }
+    s
+}
+
+fn bench(name: &'static str, size: &'static str, n: usize, backward: bool) -> Benchmark {
+    Benchmark {
+        name,
+        size,
+        repeats: 5,
+        setup: Box::new(move || {
+            let s = surfels(n);
+            let cam = camera();
+            let settings = RenderSettings {
+                background: [1.0; 3],
+                sh_degree: 3,
+                near: 0.2,
+            };
+            let mut state = RenderState::default();
+            if let Ok(out) = render(&s, &cam, &settings, &mut state) {
+                let covered = out.alpha.iter().filter(|&&a| a > 0.5).count();
+                eprintln!(
+                    "{name}: {} intersections, {} visited splat-pixel pairs, {covered} pixels with alpha > 0.5",
+                    state.intersections(),
+                    state.visited_pairs()
+                );
+            }
+            let npix = 400 * 400;
+            let d_rgb: Vec<f32> = (0..3 * npix)
+                .map(|i| ((i % 13) as f32 - 6.0) * 1e-3)
+                .collect();
+            let d_normal = d_rgb.clone();
+            let d_depth: Vec<f32> = (0..npix).map(|i| ((i % 7) as f32 - 3.0) * 1e-3).collect();
+            Box::new(move || {
+                if render(&s, &cam, &settings, &mut state).is_err() {
+                    return;
+                }
+                if backward {
+                    let g = RenderGrads {
+                        d_rgb: &d_rgb,
+                        d_normal: &d_normal,
+                        d_depth: &d_depth,
+                        ..RenderGrads::default()
+                    };
+                    let _ = std::hint::black_box(render_backward(&s, &cam, &settings, &state, &g));
+                }
+            })
+        }),
+    }
+}
+
+/// Appends the renderer benchmarks.
+pub fn register(list: &mut Vec<Benchmark>) {
+    list.push(bench(
+        "splat_forward_100k",
+        "400x400, 100k surfels",
+        100_000,
+        false,
+    ));
+    list.push(bench(
+        "splat_fwd_bwd_100k",
+        "400x400, 100k surfels",
+        100_000,
+        true,
+    ));
+    list.push(bench(
+        "splat_forward_200k",
+        "400x400, 200k surfels",
+        200_000,
+        false,
+    ));
+    list.push(bench(
+        "splat_fwd_bwd_200k",
+        "400x400, 200k surfels",
+        200_000,
+        true,
+    ));
+    list.push(bench(
+        "splat_forward_500k",
+        "400x400, 500k surfels",
+        500_000,
+        false,
+    ));
+    list.push(bench(
+        "splat_fwd_bwd_500k",
+        "400x400, 500k surfels",
+        500_000,
+        true,
+    ));
+}

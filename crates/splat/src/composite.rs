@@ -1,0 +1,369 @@
+//! Front-to-back alpha compositing per 16x16 tile (forward) and its back-to-front replay
+//! (backward), in parallel over tiles with rayon.
+//!
+//! Per pixel, exactly as the 3DGS/PGSR rasteriser: `alpha = min(0.99, o exp(power))`, skipped
+//! when `power > 0` or `alpha < 1/255`; the pixel stops as soon as `T (1 - alpha) < 1e-4` (that
+//! splat is not added). Blended features: rgb, camera-space normal, plane distance (and alpha).
+//!
+//! Loop order: splat-major inside a tile. Each splat visits only the pixels of its `bbox` (where
+//! alpha can reach 1/255), keeping per-pixel transmittance and accumulators in stack arrays, so a
+//! pixel still sees its splats in the same front-to-back order and every result is identical to the
+//! pixel-major reference loop, with no allocation per pixel or per tile. The backward recovers T by
+//! dividing by `1 - alpha` (3DGS) and writes gradients per (tile, splat) intersection into that
+//! tile's own slice: no atomics, no races, and a fixed summation order.
+
+use crate::camera_f::{cast, CameraF};
+use crate::plane_depth;
+use crate::project::Splat;
+use crate::render::{RenderGrads, RenderSettings, RenderState, TILE};
+use crate::Real;
+use rayon::prelude::*;
+
+/// Blended features per splat: rgb (3), camera-space normal (3), plane distance (1).
+pub const FEAT: usize = 7;
+const TILE_PIXELS: usize = TILE * TILE;
+const ALPHA_MAX: f64 = 0.99;
+const ALPHA_MIN: f64 = 1.0 / 255.0;
+const T_MIN: f64 = 1e-4;
+
+/// Gradient of the loss with respect to one splat's compositing inputs (summed over pixels).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct IsectGrad<F> {
+    /// Of the centre, pixel-index units.
+    pub xy: [F; 2],
+    pub conic: [F; 3],
+    pub opacity: F,
+    pub feat: [F; FEAT],
+    /// Per axis, the sum over pixels of the absolute per-pixel centre gradient (AbsGS).
+    pub xy_abs: [F; 2],
+}
+
+impl<F: Real> IsectGrad<F> {
+    /// `self += other`.
+    pub fn add(&mut self, o: &Self) {
+        for k in 0..2 {
+            self.xy[k] = self.xy[k] + o.xy[k];
+            self.xy_abs[k] = self.xy_abs[k] + o.xy_abs[k];
+        }
+        for k in 0..3 {
+            self.conic[k] = self.conic[k] + o.conic[k];
+        }
+        self.opacity = self.opacity + o.opacity;
+        for k in 0..FEAT {
+            self.feat[k] = self.feat[k] + o.feat[k];
+        }
+    }
+}
+
+/// Pixel bounds `[x0, x1) x [y0, y1)` of tile `t`, clipped to the image.
+fn tile_bounds(t: usize, tiles_x: usize, width: usize, height: usize) -> [usize; 4] {
+    let (tx, ty) = (t % tiles_x, t / tiles_x);
+    let x0 = tx * TILE;
+    let y0 = ty * TILE;
+    [x0, (x0 + TILE).min(width), y0, (y0 + TILE).min(height)]
+}
+
+/// The pixels of `bbox` inside the tile bounds, or `None`.
+fn clip(bbox: [i32; 4], b: [usize; 4]) -> Option<[usize; 4]> {
+    let x0 = (bbox[0].max(0) as usize).max(b[0]);
+    let x1 = ((bbox[1] + 1).max(0) as usize).min(b[1]);
+    let y0 = (bbox[2].max(0) as usize).max(b[2]);
+    let y1 = ((bbox[3] + 1).max(0) as usize).min(b[3]);
+    (x0 < x1 && y0 < y1).then_some([x0, x1, y0, y1])
+}
+
+/// `power` and `alpha` of splat `s` at pixel (x, y); `None` when the pixel skips it. The third
+/// value says whether alpha is below the 0.99 clamp (so it depends on o and G).
+#[inline(always)]
+fn eval<F: Real>(s: &Splat<F>, x: usize, y: usize) -> Option<(F, F, F, F, bool)> {
+    let dx = s.xy[0] - cast(x as f64);
+    let dy = s.xy[1] - cast(y as f64);
+    let half: F = cast(0.5);
+    let power = -half * (s.conic[0] * dx * dx + s.conic[2] * dy * dy) - s.conic[1] * dx * dy;
+    if power > F::zero() {
+        return None;
+    }
+    let oa = s.opacity * power.exp();
+    let amax: F = cast(ALPHA_MAX);
+    let alpha = oa.min(amax);
+    if alpha < cast(ALPHA_MIN) {
+        return None;
+    }
+    Some((dx, dy, oa, alpha, oa < amax))
+}
+
+/// Splits `buf` into one slice per tile following `bins`' ranges.
+fn split_by_tile<'a, T>(mut buf: &'a mut [T], state_offsets: &[u32]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(state_offsets.len().saturating_sub(1));
+    for w in state_offsets.windows(2) {
+        let (head, tail) = buf.split_at_mut((w[1] - w[0]) as usize);
+        out.push(head);
+        buf = tail;
+    }
+    out
+}
+
+/// Forward over all tiles: fills `t_final`, `last`, `feat` (tile-major) and `observe`.
+pub fn forward<F: Real>(state: &mut RenderState<F>) {
+    let _span = tracing::trace_span!("splat_composite").entered();
+    let Some(cam) = state.camera else { return };
+    let bins = &state.bins;
+    let n_tiles = bins.tiles();
+    let n_pix = n_tiles * TILE_PIXELS;
+    state.t_final.clear();
+    state.t_final.resize(n_pix, F::one());
+    state.last.clear();
+    state.last.resize(n_pix, 0);
+    state.feat.clear();
+    state.feat.resize(n_pix, [F::zero(); FEAT]);
+    state.observe.clear();
+    state.observe.resize(bins.surfel_from_isect.len(), 0);
+    let observe = split_by_tile(&mut state.observe, &bins.isect_from_tile);
+    let splats = &state.splats;
+    state
+        .t_final
+        .par_chunks_mut(TILE_PIXELS)
+        .zip(state.last.par_chunks_mut(TILE_PIXELS))
+        .zip(state.feat.par_chunks_mut(TILE_PIXELS))
+        .zip(observe.into_par_iter())
+        .enumerate()
+        .for_each_init(Vec::new, |scratch, (t, (((tf, last), feat), obs))| {
+            scratch.clear();
+            scratch.extend(
+                bins.surfel_from_isect[bins.range(t)]
+                    .iter()
+                    .map(|&i| splats[i as usize]),
+            );
+            let b = tile_bounds(t, bins.tiles_x, cam.width, cam.height);
+            forward_tile(scratch, b, tf, last, feat, obs);
+        });
+}
+
+fn forward_tile<F: Real>(
+    splats: &[Splat<F>],
+    b: [usize; 4],
+    tf: &mut [F],
+    last: &mut [u32],
+    feat: &mut [[F; FEAT]],
+    observe: &mut [u32],
+) {
+    let mut done = [true; TILE_PIXELS];
+    let mut active = 0usize;
+    for y in b[2]..b[3] {
+        for x in b[0]..b[1] {
+            done[(y - b[2]) * TILE + (x - b[0])] = false;
+            active += 1;
+        }
+    }
+    let t_min: F = cast(T_MIN);
+    let half: F = cast(0.5);
+    for (k, s) in splats.iter().enumerate() {
+        if active == 0 {
+            break;
+        }
+        let Some(r) = clip(s.bbox, b) else { continue };
+        for y in r[2]..r[3] {
+            for x in r[0]..r[1] {
+                let p = (y - b[2]) * TILE + (x - b[0]);
+                if done[p] {
+                    continue;
+                }
+                let Some((_, _, _, alpha, _)) = eval(s, x, y) else {
+                    continue;
+                };
+                let t = tf[p];
+                let test_t = t * (F::one() - alpha);
+                if test_t < t_min {
+                    done[p] = true;
+                    active -= 1;
+                    continue;
+                }
+                let w = alpha * t;
+                let f = &mut feat[p];
+                for c in 0..FEAT {
+                    f[c] = f[c] + s.feat[c] * w;
+                }
+                if t > half {
+                    observe[k] += 1;
+                }
+                tf[p] = test_t;
+                last[p] = k as u32 + 1;
+            }
+        }
+    }
+}
+
+/// Backward over all tiles: per-intersection gradients aligned with `bins.surfel_from_isect`.
+pub fn backward<F: Real>(
+    state: &RenderState<F>,
+    cam: &CameraF<F>,
+    settings: &RenderSettings,
+    grads: &RenderGrads<'_, F>,
+) -> Vec<IsectGrad<F>> {
+    let _span = tracing::trace_span!("splat_composite_backward").entered();
+    let bins = &state.bins;
+    let mut out = vec![IsectGrad::default(); bins.surfel_from_isect.len()];
+    let per_tile = split_by_tile(&mut out, &bins.isect_from_tile);
+    let bg = settings.background.map(|v| cast::<F>(f64::from(v)));
+    per_tile
+        .into_par_iter()
+        .enumerate()
+        .for_each_init(Vec::new, |scratch, (t, g)| {
+            scratch.clear();
+            scratch.extend(
+                bins.surfel_from_isect[bins.range(t)]
+                    .iter()
+                    .map(|&i| state.splats[i as usize]),
+            );
+            backward_tile(state, cam, bg, grads, t, scratch, g);
+        });
+    out
+}
+
+/// Upstream gradients of one pixel (row-major index `p`), with the plane-depth chain folded into
+/// the normal and distance gradients: `(dL/dfeat, dL/dalpha_out - bg . dL/drgb)`.
+fn pixel_grads<F: Real>(
+    grads: &RenderGrads<'_, F>,
+    bg: [F; 3],
+    p: usize,
+    feat: &[F; FEAT],
+    ray: [F; 2],
+) -> ([F; FEAT], F) {
+    let mut g = [F::zero(); FEAT];
+    let mut extra = F::zero();
+    if !grads.d_rgb.is_empty() {
+        for c in 0..3 {
+            g[c] = grads.d_rgb[3 * p + c];
+            extra = extra - bg[c] * g[c];
+        }
+    }
+    if !grads.d_alpha.is_empty() {
+        extra = extra + grads.d_alpha[p];
+    }
+    if !grads.d_normal.is_empty() {
+        for c in 0..3 {
+            g[3 + c] = grads.d_normal[3 * p + c];
+        }
+    }
+    if !grads.d_distance.is_empty() {
+        g[6] = grads.d_distance[p];
+    }
+    if !grads.d_depth.is_empty() {
+        let (dd, dn) = plane_depth::depth_backward(
+            feat[6],
+            [feat[3], feat[4], feat[5]],
+            ray,
+            grads.d_depth[p],
+        );
+        g[6] = g[6] + dd;
+        for c in 0..3 {
+            g[3 + c] = g[3 + c] + dn[c];
+        }
+    }
+    (g, extra)
+}
+
+fn backward_tile<F: Real>(
+    state: &RenderState<F>,
+    cam: &CameraF<F>,
+    bg: [F; 3],
+    grads: &RenderGrads<'_, F>,
+    t: usize,
+    splats: &[Splat<F>],
+    out: &mut [IsectGrad<F>],
+) {
+    let b = tile_bounds(t, state.bins.tiles_x, cam.width, cam.height);
+    let base = t * TILE_PIXELS;
+    let zero = F::zero();
+    let mut dfeat = [[zero; FEAT]; TILE_PIXELS];
+    let mut dextra = [zero; TILE_PIXELS];
+    let mut rec = [[zero; FEAT]; TILE_PIXELS];
+    let mut tcur = [zero; TILE_PIXELS];
+    let mut tfin = [zero; TILE_PIXELS];
+    let mut last = [0u32; TILE_PIXELS];
+    let mut max_last = 0u32;
+    for y in b[2]..b[3] {
+        for x in b[0]..b[1] {
+            let lp = (y - b[2]) * TILE + (x - b[0]);
+            let (g, e) = pixel_grads(
+                grads,
+                bg,
+                y * cam.width + x,
+                &state.feat[base + lp],
+                cam.pixel_ray(x, y),
+            );
+            dfeat[lp] = g;
+            dextra[lp] = e;
+            tcur[lp] = state.t_final[base + lp];
+            tfin[lp] = tcur[lp];
+            last[lp] = state.last[base + lp];
+            max_last = max_last.max(last[lp]);
+        }
+    }
+    let half: F = cast(0.5);
+    for k in (0..max_last as usize).rev() {
+        let s = &splats[k];
+        let Some(r) = clip(s.bbox, b) else { continue };
+        let mut acc = IsectGrad::default();
+        for y in r[2]..r[3] {
+            for x in r[0]..r[1] {
+                let p = (y - b[2]) * TILE + (x - b[0]);
+                if k as u32 >= last[p] {
+                    continue;
+                }
+                let Some((dx, dy, oa, alpha, free)) = eval(s, x, y) else {
+                    continue;
+                };
+                let one_m = F::one() - alpha;
+                let t_before = tcur[p] / one_m;
+                tcur[p] = t_before;
+                let w = alpha * t_before;
+                let mut d_alpha = zero;
+                let df = &dfeat[p];
+                let rc = &mut rec[p];
+                for c in 0..FEAT {
+                    acc.feat[c] = acc.feat[c] + w * df[c];
+                    d_alpha = d_alpha + (s.feat[c] - rc[c]) * df[c];
+                    rc[c] = alpha * s.feat[c] + one_m * rc[c];
+                }
+                d_alpha = d_alpha * t_before + tfin[p] / one_m * dextra[p];
+                if free {
+                    let gauss = oa / s.opacity;
+                    acc.opacity = acc.opacity + gauss * d_alpha;
+                    let dpow = alpha * d_alpha;
+                    acc.conic[0] = acc.conic[0] - half * dx * dx * dpow;
+                    acc.conic[1] = acc.conic[1] - dx * dy * dpow;
+                    acc.conic[2] = acc.conic[2] - half * dy * dy * dpow;
+                    let gx = -dpow * (s.conic[0] * dx + s.conic[1] * dy);
+                    let gy = -dpow * (s.conic[2] * dy + s.conic[1] * dx);
+                    acc.xy[0] = acc.xy[0] + gx;
+                    acc.xy[1] = acc.xy[1] + gy;
+                    acc.xy_abs[0] = acc.xy_abs[0] + gx.abs();
+                    acc.xy_abs[1] = acc.xy_abs[1] + gy.abs();
+                }
+            }
+        }
+        out[k] = acc;
+    }
+}
+
+/// Splat-pixel pairs the last forward visited: per tile, the bbox-clipped pixel counts of the
+/// splats up to the tile's last contributor (an upper bound: pixels already saturated skip).
+pub fn visited_pairs<F: Real>(state: &RenderState<F>) -> u64 {
+    let Some(cam) = state.camera else { return 0 };
+    let bins = &state.bins;
+    (0..bins.tiles())
+        .into_par_iter()
+        .map(|t| {
+            let b = tile_bounds(t, bins.tiles_x, cam.width, cam.height);
+            let px = &state.last[t * TILE_PIXELS..(t + 1) * TILE_PIXELS];
+            let max_last = px.iter().copied().max().unwrap_or(0) as usize;
+            bins.surfel_from_isect[bins.range(t)]
+                .iter()
+                .take(max_last)
+                .filter_map(|&i| clip(state.splats[i as usize].bbox, b))
+                .map(|r| ((r[1] - r[0]) * (r[3] - r[2])) as u64)
+                .sum::<u64>()
+        })
+        .sum()
+}

@@ -1,0 +1,407 @@
+//! The training configuration: one struct that parses the flags of `toposurfel train` (doc
+//! comments are the `--help` text), is written to `OUT/config.json` with every default resolved,
+//! and is read back by `--resume`. Presets carry the paper's values for each dataset; flags given
+//! explicitly on the command line override the preset ([`TrainConfig::resolve`]).
+
+use serde::{Deserialize, Serialize};
+
+/// TSDF fusion settings (ALGORITHM.md section 8), shared by `train` and `extract`.
+#[derive(Clone, Debug, PartialEq, clap::Args, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MeshConfig {
+    /// TSDF voxel length in scene units; 0 = automatic (scene extent E / --voxel-divisor).
+    #[arg(long, default_value_t = 0.0, help_heading = "Mesh")]
+    pub voxel_size: f64,
+    /// With --voxel-size 0 the voxel is E / this (TNT: 2048).
+    #[arg(long, default_value_t = 512.0, help_heading = "Mesh")]
+    pub voxel_divisor: f64,
+    /// TSDF truncation distance; 0 = 4 voxels (Open3D ScalableTSDFVolume convention).
+    #[arg(long, default_value_t = 0.0, help_heading = "Mesh")]
+    pub sdf_trunc: f64,
+    /// Depths beyond this are ignored; 0 = no limit.
+    #[arg(long, default_value_t = 0.0, help_heading = "Mesh")]
+    pub depth_trunc: f64,
+    /// Keep this many largest connected components (0 = all).
+    #[arg(long, default_value_t = 1, help_heading = "Mesh")]
+    pub clusters: usize,
+    /// Zero the rendered depth outside the views' object masks (Blender alpha, DTU masks).
+    #[arg(long, help_heading = "Mesh")]
+    pub mask_depth: bool,
+}
+
+impl Default for MeshConfig {
+    fn default() -> Self {
+        Self {
+            voxel_size: 0.0,
+            voxel_divisor: 512.0,
+            sdf_trunc: 0.0,
+            depth_trunc: 0.0,
+            clusters: 1,
+            mask_depth: false,
+        }
+    }
+}
+
+impl MeshConfig {
+    /// The voxel length for a scene of extent `extent`.
+    pub fn voxel(&self, extent: f64) -> f64 {
+        if self.voxel_size > 0.0 {
+            self.voxel_size
+        } else {
+            extent / self.voxel_divisor.max(1.0)
+        }
+    }
+
+    /// The truncation distance for a voxel length.
+    pub fn truncation(&self, voxel: f64) -> f64 {
+        if self.sdf_trunc > 0.0 {
+            self.sdf_trunc
+        } else {
+            4.0 * voxel
+        }
+    }
+}
+
+/// Every setting of the warm-up training (ALGORITHM.md sections 1-4).
+#[derive(Clone, Debug, PartialEq, clap::Args, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TrainConfig {
+    /// Image size: 1|2|4|8 divide the size, -1 caps the width at 1600 px, a value > 8 is a width.
+    #[arg(short = 'r', long, default_value_t = -1, allow_negative_numbers = true, help_heading = "Scene")]
+    pub resolution: i32,
+    /// Composite RGBA images over white (Blender scenes) and render with a white background.
+    #[arg(long, help_heading = "Scene")]
+    pub white_background: bool,
+    /// Hold out every 8th image as the test split (COLMAP, DTU, instant-ngp).
+    #[arg(long, help_heading = "Scene")]
+    pub eval: bool,
+
+    /// Warm-up iterations.
+    #[arg(long, default_value_t = 10_000, help_heading = "Optimiser")]
+    pub iterations: usize,
+    /// Seed of the trainer's random numbers (same seed and thread count: same result).
+    #[arg(long, default_value_t = 0, help_heading = "Optimiser")]
+    pub seed: u64,
+    /// Position learning rate at the start, times the scene extent E.
+    #[arg(long, default_value_t = 1.6e-4, help_heading = "Optimiser")]
+    pub position_lr_init: f64,
+    /// Position learning rate at the end (log-linear in between), times E.
+    #[arg(long, default_value_t = 1.6e-6, help_heading = "Optimiser")]
+    pub position_lr_final: f64,
+    /// Learning rate of the SH DC coefficients.
+    #[arg(long, default_value_t = 2.5e-3, help_heading = "Optimiser")]
+    pub sh_dc_lr: f64,
+    /// Learning rate of the higher SH coefficients.
+    #[arg(long, default_value_t = 2.5e-3 / 20.0, help_heading = "Optimiser")]
+    pub sh_rest_lr: f64,
+    /// Learning rate of the opacity logits.
+    #[arg(long, default_value_t = 5e-2, help_heading = "Optimiser")]
+    pub opacity_lr: f64,
+    /// Learning rate of the log-scales.
+    #[arg(long, default_value_t = 5e-3, help_heading = "Optimiser")]
+    pub scaling_lr: f64,
+    /// Learning rate of the quaternions.
+    #[arg(long, default_value_t = 1e-3, help_heading = "Optimiser")]
+    pub rotation_lr: f64,
+    /// Largest SH degree.
+    #[arg(long, default_value_t = 3, help_heading = "Optimiser")]
+    pub sh_degree: usize,
+    /// The active SH degree rises by one every this many iterations.
+    #[arg(long, default_value_t = 1000, help_heading = "Optimiser")]
+    pub sh_degree_interval: usize,
+
+    /// Weight of D-SSIM in the photometric loss (1 - w) L1 + w (1 - SSIM).
+    #[arg(long, default_value_t = 0.2, help_heading = "Losses")]
+    pub lambda_dssim: f64,
+    /// Weight of the scale (flattening) loss.
+    #[arg(long, default_value_t = 100.0, help_heading = "Losses")]
+    pub scale_loss_weight: f64,
+    /// Weight of the single-view depth-normal consistency loss.
+    #[arg(long, default_value_t = 0.015, help_heading = "Losses")]
+    pub single_view_weight: f64,
+    /// The single-view loss is on from this iteration.
+    #[arg(long, default_value_t = 7000, help_heading = "Losses")]
+    pub single_view_from: usize,
+
+    /// Densify from this iteration.
+    #[arg(long, default_value_t = 500, help_heading = "Densification")]
+    pub densify_from: usize,
+    /// Densify until this iteration.
+    #[arg(long, default_value_t = 9000, help_heading = "Densification")]
+    pub densify_until: usize,
+    /// Densify every this many iterations.
+    #[arg(long, default_value_t = 100, help_heading = "Densification")]
+    pub densify_interval: usize,
+    /// Clone/split when the mean screen-space gradient reaches this.
+    #[arg(long, default_value_t = 2e-4, help_heading = "Densification")]
+    pub densify_grad_threshold: f64,
+    /// AbsGS: split when the mean absolute gradient reaches this (0 disables AbsGS).
+    #[arg(long, default_value_t = 8e-4, help_heading = "Densification")]
+    pub abs_grad_threshold: f64,
+    /// AbsGS splits need a screen radius above this many pixels.
+    #[arg(long, default_value_t = 20.0, help_heading = "Densification")]
+    pub abs_split_min_radius: f64,
+    /// At most this many AbsGS splits per densification.
+    #[arg(long, default_value_t = 50_000, help_heading = "Densification")]
+    pub max_abs_splits: usize,
+    /// Surfels larger than this fraction of E are split, smaller ones cloned.
+    #[arg(long, default_value_t = 0.001, help_heading = "Densification")]
+    pub percent_dense: f64,
+    /// Prune surfels with opacity below this.
+    #[arg(long, default_value_t = 0.005, help_heading = "Densification")]
+    pub opacity_cull: f64,
+    /// Reset opacities to at most 0.01 every this many iterations (0 = never).
+    #[arg(long, default_value_t = 3000, help_heading = "Densification")]
+    pub opacity_reset_interval: usize,
+    /// Never grow beyond this many surfels.
+    #[arg(long, default_value_t = 6_000_000, help_heading = "Densification")]
+    pub max_surfels: usize,
+    /// Multi-view trim every this many iterations (0 = never): prune surfels seen in few views.
+    #[arg(long, default_value_t = 1000, help_heading = "Densification")]
+    pub trim_interval: usize,
+    /// Multi-view trim only before this iteration.
+    #[arg(long, default_value_t = 7000, help_heading = "Densification")]
+    pub trim_until: usize,
+    /// Multi-view trim keeps surfels observed (T > 0.5) in at least this many views.
+    #[arg(long, default_value_t = 2, help_heading = "Densification")]
+    pub trim_min_views: u32,
+
+    /// Surfels drawn uniformly in the camera-visible bounds when the scene has no points.
+    #[arg(long, default_value_t = 100_000, help_heading = "Initialisation")]
+    pub random_init_count: usize,
+    /// Initial opacity.
+    #[arg(long, default_value_t = 0.1, help_heading = "Initialisation")]
+    pub init_opacity: f64,
+
+    /// Write a checkpoint (and surfel PLY) every this many iterations (0 = only at the end).
+    #[arg(long, default_value_t = 1000, help_heading = "Output")]
+    pub checkpoint_interval: usize,
+    /// Append a line to log.jsonl every this many iterations.
+    #[arg(long, default_value_t = 10, help_heading = "Output")]
+    pub log_interval: usize,
+
+    #[command(flatten)]
+    pub mesh: MeshConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            resolution: -1,
+            white_background: false,
+            eval: false,
+            iterations: 10_000,
+            seed: 0,
+            position_lr_init: 1.6e-4,
+            position_lr_final: 1.6e-6,
+            sh_dc_lr: 2.5e-3,
+            sh_rest_lr: 2.5e-3 / 20.0,
+            opacity_lr: 5e-2,
+            scaling_lr: 5e-3,
+            rotation_lr: 1e-3,
+            sh_degree: 3,
+            sh_degree_interval: 1000,
+            lambda_dssim: 0.2,
+            scale_loss_weight: 100.0,
+            single_view_weight: 0.015,
+            single_view_from: 7000,
+            densify_from: 500,
+            densify_until: 9000,
+            densify_interval: 100,
+            densify_grad_threshold: 2e-4,
+            abs_grad_threshold: 8e-4,
+            abs_split_min_radius: 20.0,
+            max_abs_splits: 50_000,
+            percent_dense: 0.001,
+            opacity_cull: 0.005,
+            opacity_reset_interval: 3000,
+            max_surfels: 6_000_000,
+            trim_interval: 1000,
+            trim_until: 7000,
+            trim_min_views: 2,
+            random_init_count: 100_000,
+            init_opacity: 0.1,
+            checkpoint_interval: 1000,
+            log_interval: 10,
+            mesh: MeshConfig::default(),
+        }
+    }
+}
+
+/// Named starting points for the configuration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// Sized for a 2-core CPU: 2500 iterations at 256 px width, 30k surfels at most.
+    Fast,
+    /// NeRF-synthetic (Blender): 2x downscale, white background, TSDF voxel 0.01 with alpha masks.
+    NerfSynthetic,
+    /// DTU: 2x downscale, TSDF voxel 0.002, depth truncation 3, one component.
+    Dtu,
+    /// Tanks and Temples: 2x downscale, TSDF voxel E/2048.
+    Tnt,
+    /// Mip-NeRF 360: 4x downscale (outdoor), TSDF voxel E/2048.
+    Mip360,
+}
+
+impl Preset {
+    /// The configuration of this preset (the paper's warm-up values where it gives them).
+    pub fn config(self) -> TrainConfig {
+        let base = TrainConfig::default();
+        match self {
+            Preset::Fast => TrainConfig {
+                resolution: 256,
+                iterations: 2500,
+                single_view_from: 1000,
+                densify_from: 300,
+                densify_until: 2000,
+                opacity_reset_interval: 0,
+                max_surfels: 30_000,
+                trim_interval: 500,
+                trim_until: 2000,
+                random_init_count: 10_000,
+                sh_degree_interval: 500,
+                checkpoint_interval: 500,
+                mesh: MeshConfig {
+                    voxel_divisor: 256.0,
+                    ..base.mesh.clone()
+                },
+                ..base
+            },
+            Preset::NerfSynthetic => TrainConfig {
+                resolution: 2,
+                white_background: true,
+                mesh: MeshConfig {
+                    voxel_size: 0.01,
+                    mask_depth: true,
+                    ..base.mesh.clone()
+                },
+                ..base
+            },
+            Preset::Dtu => TrainConfig {
+                resolution: 2,
+                mesh: MeshConfig {
+                    voxel_size: 0.002,
+                    depth_trunc: 3.0,
+                    clusters: 1,
+                    ..base.mesh.clone()
+                },
+                ..base
+            },
+            Preset::Tnt => TrainConfig {
+                resolution: 2,
+                eval: false,
+                mesh: MeshConfig {
+                    voxel_divisor: 2048.0,
+                    clusters: 0,
+                    ..base.mesh.clone()
+                },
+                ..base
+            },
+            Preset::Mip360 => TrainConfig {
+                resolution: 4,
+                mesh: MeshConfig {
+                    voxel_divisor: 2048.0,
+                    clusters: 0,
+                    ..base.mesh.clone()
+                },
+                ..base
+            },
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The preset's values (or the defaults), overridden by the `parsed` value of every flag
+    /// whose id is in `explicit` (the flags the user typed; clap ids are the field names).
+    pub fn resolve(preset: Option<Preset>, parsed: &TrainConfig, explicit: &[String]) -> Self {
+        let base = preset.map(Preset::config).unwrap_or_default();
+        let (Ok(mut base_json), Ok(parsed_json)) =
+            (serde_json::to_value(&base), serde_json::to_value(parsed))
+        else {
+            return parsed.clone();
+        };
+        for (section, value) in [(None, &parsed_json), (Some("mesh"), &parsed_json["mesh"])] {
+            let Some(fields) = value.as_object() else {
+                continue;
+            };
+            for (key, v) in fields {
+                if explicit.iter().any(|e| e == key) {
+                    let target = match section {
+                        Some(s) => &mut base_json[s][key],
+                        None => &mut base_json[key],
+                    };
+                    *target = v.clone();
+                }
+            }
+        }
+        serde_json::from_value(base_json).unwrap_or_else(|_| parsed.clone())
+    }
+
+    /// Checks values that would make training meaningless or crash.
+    pub fn validate(&self) -> Result<(), crate::TrainError> {
+        let bad = |what: String| Err(crate::TrainError::Config(what));
+        if self.iterations == 0 {
+            return bad("--iterations must be at least 1".into());
+        }
+        if self.sh_degree > 3 {
+            return bad(format!("--sh-degree {} must be 0..=3", self.sh_degree));
+        }
+        let rates = [
+            ("position-lr-init", self.position_lr_init),
+            ("position-lr-final", self.position_lr_final),
+            ("sh-dc-lr", self.sh_dc_lr),
+            ("sh-rest-lr", self.sh_rest_lr),
+            ("opacity-lr", self.opacity_lr),
+            ("scaling-lr", self.scaling_lr),
+            ("rotation-lr", self.rotation_lr),
+            ("lambda-dssim", self.lambda_dssim),
+            ("scale-loss-weight", self.scale_loss_weight),
+            ("single-view-weight", self.single_view_weight),
+            ("voxel-size", self.mesh.voxel_size),
+            ("sdf-trunc", self.mesh.sdf_trunc),
+            ("depth-trunc", self.mesh.depth_trunc),
+        ];
+        for (name, v) in rates {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("--{name} {v} must be finite and not negative"));
+            }
+        }
+        if !(self.init_opacity > 0.0 && self.init_opacity < 1.0) {
+            return bad(format!("--init-opacity {} must be in (0, 1)", self.init_opacity));
+        }
+        if self.log_interval == 0 {
+            return bad("--log-interval must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn explicit_flags_override_the_preset_and_json_round_trips() {
+        let mut parsed = TrainConfig {
+            iterations: 123,
+            ..TrainConfig::default()
+        };
+        parsed.mesh.clusters = 4;
+        let explicit = vec!["iterations".to_string(), "clusters".to_string()];
+        let c = TrainConfig::resolve(Some(Preset::NerfSynthetic), &parsed, &explicit);
+        assert_eq!(c.iterations, 123);
+        assert_eq!(c.mesh.clusters, 4);
+        assert!(c.white_background);
+        assert_eq!(c.mesh.voxel_size, 0.01);
+        let json = serde_json::to_string(&c).expect("serialise");
+        let back: TrainConfig = serde_json::from_str(&json).expect("parse");
+        assert_eq!(back, c);
+        // Missing keys take defaults.
+        let partial: TrainConfig = serde_json::from_str(r#"{"iterations": 7}"#).expect("parse");
+        assert_eq!(partial.iterations, 7);
+        assert_eq!(partial.seed, 0);
+        assert!(c.validate().is_ok());
+        assert!(TrainConfig { iterations: 0, ..c }.validate().is_err());
+    }
+}

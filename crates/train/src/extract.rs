@@ -1,0 +1,52 @@
+//! The final mesh (ALGORITHM.md section 8): render the plane depth (and colour) of every
+//! training view, fuse it in a sparse TSDF volume, run marching cubes and keep the largest
+//! connected components. With `mask_depth`, depth outside each view's object mask is dropped.
+
+use crate::config::MeshConfig;
+use crate::error::TrainError;
+use mesh::tsdf::{DepthFrame, TsdfParams, TsdfVolume};
+use mesh::Mesh;
+use scene::Scene;
+use splat::{RenderSettings, RenderState, Surfels};
+
+/// Fuses the rendered depth of `surfels` over the scene's training views into a cleaned mesh.
+pub fn tsdf_mesh(
+    surfels: &Surfels,
+    scene: &Scene,
+    settings: &RenderSettings,
+    config: &MeshConfig,
+) -> Result<Mesh, TrainError> {
+    let _span = tracing::trace_span!("tsdf_mesh", views = scene.train.len()).entered();
+    let voxel = config.voxel(scene.extent);
+    let params = TsdfParams {
+        voxel_length: voxel as f32,
+        sdf_trunc: config.truncation(voxel) as f32,
+        depth_trunc: if config.depth_trunc > 0.0 {
+            config.depth_trunc as f32
+        } else {
+            f32::INFINITY
+        },
+    };
+    let mut volume = TsdfVolume::new(params).map_err(|e| TrainError::Mesh(e.to_string()))?;
+    let mut state = RenderState::default();
+    for view in &scene.train {
+        let out = splat::render(surfels, &view.camera, settings, &mut state)?;
+        let mask: Option<Vec<bool>> = if config.mask_depth {
+            view.mask.as_ref().map(|m| m.data.iter().map(|a| *a > 0.5).collect())
+        } else {
+            None
+        };
+        let rgb: Vec<f32> = out.rgb.iter().map(|v| v.clamp(0.0, 1.0)).collect();
+        let frame = DepthFrame {
+            camera: &view.camera,
+            depth: &out.depth,
+            color: Some(&rgb),
+            mask: mask.as_deref(),
+        };
+        volume
+            .integrate(&frame)
+            .map_err(|e| TrainError::Mesh(e.to_string()))?;
+    }
+    let raw = volume.extract_mesh();
+    Ok(mesh::cleanup::clean_extracted(&raw, config.clusters))
+}

@@ -1,0 +1,209 @@
+//! The pieces of one training iteration as plain functions, so the trainer, the benchmarks and
+//! a future GPU backend compose the same steps: losses of a rendered view with their gradients
+//! with respect to the render's outputs, and the Adam update of every parameter group.
+
+use crate::adam::{adam_step, log_linear_lr, AdamSettings};
+use crate::config::TrainConfig;
+use crate::losses::{depth_normal_loss, rgb_loss, scale_loss};
+use crate::model::Model;
+use splat::{CameraF, RenderOutput, SurfelGrads, SH_COEFFS};
+
+/// Loss values of one iteration.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LossValues {
+    pub total: f64,
+    pub l1: f64,
+    pub ssim: f64,
+    pub scale: f64,
+    pub single_view: f64,
+}
+
+/// Upstream gradients of the render outputs (empty = none), reused between iterations.
+#[derive(Clone, Debug, Default)]
+pub struct OutputGrads {
+    pub d_rgb: Vec<f32>,
+    pub d_normal: Vec<f32>,
+    pub d_depth: Vec<f32>,
+    scratch: Vec<f32>,
+    d_depth_normal: Vec<f32>,
+}
+
+/// Pixels with less accumulated opacity than this get no plane-depth gradient: the plane depth
+/// `D / -(N . r)` has a near-singular derivative where `N` is almost zero.
+const DEPTH_GRADIENT_MIN_ALPHA: f32 = 0.1;
+
+/// Photometric and single-view losses of `out` against the ground truth `gt` (HWC RGB), with
+/// `edge_weight` the single-view weight map of the view (see `losses::edge_weight`).
+/// `single_view` switches the depth-normal term on.
+pub fn image_losses(
+    out: &RenderOutput,
+    gt: &[f32],
+    camera: &CameraF<f32>,
+    edge_weight: &[f32],
+    config: &TrainConfig,
+    single_view: bool,
+    grads: &mut OutputGrads,
+) -> Result<LossValues, splat::RenderError> {
+    let (w, h) = (out.width, out.height);
+    let n = w * h;
+    grads.d_rgb.resize(3 * n, 0.0);
+    grads.scratch.resize(3 * n, 0.0);
+    let rgb = rgb_loss(
+        &out.rgb,
+        gt,
+        w,
+        h,
+        3,
+        config.lambda_dssim as f32,
+        &mut grads.d_rgb,
+        &mut grads.scratch,
+    );
+    let mut values = LossValues {
+        total: f64::from(rgb.total),
+        l1: f64::from(rgb.l1),
+        ssim: f64::from(rgb.ssim),
+        ..LossValues::default()
+    };
+    grads.d_normal.clear();
+    grads.d_depth.clear();
+    if single_view && config.single_view_weight > 0.0 {
+        let raw = splat::depth_normal(&out.depth, camera)?;
+        // depth_normal * detached alpha, as PGSR.
+        let dn: Vec<f32> = raw
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v * out.alpha[i / 3])
+            .collect();
+        grads.d_normal.resize(3 * n, 0.0);
+        grads.d_normal.fill(0.0);
+        grads.d_depth_normal.resize(3 * n, 0.0);
+        grads.d_depth_normal.fill(0.0);
+        let weight = config.single_view_weight as f32;
+        let sv = depth_normal_loss(
+            &out.normal,
+            &dn,
+            edge_weight,
+            weight,
+            &mut grads.d_normal,
+            &mut grads.d_depth_normal,
+        );
+        for (i, g) in grads.d_depth_normal.iter_mut().enumerate() {
+            *g *= out.alpha[i / 3];
+        }
+        grads.d_depth = splat::depth_normal_backward(&out.depth, camera, &grads.d_depth_normal)?;
+        for (g, a) in grads.d_depth.iter_mut().zip(&out.alpha) {
+            if *a < DEPTH_GRADIENT_MIN_ALPHA {
+                *g = 0.0;
+            }
+        }
+        values.single_view = f64::from(sv);
+        values.total += f64::from(weight * sv);
+    }
+    Ok(values)
+}
+
+/// Adds the scale loss over the visible surfels into `grads` and returns its value.
+pub fn add_scale_loss(model: &Model, visible: &[bool], weight: f64, grads: &mut SurfelGrads) -> f64 {
+    if weight <= 0.0 {
+        return 0.0;
+    }
+    f64::from(scale_loss(
+        &model.surfels.log_scales,
+        visible,
+        weight as f32,
+        &mut grads.log_scales,
+    ))
+}
+
+/// The learning rates of one iteration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LearningRates {
+    pub position: f32,
+    pub sh_dc: f32,
+    pub sh_rest: f32,
+    pub opacity: f32,
+    pub scaling: f32,
+    pub rotation: f32,
+}
+
+impl LearningRates {
+    /// Rates at 1-based `iteration`: the position rate decays log-linearly over the run, times E.
+    pub fn at(config: &TrainConfig, iteration: usize, extent: f64) -> Self {
+        let position = log_linear_lr(
+            iteration,
+            config.position_lr_init * extent,
+            config.position_lr_final * extent,
+            config.iterations,
+        );
+        Self {
+            position: position as f32,
+            sh_dc: config.sh_dc_lr as f32,
+            sh_rest: config.sh_rest_lr as f32,
+            opacity: config.opacity_lr as f32,
+            scaling: config.scaling_lr as f32,
+            rotation: config.rotation_lr as f32,
+        }
+    }
+}
+
+/// One Adam step of every parameter group.
+pub fn optimiser_step(model: &mut Model, grads: &SurfelGrads, lr: &LearningRates) {
+    model.step += 1;
+    let step = model.step;
+    let a = AdamSettings::default();
+    let s = &mut model.surfels;
+    adam_step(
+        s.means.as_flattened_mut(),
+        grads.means.as_flattened(),
+        &mut model.means_moments,
+        step,
+        &a,
+        |_| lr.position,
+    );
+    adam_step(
+        s.rotations.as_flattened_mut(),
+        grads.rotations.as_flattened(),
+        &mut model.rotations_moments,
+        step,
+        &a,
+        |_| lr.rotation,
+    );
+    adam_step(
+        s.log_scales.as_flattened_mut(),
+        grads.log_scales.as_flattened(),
+        &mut model.log_scales_moments,
+        step,
+        &a,
+        |_| lr.scaling,
+    );
+    adam_step(
+        &mut s.opacity_logits,
+        &grads.opacity_logits,
+        &mut model.opacity_moments,
+        step,
+        &a,
+        |_| lr.opacity,
+    );
+    let row = 3 * SH_COEFFS;
+    adam_step(
+        s.sh.as_flattened_mut(),
+        grads.sh.as_flattened(),
+        &mut model.sh_moments,
+        step,
+        &a,
+        |i| if i % row < 3 { lr.sh_dc } else { lr.sh_rest },
+    );
+}
+
+/// Accumulates the densification statistics of one view (3DGS `add_densification_stats`).
+pub fn accumulate_density_stats(model: &mut Model, out: &RenderOutput, grads: &SurfelGrads) {
+    for (i, &r) in out.radii.iter().enumerate() {
+        if r == 0 {
+            continue;
+        }
+        model.grad_accum[i] += grads.mean2d_norm(i);
+        model.abs_grad_accum[i] += grads.mean2d_abs_norm(i);
+        model.denom[i] += 1;
+        model.max_radii[i] = model.max_radii[i].max(r as f32);
+    }
+}

@@ -1,0 +1,128 @@
+//! A small scene with known geometry for tests and benchmarks, made without the evaluation
+//! crate's synthesiser (which depends on this crate): a unit sphere of flat, opaque, coloured
+//! surfels rendered by the splat renderer from cameras on a surrounding sphere, plus sparse
+//! noisy points near the surface as the "SfM" cloud.
+
+use crate::rng::Rng;
+use glam::{DMat3, DVec3};
+use scene::{Camera, ImageGray, ImageRgb, PointCloud, Scene, SceneFormat, View};
+use splat::surfels::{inverse_sigmoid, SH_C0};
+use splat::{RenderSettings, RenderState, Surfels, SH_COEFFS};
+
+/// Radius of the ground-truth sphere (centred at the origin).
+pub const SPHERE_RADIUS: f64 = 1.0;
+
+/// Quaternion (w, x, y, z) rotating +z onto the unit vector `n`.
+pub fn quaternion_from_z(n: [f64; 3]) -> [f32; 4] {
+    if n[2] < -1.0 + 1e-9 {
+        return [0.0, 1.0, 0.0, 0.0];
+    }
+    let q = [1.0 + n[2], -n[1], n[0], 0.0];
+    let len = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    q.map(|v| (v / len) as f32)
+}
+
+/// The ground-truth surfels: a Fibonacci sphere of `count` surfels tangent to the sphere.
+pub fn sphere_surfels(count: usize) -> Surfels {
+    let mut s = Surfels::default();
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    let spacing = (4.0 * std::f64::consts::PI / count.max(1) as f64).sqrt() * SPHERE_RADIUS;
+    for i in 0..count {
+        let y = 1.0 - 2.0 * (i as f64 + 0.5) / count as f64;
+        let r = (1.0 - y * y).sqrt();
+        let phi = golden * i as f64;
+        let n = [r * phi.cos(), y, r * phi.sin()];
+        let p = n.map(|v| (v * SPHERE_RADIUS) as f32);
+        // Colour bands in latitude and longitude, so the photometric loss sees structure.
+        let band = ((y * 4.0).floor() as i64).rem_euclid(2) as f64;
+        let sector = ((phi.rem_euclid(std::f64::consts::TAU) * 3.0 / std::f64::consts::PI)
+            .floor() as i64)
+            .rem_euclid(3) as f64;
+        let c = [0.2 + 0.6 * band, 0.2 + 0.3 * sector, 0.8 - 0.5 * band];
+        let mut sh = [[0.0f32; 3]; SH_COEFFS];
+        sh[0] = c.map(|v| ((v - 0.5) / f64::from(SH_C0)) as f32);
+        let tangent = (0.9 * spacing).ln() as f32;
+        s.push(
+            p,
+            quaternion_from_z(n),
+            [tangent, tangent, (1e-3f32).ln()],
+            inverse_sigmoid(0.95),
+            &sh,
+        );
+    }
+    s
+}
+
+/// A camera at `centre` looking at the origin.
+pub fn look_at(name: &str, centre: DVec3, size: u32) -> Option<Camera> {
+    let z = (-centre).normalize();
+    let up = if z.y.abs() > 0.99 { DVec3::X } else { DVec3::Y };
+    let x = z.cross(up).normalize();
+    let y = z.cross(x);
+    let rotation = DMat3::from_cols(x, y, z).transpose();
+    let f = f64::from(size) * 1.1;
+    let c = f64::from(size) / 2.0;
+    Camera::new(name, size, size, f, f, c, c, rotation, -(rotation * centre)).ok()
+}
+
+/// `views` training views (and `views / 4` test views) of the surfel sphere at `size` px,
+/// rendered over a white background, with object masks (alpha) and `points` noisy surface
+/// points. Returns the scene and the ground-truth surfels.
+pub fn sphere_scene(views: usize, size: u32, points: usize, seed: u64) -> (Scene, Surfels) {
+    let truth = sphere_surfels(3000);
+    let mut rng = Rng::new(seed);
+    let settings = RenderSettings {
+        background: [1.0; 3],
+        sh_degree: 0,
+        ..RenderSettings::default()
+    };
+    let mut state = RenderState::default();
+    let total = views + views / 4;
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    let mut make = |k: usize| -> Option<View> {
+        let y = 0.8 - 1.6 * (k as f64 + 0.5) / total as f64;
+        let r = (1.0 - y * y).sqrt();
+        let phi = golden * k as f64;
+        let centre = DVec3::new(r * phi.cos(), y, r * phi.sin()) * 3.5;
+        let camera = look_at(&format!("view_{k:03}"), centre, size)?;
+        let out = splat::render(&truth, &camera, &settings, &mut state).ok()?;
+        let image = ImageRgb {
+            width: size,
+            height: size,
+            data: out.rgb.iter().map(|v| v.clamp(0.0, 1.0)).collect(),
+        };
+        let mask = ImageGray {
+            width: size,
+            height: size,
+            data: out.alpha.clone(),
+        };
+        Some(View {
+            camera,
+            image,
+            mask: Some(mask),
+        })
+    };
+    let all: Vec<View> = (0..total).filter_map(&mut make).collect();
+    let (train, test): (Vec<(usize, View)>, Vec<(usize, View)>) =
+        all.into_iter().enumerate().partition(|(i, _)| i % 5 != 4 || views < 4);
+    let train: Vec<View> = train.into_iter().map(|(_, v)| v).collect();
+    let test: Vec<View> = test.into_iter().map(|(_, v)| v).collect();
+    let mut cloud = PointCloud::default();
+    for _ in 0..points {
+        let d = DVec3::new(rng.normal(), rng.normal(), rng.normal()).normalize_or(DVec3::Z);
+        let p = d * (SPHERE_RADIUS + 0.03 * rng.normal());
+        cloud.positions.push(p.as_vec3().to_array());
+        cloud.colors.push([0.5; 3]);
+    }
+    let cams: Vec<&Camera> = train.iter().map(|v| &v.camera).collect();
+    let (centre, extent) = scene::camera_extent(&cams);
+    let scene = Scene {
+        format: SceneFormat::Blender,
+        train,
+        test,
+        points: cloud,
+        extent,
+        centre,
+    };
+    (scene, truth)
+}

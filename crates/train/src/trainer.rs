@@ -1,0 +1,284 @@
+//! `Trainer`: the warm-up's state machine behind a narrow interface (`new`, `step`, `model`,
+//! checkpoint state), so a GPU backend or the stage-2 co-evolution can drive the same loop.
+//! One `step` = pick the next view (shuffled, without replacement), render, losses, backward,
+//! Adam, then the density control that is due at this iteration.
+
+use crate::config::TrainConfig;
+use crate::density::{densify_and_prune, reset_opacity, trim_by_views, DensifyStats};
+use crate::error::TrainError;
+use crate::init;
+use crate::losses::{edge_weight, psnr};
+use crate::model::Model;
+use crate::rng::Rng;
+use crate::step::{
+    accumulate_density_stats, add_scale_loss, image_losses, optimiser_step, LearningRates,
+    LossValues, OutputGrads,
+};
+use scene::Scene;
+use splat::{CameraF, RenderGrads, RenderSettings, RenderState};
+use std::time::Instant;
+
+/// Seconds spent in each phase of one step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct PhaseTimes {
+    pub render: f64,
+    pub losses: f64,
+    pub backward: f64,
+    pub optimiser: f64,
+    pub density: f64,
+}
+
+/// What one step did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepReport {
+    /// 1-based iteration just completed.
+    pub iteration: usize,
+    pub view: usize,
+    pub losses: LossValues,
+    /// PSNR of this view's render against its image.
+    pub psnr: f64,
+    pub surfels: usize,
+    pub densify: Option<DensifyStats>,
+    pub trimmed: usize,
+    pub times: PhaseTimes,
+}
+
+/// The resumable part of a trainer (everything but the scene and buffers).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainerState {
+    pub model: Model,
+    pub rng: Rng,
+    /// Iterations completed.
+    pub iteration: usize,
+    /// Views still to visit in the current pass, visited from the back.
+    pub order: Vec<usize>,
+}
+
+/// The warm-up trainer over a loaded scene.
+pub struct Trainer<'a> {
+    scene: &'a Scene,
+    config: TrainConfig,
+    pub state: TrainerState,
+    render_state: RenderState,
+    grads: OutputGrads,
+    /// Per training view, the single-view edge weight (computed on first use).
+    weights: Vec<Option<Vec<f32>>>,
+}
+
+fn render_settings_of(config: &TrainConfig, sh_degree: usize) -> RenderSettings {
+    RenderSettings {
+        background: if config.white_background { [1.0; 3] } else { [0.0; 3] },
+        sh_degree,
+        ..RenderSettings::default()
+    }
+}
+
+fn non_finite(iteration: usize, tensor: &str, value: f64, view: &str) -> TrainError {
+    TrainError::NonFinite {
+        iteration,
+        tensor: tensor.to_string(),
+        value,
+        view: format!(", view '{view}'"),
+    }
+}
+
+impl<'a> Trainer<'a> {
+    /// A trainer with surfels initialised from the scene's points (or randomly without any).
+    pub fn new(scene: &'a Scene, config: TrainConfig) -> Result<Self, TrainError> {
+        config.validate()?;
+        if scene.train.is_empty() {
+            return Err(TrainError::Scene("no training views".into()));
+        }
+        let mut rng = Rng::new(config.seed);
+        let points = if scene.points.positions.is_empty() {
+            let cams: Vec<&scene::Camera> = scene.train.iter().map(|v| &v.camera).collect();
+            init::random_points(&cams, config.random_init_count, &mut rng)
+        } else {
+            scene.points.clone()
+        };
+        let surfels = init::from_points(&points, config.init_opacity as f32);
+        if surfels.count() == 0 {
+            return Err(TrainError::Scene(
+                "no initial surfels: the scene has no points and no region seen by the cameras"
+                    .into(),
+            ));
+        }
+        let state = TrainerState {
+            model: Model::new(surfels),
+            rng,
+            iteration: 0,
+            order: Vec::new(),
+        };
+        Ok(Self::from_state(scene, config, state))
+    }
+
+    /// A trainer continuing from a saved state.
+    pub fn from_state(scene: &'a Scene, config: TrainConfig, state: TrainerState) -> Self {
+        Self {
+            weights: vec![None; scene.train.len()],
+            scene,
+            config,
+            state,
+            render_state: RenderState::default(),
+            grads: OutputGrads::default(),
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &TrainConfig {
+        &self.config
+    }
+
+    /// The current model.
+    pub fn model(&self) -> &Model {
+        &self.state.model
+    }
+
+    /// Iterations completed.
+    pub fn iteration(&self) -> usize {
+        self.state.iteration
+    }
+
+    /// Whether every configured iteration has run.
+    pub fn finished(&self) -> bool {
+        self.state.iteration >= self.config.iterations
+    }
+
+    /// Render settings of the current state (background, active SH degree).
+    pub fn render_settings(&self) -> RenderSettings {
+        render_settings_of(&self.config, self.state.model.sh_degree)
+    }
+
+    fn next_view(&mut self) -> usize {
+        if self.state.order.is_empty() {
+            self.state.order = (0..self.scene.train.len()).collect();
+            self.state.rng.shuffle(&mut self.state.order);
+        }
+        self.state.order.pop().unwrap_or(0)
+    }
+
+    /// Runs one iteration.
+    pub fn step(&mut self) -> Result<StepReport, TrainError> {
+        let iteration = self.state.iteration + 1;
+        let config = &self.config;
+        let extent = self.scene.extent;
+        let _span = tracing::trace_span!("train_step", iteration).entered();
+        if config.sh_degree_interval > 0
+            && iteration % config.sh_degree_interval == 0
+            && self.state.model.sh_degree < config.sh_degree
+        {
+            self.state.model.sh_degree += 1;
+        }
+        let v = self.next_view();
+        let view = &self.scene.train[v];
+        let camera = &view.camera;
+        let settings = render_settings_of(&self.config, self.state.model.sh_degree);
+        let mut times = PhaseTimes::default();
+
+        let t = Instant::now();
+        let out = splat::render(&self.state.model.surfels, camera, &settings, &mut self.render_state)?;
+        times.render = t.elapsed().as_secs_f64();
+
+        let t = Instant::now();
+        let (w, h) = (out.width, out.height);
+        let single_view = iteration >= self.config.single_view_from;
+        if single_view && self.weights[v].is_none() {
+            let mut wt = vec![0.0; w * h];
+            edge_weight(&view.image.data, w, h, 3, &mut wt);
+            self.weights[v] = Some(wt);
+        }
+        let weight = self.weights[v].as_deref().unwrap_or(&[]);
+        let camf = CameraF::new(camera);
+        let mut losses = image_losses(
+            &out,
+            &view.image.data,
+            &camf,
+            weight,
+            &self.config,
+            single_view,
+            &mut self.grads,
+        )?;
+        let psnr = psnr(&out.rgb, &view.image.data);
+        times.losses = t.elapsed().as_secs_f64();
+
+        let t = Instant::now();
+        let grads_in = RenderGrads {
+            d_rgb: &self.grads.d_rgb,
+            d_normal: &self.grads.d_normal,
+            d_depth: &self.grads.d_depth,
+            ..RenderGrads::default()
+        };
+        let mut grads = splat::render_backward(
+            &self.state.model.surfels,
+            camera,
+            &settings,
+            &self.render_state,
+            &grads_in,
+        )?;
+        let visible = out.visibility();
+        losses.scale = add_scale_loss(
+            &self.state.model,
+            &visible,
+            self.config.scale_loss_weight,
+            &mut grads,
+        );
+        losses.total += self.config.scale_loss_weight * losses.scale;
+        times.backward = t.elapsed().as_secs_f64();
+        if !losses.total.is_finite() {
+            return Err(non_finite(iteration, "loss", losses.total, &camera.name));
+        }
+        for (name, values) in [
+            ("gradient of means", grads.means.as_flattened()),
+            ("gradient of rotations", grads.rotations.as_flattened()),
+            ("gradient of log_scales", grads.log_scales.as_flattened()),
+            ("gradient of opacity_logits", &grads.opacity_logits[..]),
+            ("gradient of sh", grads.sh.as_flattened()),
+        ] {
+            if let Some(x) = values.iter().find(|x| !x.is_finite()) {
+                return Err(non_finite(iteration, name, f64::from(*x), &camera.name));
+            }
+        }
+
+        let t = Instant::now();
+        let lr = LearningRates::at(&self.config, iteration, extent);
+        optimiser_step(&mut self.state.model, &grads, &lr);
+        times.optimiser = t.elapsed().as_secs_f64();
+
+        let t = Instant::now();
+        let c = &self.config;
+        let model = &mut self.state.model;
+        let mut densify = None;
+        let mut trimmed = 0;
+        if iteration < c.densify_until {
+            accumulate_density_stats(model, &out, &grads);
+            if iteration > c.densify_from && c.densify_interval > 0 && iteration % c.densify_interval == 0 {
+                densify = Some(densify_and_prune(model, c, extent, &mut self.state.rng));
+            }
+            if c.opacity_reset_interval > 0 && iteration % c.opacity_reset_interval == 0 {
+                reset_opacity(model);
+            }
+        }
+        if c.trim_interval > 0 && iteration < c.trim_until && iteration % c.trim_interval == 0 {
+            let trim_settings = render_settings_of(c, model.sh_degree);
+            let mut observe = Vec::with_capacity(self.scene.train.len());
+            for view in &self.scene.train {
+                let o = splat::render(&model.surfels, &view.camera, &trim_settings, &mut self.render_state)?;
+                observe.push(o.observe);
+            }
+            trimmed = trim_by_views(model, &observe, c.trim_min_views);
+        }
+        times.density = t.elapsed().as_secs_f64();
+        model.check_finite(iteration)?;
+        self.state.iteration = iteration;
+        Ok(StepReport {
+            iteration,
+            view: v,
+            losses,
+            psnr,
+            surfels: model.count(),
+            densify,
+            trimmed,
+            times,
+        })
+    }
+}

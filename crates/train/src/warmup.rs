@@ -1,0 +1,221 @@
+//! `warmup`: the whole stage-1 run with its outputs (ARCHITECTURE.md layout): `config.json`,
+//! `cameras.json`, `log.jsonl` (one line per logged iteration), `checkpoint.bin` and surfel PLYs
+//! at every checkpoint, `metrics.json` and `mesh/final.ply` at the end. `resume` continues from
+//! `checkpoint.bin` and reaches the same result as an uninterrupted run.
+
+use crate::checkpoint;
+use crate::config::TrainConfig;
+use crate::error::TrainError;
+use crate::extract::tsdf_mesh;
+use crate::losses::{psnr, ssim};
+use crate::trainer::{StepReport, Trainer};
+use scene::Scene;
+use serde_json::json;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// What the caller sees after each step (the CLI draws a progress bar from it).
+pub trait Progress {
+    fn step(&mut self, report: &StepReport, total: usize);
+}
+
+impl<F: FnMut(&StepReport, usize)> Progress for F {
+    fn step(&mut self, report: &StepReport, total: usize) {
+        self(report, total)
+    }
+}
+
+/// Options of one run besides the configuration.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Stop (after writing a checkpoint) once this many iterations are done; `None` = run to the
+    /// end. Used to test resumption; a killed process resumes from its last checkpoint instead.
+    pub stop_after: Option<usize>,
+    /// Skip the final TSDF mesh.
+    pub no_mesh: bool,
+}
+
+/// Final numbers of a run.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct RunSummary {
+    pub iterations: usize,
+    pub surfels: usize,
+    pub train_seconds: f64,
+    pub test_psnr: Option<f64>,
+    pub test_ssim: Option<f64>,
+    pub train_psnr: f64,
+    pub mesh: Option<PathBuf>,
+    pub mesh_vertices: usize,
+    pub mesh_faces: usize,
+    pub finished: bool,
+}
+
+fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), TrainError> {
+    let text = serde_json::to_string_pretty(value).unwrap_or_default();
+    std::fs::write(path, text + "\n").map_err(|e| TrainError::io(path, e))
+}
+
+fn write_point_cloud(out: &Path, trainer: &Trainer) -> Result<(), TrainError> {
+    let dir = out
+        .join("point_cloud")
+        .join(format!("iteration_{}", trainer.iteration()));
+    std::fs::create_dir_all(&dir).map_err(|e| TrainError::io(&dir, e))?;
+    let path = dir.join("point_cloud.ply");
+    splat::ply::write_surfels(&path, &trainer.model().surfels)
+        .map_err(|e| TrainError::Mesh(format!("{}: {e}", path.display())))
+}
+
+/// Mean PSNR and SSIM of `surfels` over `views`.
+pub fn evaluate(trainer: &Trainer, views: &[scene::View]) -> Result<Option<(f64, f64)>, TrainError> {
+    if views.is_empty() {
+        return Ok(None);
+    }
+    let settings = trainer.render_settings();
+    let mut state = splat::RenderState::default();
+    let (mut p, mut s) = (0.0, 0.0);
+    for v in views {
+        let out = splat::render(&trainer.model().surfels, &v.camera, &settings, &mut state)?;
+        let rgb: Vec<f32> = out.rgb.iter().map(|x| x.clamp(0.0, 1.0)).collect();
+        p += psnr(&rgb, &v.image.data);
+        s += f64::from(ssim(&rgb, &v.image.data, out.width, out.height, 3));
+    }
+    let n = views.len() as f64;
+    Ok(Some((p / n, s / n)))
+}
+
+/// Runs the warm-up from scratch into `out`.
+pub fn warmup(
+    scene: &Scene,
+    config: TrainConfig,
+    out: &Path,
+    options: &RunOptions,
+    progress: &mut dyn Progress,
+) -> Result<RunSummary, TrainError> {
+    std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
+    let config_json = serde_json::to_value(&config).unwrap_or_default();
+    write_json(&out.join("config.json"), &config_json)?;
+    let cameras: Vec<serde_json::Value> = scene
+        .train
+        .iter()
+        .map(|v| json!({"split": "train", "camera": v.camera}))
+        .chain(scene.test.iter().map(|v| json!({"split": "test", "camera": v.camera})))
+        .collect();
+    write_json(&out.join("cameras.json"), &serde_json::Value::Array(cameras))?;
+    let log = out.join("log.jsonl");
+    std::fs::write(&log, "").map_err(|e| TrainError::io(&log, e))?;
+    let trainer = Trainer::new(scene, config)?;
+    run(trainer, scene, out, options, progress)
+}
+
+/// Continues the run saved in `out/checkpoint.bin` (its configuration included).
+pub fn resume(
+    scene: &Scene,
+    out: &Path,
+    options: &RunOptions,
+    progress: &mut dyn Progress,
+) -> Result<RunSummary, TrainError> {
+    let (config, state) = checkpoint::load(&out.join("checkpoint.bin"))?;
+    let trainer = Trainer::from_state(scene, config, state);
+    run(trainer, scene, out, options, progress)
+}
+
+/// The configuration stored in a run's checkpoint (to reload its scene the same way).
+pub fn checkpoint_config(out: &Path) -> Result<TrainConfig, TrainError> {
+    Ok(checkpoint::load(&out.join("checkpoint.bin"))?.0)
+}
+
+fn run(
+    mut trainer: Trainer,
+    scene: &Scene,
+    out: &Path,
+    options: &RunOptions,
+    progress: &mut dyn Progress,
+) -> Result<RunSummary, TrainError> {
+    let log_path = out.join("log.jsonl");
+    let mut log = std::fs::OpenOptions::new()
+        .append(true)
+        .create(true)
+        .open(&log_path)
+        .map_err(|e| TrainError::io(&log_path, e))?;
+    let start = Instant::now();
+    let total = trainer.config().iterations;
+    let save = |trainer: &Trainer| -> Result<(), TrainError> {
+        checkpoint::save(&out.join("checkpoint.bin"), trainer.config(), &trainer.state)?;
+        write_point_cloud(out, trainer)
+    };
+    while !trainer.finished() {
+        if options.stop_after.is_some_and(|s| trainer.iteration() >= s) {
+            save(&trainer)?;
+            return Ok(summary(&trainer, None, false, 0.0));
+        }
+        let r = trainer.step()?;
+        progress.step(&r, total);
+        let c = trainer.config();
+        if r.iteration % c.log_interval == 0 || r.iteration == total || r.densify.is_some() {
+            let line = json!({
+                "iteration": r.iteration, "view": r.view, "loss": r.losses.total,
+                "l1": r.losses.l1, "ssim": r.losses.ssim, "scale": r.losses.scale,
+                "single_view": r.losses.single_view, "psnr": r.psnr, "surfels": r.surfels,
+                "densify": r.densify.map(|d| json!({"cloned": d.cloned, "split": d.split, "pruned": d.pruned})),
+                "trimmed": r.trimmed, "seconds": r.times,
+            });
+            writeln!(log, "{line}").map_err(|e| TrainError::io(&log_path, e))?;
+        }
+        if c.checkpoint_interval > 0 && r.iteration % c.checkpoint_interval == 0 {
+            save(&trainer)?;
+        }
+    }
+    save(&trainer)?;
+    let train_seconds = start.elapsed().as_secs_f64();
+    let mut mesh_path = None;
+    let (mut nv, mut nf) = (0, 0);
+    if !options.no_mesh {
+        let mesh = tsdf_mesh(
+            &trainer.model().surfels,
+            scene,
+            &trainer.render_settings(),
+            &trainer.config().mesh,
+        )?;
+        let dir = out.join("mesh");
+        std::fs::create_dir_all(&dir).map_err(|e| TrainError::io(&dir, e))?;
+        let path = dir.join("final.ply");
+        mesh::io::write_mesh_ply(&path, &mesh)
+            .map_err(|e| TrainError::Mesh(format!("{}: {e}", path.display())))?;
+        (nv, nf) = (mesh.vertex_count(), mesh.face_count());
+        mesh_path = Some(path);
+    }
+    let mut s = summary(&trainer, mesh_path, true, train_seconds);
+    s.mesh_vertices = nv;
+    s.mesh_faces = nf;
+    if let Some((p, q)) = evaluate(&trainer, &scene.test)? {
+        s.test_psnr = Some(p);
+        s.test_ssim = Some(q);
+    }
+    s.train_psnr = evaluate(&trainer, &scene.train)?.map_or(f64::NAN, |x| x.0);
+    write_json(
+        &out.join("metrics.json"),
+        &serde_json::to_value(&s).unwrap_or_default(),
+    )?;
+    Ok(s)
+}
+
+fn summary(
+    trainer: &Trainer,
+    mesh: Option<PathBuf>,
+    finished: bool,
+    train_seconds: f64,
+) -> RunSummary {
+    RunSummary {
+        iterations: trainer.iteration(),
+        surfels: trainer.model().count(),
+        train_seconds,
+        test_psnr: None,
+        test_ssim: None,
+        train_psnr: f64::NAN,
+        mesh,
+        mesh_vertices: 0,
+        mesh_faces: 0,
+        finished,
+    }
+}
