@@ -95,7 +95,8 @@ impl Distortion {
             }
             let [[a, b], [c, d]] = self.jacobian(x, y);
             let det = a * d - b * c;
-            if !(det.abs() > 1e-12) {
+            // Also catches a NaN determinant.
+            if det.abs().partial_cmp(&1e-12) != Some(std::cmp::Ordering::Greater) {
                 return None;
             }
             x -= (d * rx - b * ry) / det;

@@ -18,9 +18,9 @@ impl Bounds {
     fn of(points: impl IntoIterator<Item = [f64; 3]>) -> Option<Self> {
         points.into_iter().fold(None, |b: Option<Bounds>, p| {
             let mut b = b.unwrap_or(Bounds { min: p, max: p });
-            for k in 0..3 {
-                b.min[k] = b.min[k].min(p[k]);
-                b.max[k] = b.max[k].max(p[k]);
+            for ((lo, hi), v) in b.min.iter_mut().zip(&mut b.max).zip(p) {
+                *lo = lo.min(v);
+                *hi = hi.max(v);
             }
             Some(b)
         })

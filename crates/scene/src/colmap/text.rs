@@ -112,7 +112,10 @@ pub fn parse_images(path: &Path, text: &str) -> Result<Vec<ColmapImage>, SceneEr
         }
         let (obs_line, obs) = lines.next().unwrap_or((line + 1, ""));
         let tokens: Vec<&str> = obs.split_whitespace().collect();
-        if tokens.len() % 3 != 0 {
+        // `is_multiple_of` needs Rust 1.87; the workspace supports 1.85.
+        #[allow(clippy::manual_is_multiple_of)]
+        let ragged = tokens.len() % 3 != 0;
+        if ragged {
             return Err(SceneError::Parse {
                 path: path.to_path_buf(),
                 line: obs_line,

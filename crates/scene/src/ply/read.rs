@@ -279,7 +279,7 @@ fn read_binary(
             },
         };
         if let Some(r) = fixed_row {
-            let need = decl.count.checked_mul(r).unwrap_or(usize::MAX);
+            let need = decl.count.saturating_mul(r);
             if need > remaining {
                 return Err(truncated(remaining / r.max(1), pos, need));
             }
@@ -315,7 +315,7 @@ fn read_binary(
                             })?;
                             pos += cs;
                             let s = values.scalar_type().size();
-                            let need = n.checked_mul(s).unwrap_or(usize::MAX);
+                            let need = n.saturating_mul(s);
                             if need > body.len().saturating_sub(pos) {
                                 return Err(truncated(row, pos, need));
                             }

@@ -132,6 +132,7 @@ impl Values {
     }
 
     /// Value `i` as f64 (exact for every PLY type), `None` past the end.
+    #[allow(clippy::useless_conversion)] // the f64 arm of the macro
     pub fn get_f64(&self, i: usize) -> Option<f64> {
         each_values!(self, v => v.get(i).map(|&x| f64::from(x)))
     }
@@ -154,6 +155,7 @@ impl Values {
     }
 
     /// All values converted to f64 (exact).
+    #[allow(clippy::useless_conversion)] // the f64 arm of the macro
     pub fn to_f64(&self) -> Vec<f64> {
         each_values!(self, v => v.iter().map(|&x| f64::from(x)).collect())
     }
