@@ -68,8 +68,12 @@ impl Reader<'_> {
     }
     fn len(&mut self, elem: usize, what: &str) -> Result<usize, TrainError> {
         let n = self.u64(what)? as usize;
-        if n.checked_mul(elem).is_none_or(|b| b > self.data.len() - self.at) {
-            return Err(self.fail(&format!("truncated: {what} has length {n}, past the end of the file")));
+        if n.checked_mul(elem)
+            .is_none_or(|b| b > self.data.len() - self.at)
+        {
+            return Err(self.fail(&format!(
+                "truncated: {what} has length {n}, past the end of the file"
+            )));
         }
         Ok(n)
     }
@@ -250,10 +254,18 @@ mod tests {
         let (c, s) = decode(&bytes, p).expect("decode");
         assert_eq!(c, config);
         assert_eq!(s, state);
-        let e = decode(&bytes[..bytes.len() - 3], p).expect_err("truncated").to_string();
-        assert!(e.contains("truncated") && e.contains("checkpoint.bin"), "{e}");
+        let e = decode(&bytes[..bytes.len() - 3], p)
+            .expect_err("truncated")
+            .to_string();
+        assert!(
+            e.contains("truncated") && e.contains("checkpoint.bin"),
+            "{e}"
+        );
         let mut bad = bytes.clone();
         bad[0] = b'X';
-        assert!(decode(&bad, p).expect_err("magic").to_string().contains("magic"));
+        assert!(decode(&bad, p)
+            .expect_err("magic")
+            .to_string()
+            .contains("magic"));
     }
 }

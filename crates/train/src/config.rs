@@ -368,7 +368,10 @@ impl TrainConfig {
             }
         }
         if !(self.init_opacity > 0.0 && self.init_opacity < 1.0) {
-            return bad(format!("--init-opacity {} must be in (0, 1)", self.init_opacity));
+            return bad(format!(
+                "--init-opacity {} must be in (0, 1)",
+                self.init_opacity
+            ));
         }
         if self.log_interval == 0 {
             return bad("--log-interval must be at least 1".into());

@@ -26,9 +26,21 @@ pub fn rotation_matrix(q: [f32; 4]) -> [[f32; 3]; 3] {
     let [w, x, y, z] = q.map(|v| v / n);
     // Columns.
     [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)],
-        [2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x)],
-        [2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)],
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y + w * z),
+            2.0 * (x * z - w * y),
+        ],
+        [
+            2.0 * (x * y - w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z + w * x),
+        ],
+        [
+            2.0 * (x * z + w * y),
+            2.0 * (y * z - w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
     ]
 }
 
@@ -36,7 +48,13 @@ fn copy_row(src: &Surfels, i: usize, dst: &mut Surfels) {
     let sh: &[[f32; 3]; SH_COEFFS] = src.sh[i * SH_COEFFS..(i + 1) * SH_COEFFS]
         .try_into()
         .unwrap_or(&[[0.0; 3]; SH_COEFFS]);
-    dst.push(src.means[i], src.rotations[i], src.log_scales[i], src.opacity_logits[i], sh);
+    dst.push(
+        src.means[i],
+        src.rotations[i],
+        src.log_scales[i],
+        src.opacity_logits[i],
+        sh,
+    );
 }
 
 /// Clone, split (gradient and AbsGS), prune by opacity, then reset the accumulators.
@@ -187,7 +205,14 @@ mod tests {
         let mut rng = Rng::new(3);
         let st = densify_and_prune(&mut m, &config, 10.0, &mut rng);
         // Surfel 0 cloned, 1 split (gradient), 2 split (AbsGS), 3 pruned (opacity).
-        assert_eq!(st, DensifyStats { cloned: 1, split: 2, pruned: 1 });
+        assert_eq!(
+            st,
+            DensifyStats {
+                cloned: 1,
+                split: 2,
+                pruned: 1
+            }
+        );
         assert!(m.is_consistent());
         assert_eq!(m.count(), 1 + 1 + 4);
         // Split children have scales / 1.6 and stay near their parent.

@@ -32,7 +32,9 @@ pub fn tsdf_mesh(
     for view in &scene.train {
         let out = splat::render(surfels, &view.camera, settings, &mut state)?;
         let mask: Option<Vec<bool>> = if config.mask_depth {
-            view.mask.as_ref().map(|m| m.data.iter().map(|a| *a > 0.5).collect())
+            view.mask
+                .as_ref()
+                .map(|m| m.data.iter().map(|a| *a > 0.5).collect())
         } else {
             None
         };

@@ -69,9 +69,11 @@ pub fn random_points(cameras: &[&Camera], count: usize, rng: &mut Rng) -> PointC
         let fallback = tries > max_tries / 2;
         if seen >= need || (fallback && seen > 0) {
             cloud.positions.push(p.as_vec3().to_array());
-            cloud
-                .colors
-                .push([rng.uniform() as f32, rng.uniform() as f32, rng.uniform() as f32]);
+            cloud.colors.push([
+                rng.uniform() as f32,
+                rng.uniform() as f32,
+                rng.uniform() as f32,
+            ]);
         }
     }
     cloud
@@ -121,7 +123,10 @@ mod tests {
         assert_eq!(pc.positions.len(), 200);
         for p in &pc.positions {
             let p = DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            let seen = cams.iter().filter(|c| c.camera_from_world(p).z > 0.2).count();
+            let seen = cams
+                .iter()
+                .filter(|c| c.camera_from_world(p).z > 0.2)
+                .count();
             assert!(seen >= 2);
         }
     }

@@ -149,7 +149,13 @@ mod tests {
         let mut s = Surfels::default();
         for i in 0..n {
             let v = i as f32;
-            s.push([v; 3], [1.0, 0.0, 0.0, 0.0], [v; 3], v, &[[v; 3]; SH_COEFFS]);
+            s.push(
+                [v; 3],
+                [1.0, 0.0, 0.0, 0.0],
+                [v; 3],
+                v,
+                &[[v; 3]; SH_COEFFS],
+            );
         }
         s
     }
@@ -179,6 +185,9 @@ mod tests {
         assert!(m.check_finite(1).is_ok());
         m.surfels.log_scales[2][1] = f32::NAN;
         let e = m.check_finite(42).expect_err("nan").to_string();
-        assert!(e.contains("iteration 42") && e.contains("log_scales") && e.contains("surfel 2"), "{e}");
+        assert!(
+            e.contains("iteration 42") && e.contains("log_scales") && e.contains("surfel 2"),
+            "{e}"
+        );
     }
 }

@@ -103,7 +103,12 @@ pub fn image_losses(
 }
 
 /// Adds the scale loss over the visible surfels into `grads` and returns its value.
-pub fn add_scale_loss(model: &Model, visible: &[bool], weight: f64, grads: &mut SurfelGrads) -> f64 {
+pub fn add_scale_loss(
+    model: &Model,
+    visible: &[bool],
+    weight: f64,
+    grads: &mut SurfelGrads,
+) -> f64 {
     if weight <= 0.0 {
         return 0.0;
     }

@@ -35,8 +35,8 @@ pub fn sphere_surfels(count: usize) -> Surfels {
         let p = n.map(|v| (v * SPHERE_RADIUS) as f32);
         // Colour bands in latitude and longitude, so the photometric loss sees structure.
         let band = ((y * 4.0).floor() as i64).rem_euclid(2) as f64;
-        let sector = ((phi.rem_euclid(std::f64::consts::TAU) * 3.0 / std::f64::consts::PI)
-            .floor() as i64)
+        let sector = ((phi.rem_euclid(std::f64::consts::TAU) * 3.0 / std::f64::consts::PI).floor()
+            as i64)
             .rem_euclid(3) as f64;
         let c = [0.2 + 0.6 * band, 0.2 + 0.3 * sector, 0.8 - 0.5 * band];
         let mut sh = [[0.0f32; 3]; SH_COEFFS];
@@ -103,8 +103,10 @@ pub fn sphere_scene(views: usize, size: u32, points: usize, seed: u64) -> (Scene
         })
     };
     let all: Vec<View> = (0..total).filter_map(&mut make).collect();
-    let (train, test): (Vec<(usize, View)>, Vec<(usize, View)>) =
-        all.into_iter().enumerate().partition(|(i, _)| i % 5 != 4 || views < 4);
+    let (train, test): (Vec<(usize, View)>, Vec<(usize, View)>) = all
+        .into_iter()
+        .enumerate()
+        .partition(|(i, _)| i % 5 != 4 || views < 4);
     let train: Vec<View> = train.into_iter().map(|(_, v)| v).collect();
     let test: Vec<View> = test.into_iter().map(|(_, v)| v).collect();
     let mut cloud = PointCloud::default();

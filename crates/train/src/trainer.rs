@@ -67,7 +67,11 @@ pub struct Trainer<'a> {
 
 fn render_settings_of(config: &TrainConfig, sh_degree: usize) -> RenderSettings {
     RenderSettings {
-        background: if config.white_background { [1.0; 3] } else { [0.0; 3] },
+        background: if config.white_background {
+            [1.0; 3]
+        } else {
+            [0.0; 3]
+        },
         sh_degree,
         ..RenderSettings::default()
     }
@@ -176,7 +180,12 @@ impl<'a> Trainer<'a> {
         let mut times = PhaseTimes::default();
 
         let t = Instant::now();
-        let out = splat::render(&self.state.model.surfels, camera, &settings, &mut self.render_state)?;
+        let out = splat::render(
+            &self.state.model.surfels,
+            camera,
+            &settings,
+            &mut self.render_state,
+        )?;
         times.render = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
@@ -251,7 +260,10 @@ impl<'a> Trainer<'a> {
         let mut trimmed = 0;
         if iteration < c.densify_until {
             accumulate_density_stats(model, &out, &grads);
-            if iteration > c.densify_from && c.densify_interval > 0 && iteration % c.densify_interval == 0 {
+            if iteration > c.densify_from
+                && c.densify_interval > 0
+                && iteration % c.densify_interval == 0
+            {
                 densify = Some(densify_and_prune(model, c, extent, &mut self.state.rng));
             }
             if c.opacity_reset_interval > 0 && iteration % c.opacity_reset_interval == 0 {
@@ -262,7 +274,12 @@ impl<'a> Trainer<'a> {
             let trim_settings = render_settings_of(c, model.sh_degree);
             let mut observe = Vec::with_capacity(self.scene.train.len());
             for view in &self.scene.train {
-                let o = splat::render(&model.surfels, &view.camera, &trim_settings, &mut self.render_state)?;
+                let o = splat::render(
+                    &model.surfels,
+                    &view.camera,
+                    &trim_settings,
+                    &mut self.render_state,
+                )?;
                 observe.push(o.observe);
             }
             trimmed = trim_by_views(model, &observe, c.trim_min_views);

@@ -67,7 +67,10 @@ fn write_point_cloud(out: &Path, trainer: &Trainer) -> Result<(), TrainError> {
 }
 
 /// Mean PSNR and SSIM of `surfels` over `views`.
-pub fn evaluate(trainer: &Trainer, views: &[scene::View]) -> Result<Option<(f64, f64)>, TrainError> {
+pub fn evaluate(
+    trainer: &Trainer,
+    views: &[scene::View],
+) -> Result<Option<(f64, f64)>, TrainError> {
     if views.is_empty() {
         return Ok(None);
     }
@@ -99,9 +102,17 @@ pub fn warmup(
         .train
         .iter()
         .map(|v| json!({"split": "train", "camera": v.camera}))
-        .chain(scene.test.iter().map(|v| json!({"split": "test", "camera": v.camera})))
+        .chain(
+            scene
+                .test
+                .iter()
+                .map(|v| json!({"split": "test", "camera": v.camera})),
+        )
         .collect();
-    write_json(&out.join("cameras.json"), &serde_json::Value::Array(cameras))?;
+    write_json(
+        &out.join("cameras.json"),
+        &serde_json::Value::Array(cameras),
+    )?;
     let log = out.join("log.jsonl");
     std::fs::write(&log, "").map_err(|e| TrainError::io(&log, e))?;
     let trainer = Trainer::new(scene, config)?;
@@ -141,7 +152,11 @@ fn run(
     let start = Instant::now();
     let total = trainer.config().iterations;
     let save = |trainer: &Trainer| -> Result<(), TrainError> {
-        checkpoint::save(&out.join("checkpoint.bin"), trainer.config(), &trainer.state)?;
+        checkpoint::save(
+            &out.join("checkpoint.bin"),
+            trainer.config(),
+            &trainer.state,
+        )?;
         write_point_cloud(out, trainer)
     };
     while !trainer.finished() {

@@ -35,21 +35,37 @@ fn warmup_reduces_the_photometric_loss() {
     }
     let first = mean_loss(&reports[..12]);
     let last = mean_loss(&reports[reports.len() - 12..]);
-    eprintln!("L1 first {first:.4} last {last:.4} surfels {}", t.model().count());
+    eprintln!(
+        "L1 first {first:.4} last {last:.4} surfels {}",
+        t.model().count()
+    );
     // Measured: 0.113 -> 0.0073 (15x) in 600 iterations; assert 6x.
     assert!(last < first / 6.0, "L1 {first} -> {last}");
-    let mesh_config = train::MeshConfig { voxel_size: 0.05, mask_depth: true, ..Default::default() };
+    let mesh_config = train::MeshConfig {
+        voxel_size: 0.05,
+        mask_depth: true,
+        ..Default::default()
+    };
     let settings = t.render_settings();
     let radial_error = |surfels: &splat::Surfels| {
-        let mesh = train::extract::tsdf_mesh(surfels, &scene, &settings, &mesh_config).expect("mesh");
-        assert!(mesh.vertex_count() > 100, "{} vertices", mesh.vertex_count());
-        mesh.positions.iter()
+        let mesh =
+            train::extract::tsdf_mesh(surfels, &scene, &settings, &mesh_config).expect("mesh");
+        assert!(
+            mesh.vertex_count() > 100,
+            "{} vertices",
+            mesh.vertex_count()
+        );
+        mesh.positions
+            .iter()
             .map(|p| (f64::from(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - 1.0).abs())
-            .sum::<f64>() / mesh.vertex_count() as f64
+            .sum::<f64>()
+            / mesh.vertex_count() as f64
     };
     let trained = radial_error(&t.model().surfels);
     let exact = radial_error(&truth);
-    eprintln!("mean radial error of the TSDF mesh: trained {trained:.4}, ground-truth surfels {exact:.4}");
+    eprintln!(
+        "mean radial error of the TSDF mesh: trained {trained:.4}, ground-truth surfels {exact:.4}"
+    );
     // Measured with a 0.05 voxel: ground truth 0.022, trained 0.055.
     assert!(exact < 0.035, "ground truth {exact}");
     assert!(trained < 0.08, "trained {trained}");
@@ -70,17 +86,37 @@ fn resumed_run_matches_an_uninterrupted_run_and_the_mesh_fits_the_sphere() {
     let whole = tempfile::tempdir().expect("tmp");
     let parts = tempfile::tempdir().expect("tmp");
     let mut quiet = |_: &train::StepReport, _: usize| {};
-    let a = warmup(&scene, config.clone(), whole.path(), &RunOptions::default(), &mut quiet)
-        .expect("whole run");
-    let stop = RunOptions { stop_after: Some(70), ..RunOptions::default() };
+    let a = warmup(
+        &scene,
+        config.clone(),
+        whole.path(),
+        &RunOptions::default(),
+        &mut quiet,
+    )
+    .expect("whole run");
+    let stop = RunOptions {
+        stop_after: Some(70),
+        ..RunOptions::default()
+    };
     let half = warmup(&scene, config, parts.path(), &stop, &mut quiet).expect("first half");
+    assert!(a.finished && a.iterations == 160);
     assert!(!half.finished && half.iterations == 70);
     let b = resume(&scene, parts.path(), &RunOptions::default(), &mut quiet).expect("resume");
     assert!(b.finished && b.iterations == 160);
     let read = |d: &std::path::Path| std::fs::read(d.join("checkpoint.bin")).expect("checkpoint");
-    assert_eq!(read(whole.path()), read(parts.path()), "resumed run differs");
-    for f in ["config.json", "cameras.json", "log.jsonl", "metrics.json", "mesh/final.ply",
-              "point_cloud/iteration_160/point_cloud.ply"] {
+    assert_eq!(
+        read(whole.path()),
+        read(parts.path()),
+        "resumed run differs"
+    );
+    for f in [
+        "config.json",
+        "cameras.json",
+        "log.jsonl",
+        "metrics.json",
+        "mesh/final.ply",
+        "point_cloud/iteration_160/point_cloud.ply",
+    ] {
         assert!(whole.path().join(f).is_file(), "{f} missing");
     }
 }
@@ -95,9 +131,15 @@ fn scenes_without_points_start_from_random_surfels() {
         t.step().expect("step");
     }
     scene.train.clear();
-    let e = Trainer::new(&scene, tiny_config(20)).err().expect("no views").to_string();
+    let e = Trainer::new(&scene, tiny_config(20))
+        .err()
+        .expect("no views")
+        .to_string();
     assert!(e.contains("no training views"), "{e}");
-    let bad = TrainConfig { iterations: 0, ..tiny_config(1) };
+    let bad = TrainConfig {
+        iterations: 0,
+        ..tiny_config(1)
+    };
     let (scene, _) = sphere_scene(4, 16, 10, 3);
     assert!(Trainer::new(&scene, bad).is_err());
 }

@@ -27,7 +27,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let options = scene::LoadOptions {
         resolution: config.resolution,
         eval: config.eval,
-        background: if config.white_background { [1.0; 3] } else { [0.0; 3] },
+        background: if config.white_background {
+            [1.0; 3]
+        } else {
+            [0.0; 3]
+        },
         ..scene::LoadOptions::default()
     };
     let scene = scene::load_scene(&args.source, &options)
@@ -45,7 +49,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    mesh::io::write_mesh_ply(&path, &mesh).with_context(|| format!("writing {}", path.display()))?;
+    mesh::io::write_mesh_ply(&path, &mesh)
+        .with_context(|| format!("writing {}", path.display()))?;
     println!(
         "{}",
         serde_json::json!({"mesh": path, "vertices": mesh.vertex_count(), "faces": mesh.face_count()})

@@ -52,7 +52,11 @@ fn load(source: &Path, config: &TrainConfig) -> anyhow::Result<scene::Scene> {
     let options = scene::LoadOptions {
         resolution: config.resolution,
         eval: config.eval,
-        background: if config.white_background { [1.0; 3] } else { [0.0; 3] },
+        background: if config.white_background {
+            [1.0; 3]
+        } else {
+            [0.0; 3]
+        },
         ..scene::LoadOptions::default()
     };
     scene::load_scene(source, &options).with_context(|| format!("loading {}", source.display()))

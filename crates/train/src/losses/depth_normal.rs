@@ -162,7 +162,11 @@ mod tests {
             p[i] += eps;
             m[i] -= eps;
             let fd = 1.5 * (eval(&a, &p) - eval(&a, &m)) / (2.0 * eps);
-            assert!((fd - gb[i]).abs() < 1e-6, "depth normal {i}: {fd} vs {}", gb[i]);
+            assert!(
+                (fd - gb[i]).abs() < 1e-6,
+                "depth normal {i}: {fd} vs {}",
+                gb[i]
+            );
         }
     }
 }

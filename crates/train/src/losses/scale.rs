@@ -62,7 +62,11 @@ mod tests {
                 let fd = 2.0
                     * (scale_loss(&p, &vis, 1.0, &mut sink) - scale_loss(&m, &vis, 1.0, &mut sink))
                     / (2.0 * eps);
-                assert!((fd - grad[i][j]).abs() < 1e-8, "{i},{j}: {fd} vs {}", grad[i][j]);
+                assert!(
+                    (fd - grad[i][j]).abs() < 1e-8,
+                    "{i},{j}: {fd} vs {}",
+                    grad[i][j]
+                );
             }
         }
         assert_eq!(scale_loss(&s, &[false; 3], 1.0, &mut grad), 0.0);

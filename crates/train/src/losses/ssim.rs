@@ -194,8 +194,8 @@ pub fn ssim_backward<T: Float + Send + Sync>(
             let b2 = m.aa[i] - ma * ma + m.bb[i] - mb * mb + c2;
             let s = a1 * a2 / (b1 * b2);
             // dS/dmu_a through all four factors.
-            let ds_dma = (two * mb * a2 - two * mb * a1) / (b1 * b2)
-                - s * (two * ma / b1 - two * ma / b2);
+            let ds_dma =
+                (two * mb * a2 - two * mb * a1) / (b1 * b2) - s * (two * ma / b1 - two * ma / b2);
             *d1 = ds_dma * inv_n;
             *d11 = -s / b2 * inv_n;
             *d12 = two * a1 / (b1 * b2) * inv_n;
