@@ -15,7 +15,7 @@ use rayon::prelude::*;
 
 const EPS: f64 = 1e-12;
 
-fn check<F>(name: &'static str, got: usize, expected: usize) -> Result<(), RenderError> {
+fn check(name: &'static str, got: usize, expected: usize) -> Result<(), RenderError> {
     if got == expected {
         Ok(())
     } else {
@@ -55,7 +55,7 @@ fn diffs<F: Real>(depth: &[F], cam: &CameraF<F>, x: usize, y: usize) -> ([F; 3],
 /// Normal map (H x W x 3, row-major) of a plane-depth map (H x W).
 pub fn depth_normal<F: Real>(depth: &[F], cam: &CameraF<F>) -> Result<Vec<F>, RenderError> {
     let (w, h) = (cam.width, cam.height);
-    check::<F>("depth", depth.len(), w * h)?;
+    check("depth", depth.len(), w * h)?;
     let mut out = vec![F::zero(); 3 * w * h];
     out.par_chunks_mut(3 * w).enumerate().for_each(|(y, row)| {
         if y == 0 || y + 1 >= h {
@@ -82,8 +82,8 @@ pub fn depth_normal_backward<F: Real>(
     d_normal: &[F],
 ) -> Result<Vec<F>, RenderError> {
     let (w, h) = (cam.width, cam.height);
-    check::<F>("depth", depth.len(), w * h)?;
-    check::<F>("d_normal", d_normal.len(), 3 * w * h)?;
+    check("depth", depth.len(), w * h)?;
+    check("d_normal", d_normal.len(), 3 * w * h)?;
     let zero = F::zero();
     // Per interior pixel: gradients of its vertical (a) and horizontal (b) difference vectors.
     let mut dab = vec![[[zero; 3]; 2]; w * h];

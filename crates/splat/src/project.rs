@@ -136,6 +136,8 @@ fn geometry<F: Real>(
     let mean = params.means[i];
     let p_c = cam.camera_from_world(mean);
     let near: F = cast(f64::from(settings.near));
+    // Written negated so a NaN depth is culled too.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     if !(p_c[2] > near) {
         return None;
     }

@@ -3,13 +3,19 @@
 
 use eval::bench::Benchmark;
 
+mod evaluation;
+mod proxy;
 mod scene;
 mod splat;
+mod tsdf;
 
 /// Every benchmark, in a stable order.
 pub fn all() -> Vec<Benchmark> {
     let mut list = Vec::new();
     splat::register(&mut list);
     scene::register(&mut list);
+    proxy::register(&mut list);
+    tsdf::register(&mut list);
+    evaluation::register(&mut list);
     list
 }

@@ -1,7 +1,9 @@
 //! Benchmarks of the surfel renderer (issue 3): forward and forward+backward of one 400x400 view
 //! (f = 555.6 px, the lego camera) with 100k, 200k and 500k random surfels of realistic screen
 //! size (sigma ~1-3 px, one thin axis), seed 3. The setup prints the intersection and visited
-//! splat-pixel counts so throughput can be derived from the median time.
+//! splat-pixel counts so throughput can be derived from the median time. `splat_small_fwd_bwd_50k`
+//! (200x200 crop of the same camera, 50k surfels, one repeat) is sized for instruction counting
+//! under callgrind.
 
 use eval::bench::Benchmark;
 use glam::{DMat3, DVec3};
@@ -24,17 +26,17 @@ impl Rng {
     }
 }
 
-fn camera() -> Camera {
+fn camera(size: u32) -> Camera {
     // At (0, -4, 0) looking at the origin, image y along world -z.
     let rotation = DMat3::from_cols(DVec3::X, DVec3::NEG_Z, DVec3::Y).transpose();
     Camera::new(
         "bench",
-        400,
-        400,
+        size,
+        size,
         555.6,
         555.6,
-        200.0,
-        200.0,
+        0.5 * f64::from(size),
+        0.5 * f64::from(size),
         rotation,
         -(rotation * DVec3::new(0.0, -4.0, 0.0)),
     )
@@ -73,13 +75,24 @@ fn surfels(n: usize) -> Surfels {
 }
 
 fn bench(name: &'static str, size: &'static str, n: usize, backward: bool) -> Benchmark {
+    sized_bench(name, size, n, backward, 400, 5)
+}
+
+fn sized_bench(
+    name: &'static str,
+    size: &'static str,
+    n: usize,
+    backward: bool,
+    px: u32,
+    repeats: usize,
+) -> Benchmark {
     Benchmark {
         name,
         size,
-        repeats: 5,
+        repeats,
         setup: Box::new(move || {
             let s = surfels(n);
-            let cam = camera();
+            let cam = camera(px);
             let settings = RenderSettings {
                 background: [1.0; 3],
                 sh_degree: 3,
@@ -94,7 +107,7 @@ fn bench(name: &'static str, size: &'static str, n: usize, backward: bool) -> Be
                     state.visited_pairs()
                 );
             }
-            let npix = 400 * 400;
+            let npix = (px * px) as usize;
             let d_rgb: Vec<f32> = (0..3 * npix)
                 .map(|i| ((i % 13) as f32 - 6.0) * 1e-3)
                 .collect();
@@ -155,5 +168,13 @@ pub fn register(list: &mut Vec<Benchmark>) {
         "400x400, 500k surfels",
         500_000,
         true,
+    ));
+    list.push(sized_bench(
+        "splat_small_fwd_bwd_50k",
+        "200x200, 50k surfels",
+        50_000,
+        true,
+        200,
+        1,
     ));
 }
