@@ -106,7 +106,7 @@ pub struct DpsrSolver<T: FftNum + Float> {
     phi: Vec<T>,
     keep: Option<Vec<T>>,
     blended: Vec<T>,
-    buckets: PlaneBuckets,
+    buckets: PlaneBuckets<T>,
     saved: Option<Saved<T>>,
 }
 
@@ -179,7 +179,7 @@ impl<T: FftNum + Float> DpsrSolver<T> {
             phi: vec![T::zero(); n],
             keep: None,
             blended: Vec::new(),
-            buckets: PlaneBuckets::default(),
+            buckets: PlaneBuckets::new(),
             saved: None,
         })
     }
@@ -244,18 +244,13 @@ impl<T: FftNum + Float> DpsrSolver<T> {
         self.check(points, vectors)?;
         let op = &self.op;
         let (r, nzc) = (op.r, op.fft.nzc);
-        self.buckets.build(points, r);
+        self.buckets.build(points, vectors, r);
         self.spec
             .par_iter_mut()
             .for_each(|c| *c = Complex::new(T::zero(), T::zero()));
-        let mut channel = vec![T::zero(); points.len()];
         for d in 0..3 {
-            tracing::trace_span!("dpsr_scatter").in_scope(|| {
-                for (c, v) in channel.iter_mut().zip(vectors) {
-                    *c = v[d];
-                }
-                scatter(points, &channel, &self.buckets, r, &mut self.real);
-            });
+            tracing::trace_span!("dpsr_scatter")
+                .in_scope(|| scatter(&self.buckets, d, None, r, &mut self.real));
             tracing::trace_span!("dpsr_fft_forward").in_scope(|| {
                 op.fft.forward(
                     &mut self.real,
@@ -292,6 +287,42 @@ impl<T: FftNum + Float> DpsrSolver<T> {
         })?;
         self.normalise(points)?;
         Ok(self.field())
+    }
+
+    /// The transforms of one forward alone (three forward real 3D FFTs and one inverse, on the
+    /// solver's buffers, no scatter or spectral multiply): the floor of the solve's cost, for
+    /// benchmarks. Leaves the solver without a saved forward.
+    pub fn transforms_only(&mut self) -> Result<(), DpsrError> {
+        self.saved = None;
+        let op = &self.op;
+        let (r, nzc) = (op.r, op.fft.nzc);
+        for _ in 0..3 {
+            op.fft.forward(
+                &mut self.real,
+                &mut self.half,
+                &mut self.spec,
+                |_, lines, out| {
+                    for i in 0..r {
+                        for kz in 0..nzc {
+                            out[i * nzc + kz] = lines[kz * r + i];
+                        }
+                    }
+                },
+            )?;
+        }
+        let spec = &self.spec;
+        op.fft.inverse(
+            |j, lines| {
+                for i in 0..r {
+                    for kz in 0..nzc {
+                        lines[kz * r + i] = spec[(j * r + i) * nzc + kz];
+                    }
+                }
+            },
+            &mut self.half,
+            &mut self.phi,
+        )?;
+        Ok(())
     }
 
     /// The field of the last forward (blended with the prior if one is set).
@@ -380,9 +411,8 @@ impl<T: FftNum + Float> DpsrSolver<T> {
         let gs = -(half_over_c * gsum + gc);
         let gs_per_point = gs / cast::<T>(np as f64);
         // dL/dr = gq + (gs / P) scatter(1 at points).
-        self.buckets.build(points, r);
-        let ones = vec![gs_per_point; np];
-        scatter(points, &ones, &self.buckets, r, &mut self.real);
+        self.buckets.build(points, vectors, r);
+        scatter(&self.buckets, 0, Some(gs_per_point), r, &mut self.real);
         self.real
             .par_iter_mut()
             .enumerate()

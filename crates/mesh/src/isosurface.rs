@@ -40,7 +40,8 @@ pub struct EdgeCrossing {
     pub node0: [i32; 3],
     /// Axis of the edge (0, 1 or 2): the upper node is `node0 + e_axis`.
     pub axis: u8,
-    /// Crossing parameter in (0, 1]: the vertex is `node0 + t e_axis`.
+    /// Crossing parameter in [0, 1] (a node exactly at `iso` counts as outside): the vertex is
+    /// `node0 + t e_axis`.
     pub t: f32,
 }
 

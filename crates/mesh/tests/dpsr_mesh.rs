@@ -185,7 +185,7 @@ fn bunny_at_r128_is_close_to_ground_truth() {
     reconstruct_gt(
         "bunny_at_r128_is_close_to_ground_truth",
         "stanford-bunny.obj",
-        2e-3,
+        5e-4,
     );
 }
 

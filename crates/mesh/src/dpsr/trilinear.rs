@@ -50,15 +50,24 @@ pub(crate) fn corners<T: Float>(p: [T; 3], r: usize) -> ([usize; 8], [T; 8], [[T
     (idx, w, dw)
 }
 
-/// Points bucketed by their cell's axis-0 plane (counting sort), reused by every scatter.
-#[derive(Default)]
-pub(crate) struct PlaneBuckets {
+/// Points bucketed by their cell's axis-0 plane (counting sort), with the points and their
+/// vectors copied in bucket order so that scatters read memory sequentially.
+pub(crate) struct PlaneBuckets<T> {
     start: Vec<usize>,
-    order: Vec<u32>,
+    points: Vec<[T; 3]>,
+    vectors: Vec<[T; 3]>,
 }
 
-impl PlaneBuckets {
-    pub(crate) fn build<T: Float>(&mut self, points: &[[T; 3]], r: usize) {
+impl<T: Float> PlaneBuckets<T> {
+    pub(crate) fn new() -> Self {
+        Self {
+            start: Vec::new(),
+            points: Vec::new(),
+            vectors: Vec::new(),
+        }
+    }
+
+    pub(crate) fn build(&mut self, points: &[[T; 3]], vectors: &[[T; 3]], r: usize) {
         let rf = T::from(r).unwrap_or_else(T::one);
         let plane = |p: &[T; 3]| {
             (p[0] * rf)
@@ -75,27 +84,27 @@ impl PlaneBuckets {
         for i in 0..r {
             self.start[i + 1] += self.start[i];
         }
-        self.order.clear();
-        self.order.resize(points.len(), 0);
+        let zero = [T::zero(); 3];
+        self.points.clear();
+        self.points.resize(points.len(), zero);
+        self.vectors.clear();
+        self.vectors.resize(points.len(), zero);
         let mut fill = self.start.clone();
-        for (n, p) in points.iter().enumerate() {
+        for (p, v) in points.iter().zip(vectors) {
             let i = plane(p);
-            self.order[fill[i]] = n as u32;
+            self.points[fill[i]] = *p;
+            self.vectors[fill[i]] = *v;
             fill[i] += 1;
         }
     }
-
-    fn plane(&self, i: usize) -> &[u32] {
-        &self.order[self.start[i]..self.start[i + 1]]
-    }
 }
 
-/// `grid = 0`, then adds `w_c values[p]` at the corners of every point (`values[p]` a scalar per
-/// point; one channel at a time). `buckets` must be built from `points`.
+/// `grid = 0`, then adds `w_c value` at the corners of every point, with `value` channel
+/// `channel` of the point's vector, or the constant `constant` if given. `buckets` must be built.
 pub(crate) fn scatter<T: Float + Send + Sync>(
-    points: &[[T; 3]],
-    values: &[T],
-    buckets: &PlaneBuckets,
+    buckets: &PlaneBuckets<T>,
+    channel: usize,
+    constant: Option<T>,
     r: usize,
     grid: &mut [T],
 ) {
@@ -108,14 +117,16 @@ pub(crate) fn scatter<T: Float + Send + Sync>(
             let b = a + g.len() / plane_len;
             // Cells whose lower plane is in a-1 ..= b-1 (mod R, each once) touch planes a..b.
             for t in 0..(b - a + 1).min(r) {
-                for &n in buckets.plane((a + r - 1 + t) % r) {
-                    let n = n as usize;
-                    let (idx, w, _) = corners(points[n], r);
+                let cell_plane = (a + r - 1 + t) % r;
+                let range = buckets.start[cell_plane]..buckets.start[cell_plane + 1];
+                for m in range {
+                    let value = constant.unwrap_or(buckets.vectors[m][channel]);
+                    let (idx, w, _) = corners(buckets.points[m], r);
                     for c in 0..8 {
                         let plane = idx[c] / plane_len;
                         if plane >= a && plane < b {
                             let local = idx[c] - a * plane_len;
-                            g[local] = g[local] + w[c] * values[n];
+                            g[local] = g[local] + w[c] * value;
                         }
                     }
                 }

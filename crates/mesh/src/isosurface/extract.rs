@@ -33,41 +33,50 @@ struct SliceVerts {
     crossings: Vec<EdgeCrossing>,
 }
 
-fn slice_vertices<L: Lattice>(lat: &L, i: usize, iso: f32) -> SliceVerts {
-    let [nx, ny, nz] = lat.dims();
+fn slice_vertices<L: Lattice>(
+    lat: &L,
+    i: usize,
+    iso: f32,
+    codes: (&[u16], Option<&[u16]>),
+) -> SliceVerts {
+    let [_, ny, nz] = lat.dims();
     let o = lat.origin();
     let mut out = SliceVerts {
         keys: Vec::new(),
         positions: Vec::new(),
         crossings: Vec::new(),
     };
+    let c = codes.0;
     for j in 0..ny {
         for k in 0..nz {
-            let Some(v0) = lat.value(i, j, k) else {
+            let n = j * nz + k;
+            let a = c[n];
+            if a == INVALID {
                 continue;
-            };
-            let node = [i, j, k];
-            for axis in 0..3 {
-                let mut n = node;
-                n[axis] += 1;
-                if n[0] >= nx || n[1] >= ny || n[2] >= nz {
+            }
+            let neighbours = [
+                codes.1.map(|c1| c1[n]),
+                (j + 1 < ny).then(|| c[n + nz]),
+                (k + 1 < nz).then(|| c[n + 1]),
+            ];
+            for (axis, b) in neighbours.into_iter().enumerate() {
+                if b.is_none_or(|b| b == INVALID || b == a) {
                     continue;
                 }
-                let Some(v1) = lat.value(n[0], n[1], n[2]) else {
+                let mut m = [i, j, k];
+                m[axis] += 1;
+                let (Some(v0), Some(v1)) = (lat.value(i, j, k), lat.value(m[0], m[1], m[2])) else {
                     continue;
                 };
-                if (v0 < iso) == (v1 < iso) {
-                    continue;
-                }
                 let t = (iso - v0) / (v1 - v0);
                 let node0 = [o[0] + i as i64, o[1] + j as i64, o[2] + k as i64];
-                let mut p = node0.map(|c| c as f32);
+                let mut p = node0.map(|x| x as f32);
                 p[axis] += t;
-                out.keys.push(((j * nz + k) * 3 + axis) as u32);
+                out.keys.push((n * 3 + axis) as u32);
                 out.positions.push(p);
                 out.crossings.push(EdgeCrossing {
-                    nodes: [lat.source(i, j, k), lat.source(n[0], n[1], n[2])],
-                    node0: node0.map(|c| c as i32),
+                    nodes: [lat.source(i, j, k), lat.source(m[0], m[1], m[2])],
+                    node0: node0.map(|x| x as i32),
                     axis: axis as u8,
                     t,
                 });
@@ -83,31 +92,46 @@ fn fill_map(map: &mut [u32], slice: &SliceVerts, offset: u32) {
     }
 }
 
-fn slab_triangles<L: Lattice>(
-    lat: &L,
-    i: usize,
-    iso: f32,
+/// Per node of slice `i`: 0 outside, 1 inside, [`INVALID`] for an invalid node.
+fn slice_codes<L: Lattice>(lat: &L, i: usize, iso: f32, codes: &mut [u16]) {
+    let [_, ny, nz] = lat.dims();
+    for j in 0..ny {
+        for k in 0..nz {
+            codes[j * nz + k] = match lat.value(i, j, k) {
+                Some(v) => u16::from(v < iso),
+                None => INVALID,
+            };
+        }
+    }
+}
+
+/// Invalid-node code; shifted into any case bit it stays >= 256.
+const INVALID: u16 = 0x100;
+
+fn slab_triangles(
+    dims: [usize; 3],
+    codes: (&[u16], &[u16]),
+    pair: &mut [u16],
     maps: (&[u32], &[u32]),
     out: &mut Vec<[u32; 3]>,
 ) {
-    let [_, ny, nz] = lat.dims();
+    let [_, ny, nz] = dims;
     let table = cases();
-    let mut vals = [0.0f32; 8];
+    // Corner bits of the two nodes of each axis-0 edge: (di = 0) -> bit 0, (di = 1) -> bit 1.
+    for (p, (&a, &b)) in pair.iter_mut().zip(codes.0.iter().zip(codes.1)) {
+        *p = a | (b << 1);
+    }
     for j in 0..ny - 1 {
-        'cell: for k in 0..nz - 1 {
-            let mut case = 0usize;
-            for (c, v) in vals.iter_mut().enumerate() {
-                let (di, dj, dk) = (c & 1, (c >> 1) & 1, (c >> 2) & 1);
-                let Some(x) = lat.value(i + di, j + dj, k + dk) else {
-                    continue 'cell;
-                };
-                *v = x;
-                case |= usize::from(x < iso) << c;
-            }
-            let count = usize::from(table.count[case]);
-            if count == 0 {
+        let row0 = &pair[j * nz..(j + 1) * nz];
+        let row1 = &pair[(j + 1) * nz..(j + 2) * nz];
+        for k in 0..nz - 1 {
+            // Corner c = di + 2 dj + 4 dk.
+            let case =
+                usize::from(row0[k] | (row1[k] << 2) | (row0[k + 1] << 4) | (row1[k + 1] << 6));
+            if case == 0 || case >= 255 {
                 continue;
             }
+            let count = usize::from(table.count[case]);
             for tri in &table.tris[case][..count] {
                 out.push(tri.map(|e| {
                     let c0 = usize::from(EDGE_CORNERS[usize::from(e)][0]);
@@ -133,7 +157,19 @@ pub(crate) fn extract<L: Lattice>(lat: &L, iso: f32) -> IsoMesh {
     }
     let slices: Vec<SliceVerts> = (0..nx)
         .into_par_iter()
-        .map(|i| slice_vertices(lat, i, iso))
+        .map_init(
+            || (vec![0u16; ny * nz], vec![0u16; ny * nz]),
+            |(c0, c1), i| {
+                slice_codes(lat, i, iso, c0);
+                let next = if i + 1 < nx {
+                    slice_codes(lat, i + 1, iso, c1);
+                    Some(&c1[..])
+                } else {
+                    None
+                };
+                slice_vertices(lat, i, iso, (c0, next))
+            },
+        )
         .collect();
     let mut offsets = Vec::with_capacity(nx);
     let mut total = 0u32;
@@ -145,12 +181,22 @@ pub(crate) fn extract<L: Lattice>(lat: &L, iso: f32) -> IsoMesh {
     let slab_tris: Vec<Vec<[u32; 3]>> = (0..nx - 1)
         .into_par_iter()
         .map_init(
-            || (vec![u32::MAX; map_len], vec![u32::MAX; map_len]),
-            |(m0, m1), i| {
+            || {
+                (
+                    vec![u32::MAX; map_len],
+                    vec![u32::MAX; map_len],
+                    vec![0u16; ny * nz],
+                    vec![0u16; ny * nz],
+                    vec![0u16; ny * nz],
+                )
+            },
+            |(m0, m1, c0, c1, pair), i| {
+                let mut tris = Vec::new();
+                slice_codes(lat, i, iso, c0);
+                slice_codes(lat, i + 1, iso, c1);
                 fill_map(m0, &slices[i], offsets[i]);
                 fill_map(m1, &slices[i + 1], offsets[i + 1]);
-                let mut tris = Vec::new();
-                slab_triangles(lat, i, iso, (m0, m1), &mut tris);
+                slab_triangles([nx, ny, nz], (c0, c1), pair, (m0, m1), &mut tris);
                 tris
             },
         )

@@ -10,6 +10,9 @@ use std::collections::HashMap;
 /// Nodes per apron-block edge.
 const APRON: usize = BLOCK + 1;
 
+/// Values, validity (weight > 0) and colours of an apron grid.
+type ApronGrid = (Vec<f32>, Vec<bool>, Vec<[f32; 3]>);
+
 /// One block's surface in local grid units, with vertex colours.
 struct BlockSurface {
     key: [i32; 3],
@@ -19,7 +22,7 @@ struct BlockSurface {
 
 impl TsdfVolume {
     /// Fills the (8 + 1)^3 apron grid of block `key`; `None` when it holds no zero crossing.
-    fn apron_grid(&self, key: [i32; 3]) -> Option<(Vec<f32>, Vec<bool>, Vec<[f32; 3]>)> {
+    fn apron_grid(&self, key: [i32; 3]) -> Option<ApronGrid> {
         // Blocks at offsets (dx, dy, dz) in {0, 1}^3, index dx * 4 + dy * 2 + dz.
         let neighbours: [Option<&super::Block>; 8] = std::array::from_fn(|n| {
             let off = [(n >> 2) & 1, (n >> 1) & 1, n & 1];
