@@ -49,7 +49,11 @@ pub fn chamfer_points(pred: &[[f64; 3]], gt: &[[f64; 3]]) -> DistanceReport {
 
 /// Chamfer distance between the surfaces of `pred` and `gt`, `options.samples` uniform samples
 /// on each (the ground truth's from a different stream of the same seed).
-pub fn chamfer(pred: &Mesh, gt: &Mesh, options: &ChamferOptions) -> Result<DistanceReport, EvalError> {
+pub fn chamfer(
+    pred: &Mesh,
+    gt: &Mesh,
+    options: &ChamferOptions,
+) -> Result<DistanceReport, EvalError> {
     validate_mesh(pred, "predicted mesh")?;
     validate_mesh(gt, "ground-truth mesh")?;
     if options.samples == 0 {
@@ -59,7 +63,7 @@ pub fn chamfer(pred: &Mesh, gt: &Mesh, options: &ChamferOptions) -> Result<Dista
         });
     }
     let p = sample_surface_uniform(pred, options.samples, options.seed);
-    let g = sample_surface_uniform(gt, options.samples, options.seed ^ 0x5EED_0F_6700);
+    let g = sample_surface_uniform(gt, options.samples, options.seed ^ 0x005E_ED0F_6700);
     Ok(chamfer_points(&p, &g))
 }
 
@@ -79,15 +83,34 @@ mod tests {
     fn concentric_spheres_are_their_radius_gap_apart() {
         let a = sphere(1.0, 5);
         let b = sphere(1.2, 5);
-        let r = chamfer(&a, &b, &ChamferOptions { samples: 20_000, seed: 1 }).expect("valid");
+        let r = chamfer(
+            &a,
+            &b,
+            &ChamferOptions {
+                samples: 20_000,
+                seed: 1,
+            },
+        )
+        .expect("valid");
         // Distances between concentric spheres are 0.2 up to the tessellation error (~1e-3).
         assert!((r.accuracy - 0.2).abs() < 0.005, "{r:?}");
         assert!((r.completeness - 0.2).abs() < 0.005, "{r:?}");
-        let same = chamfer(&a, &a, &ChamferOptions { samples: 20_000, seed: 1 }).expect("valid");
+        let same = chamfer(
+            &a,
+            &a,
+            &ChamferOptions {
+                samples: 20_000,
+                seed: 1,
+            },
+        )
+        .expect("valid");
         // Independent samples of one surface: the mean nearest-neighbour distance of a Poisson
         // process of density n / area is 1 / (2 sqrt(density)).
         let expected = 0.5 * (4.0 * std::f64::consts::PI / 20_000.0).sqrt();
-        assert!((same.overall / expected - 1.0).abs() < 0.05, "{same:?} vs {expected}");
+        assert!(
+            (same.overall / expected - 1.0).abs() < 0.05,
+            "{same:?} vs {expected}"
+        );
     }
 
     #[test]
@@ -95,6 +118,8 @@ mod tests {
         let mut empty = sphere(1.0, 1);
         empty.triangles.clear();
         let e = chamfer(&empty, &sphere(1.0, 1), &ChamferOptions::default()).expect_err("no faces");
-        assert!(e.to_string().contains("predicted mesh: the mesh has no faces"));
+        assert!(e
+            .to_string()
+            .contains("predicted mesh: the mesh has no faces"));
     }
 }

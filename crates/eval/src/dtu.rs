@@ -127,7 +127,7 @@ impl DtuGroundTruth {
         };
         let bb = obs.f64_values("BB", 6)?;
         let res = obs.f64_values("Res", 1)?[0];
-        if !(res > 0.0) {
+        if res.is_nan() || res <= 0.0 {
             return Err(EvalError::File {
                 path: mask_path,
                 reason: format!("Res must be positive, found {res}"),
@@ -242,7 +242,12 @@ mod tests {
         // (file, accuracy, completeness, overall) from reference_dtu_chamfer.json.
         let cases = [
             ("bunny_decimated_mm.ply", 0.32279, 0.19766, 0.26024),
-            ("bunny_decimated_noise0.5mm_mm.ply", 0.44564, 0.34253, 0.39409),
+            (
+                "bunny_decimated_noise0.5mm_mm.ply",
+                0.44564,
+                0.34253,
+                0.39409,
+            ),
         ];
         for (file, acc, comp, overall) in cases {
             let mesh = mesh::io::read_mesh(&dir.join("data").join(file)).expect("fixture mesh");
@@ -259,6 +264,9 @@ mod tests {
         let dir = tempfile::tempdir().expect("tempdir");
         let e = DtuGroundTruth::load(dir.path(), 24).expect_err("empty dir");
         let msg = e.to_string();
-        assert!(msg.contains("stl024_total.ply") && msg.contains("missing"), "{msg}");
+        assert!(
+            msg.contains("stl024_total.ply") && msg.contains("missing"),
+            "{msg}"
+        );
     }
 }

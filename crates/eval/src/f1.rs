@@ -42,7 +42,9 @@ pub fn voxel_down_sample(points: &[[f64; 3]], voxel: f64) -> Vec<[f64; 3]> {
     let Some(first) = points.first() else {
         return Vec::new();
     };
-    let min = points.iter().fold(*first, |m, p| std::array::from_fn(|k| m[k].min(p[k])));
+    let min = points
+        .iter()
+        .fold(*first, |m, p| std::array::from_fn(|k| m[k].min(p[k])));
     let origin = min.map(|m| m - 0.5 * voxel);
     let keys: Vec<[i64; 3]> = points
         .par_iter()
@@ -132,7 +134,12 @@ mod tests {
     #[test]
     fn voxel_down_sample_averages_per_voxel_anchored_below_the_minimum() {
         // Voxel 1, min 0: the grid starts at -0.5, so 0.0 and 0.4 share a voxel, 0.6 does not.
-        let pts = [[0.0, 0.0, 0.0], [0.4, 0.0, 0.0], [0.6, 0.0, 0.0], [1.4, 0.2, 0.0]];
+        let pts = [
+            [0.0, 0.0, 0.0],
+            [0.4, 0.0, 0.0],
+            [0.6, 0.0, 0.0],
+            [1.4, 0.2, 0.0],
+        ];
         let out = voxel_down_sample(&pts, 1.0);
         assert_eq!(out.len(), 2);
         assert!((out[0][0] - 0.2).abs() < 1e-12);
@@ -142,7 +149,9 @@ mod tests {
     #[test]
     fn shifted_grids_score_as_their_offset_says() {
         let grid = |off: f64| -> Vec<[f64; 3]> {
-            (0..400).map(|i| [f64::from(i % 20) + off, f64::from(i / 20), 0.0]).collect()
+            (0..400)
+                .map(|i| [f64::from(i % 20) + off, f64::from(i / 20), 0.0])
+                .collect()
         };
         let r = f1_points(&grid(0.0), &grid(0.0), 0.5).expect("valid");
         assert!(r.precision == 1.0 && r.recall == 1.0 && (r.f1 - 1.0).abs() < 1e-12);
@@ -162,8 +171,8 @@ mod tests {
         };
         let text = std::fs::read_to_string(dir.join("reference_tnt_prf.json")).expect("json");
         let reference: serde_json::Value = serde_json::from_str(&text).expect("json");
-        let gt = mesh::io::read_points_ply(&dir.join("gt/Points/stl/stl001_total.ply"))
-            .expect("stl");
+        let gt =
+            mesh::io::read_points_ply(&dir.join("gt/Points/stl/stl001_total.ply")).expect("stl");
         let target: Vec<[f64; 3]> = gt.positions.iter().map(|p| p.map(f64::from)).collect();
         for file in ["bunny_decimated_mm", "bunny_decimated_noise0.5mm_mm"] {
             let mesh = mesh::io::read_mesh(&dir.join(format!("data/{file}.ply"))).expect("mesh");
@@ -175,9 +184,11 @@ mod tests {
                     let key = format!("{file} | {label} | tau={tau:.1}");
                     let want = &reference[&key];
                     let r = f1_mesh(&mesh, &target, tau, source).expect("valid");
-                    for (name, got) in
-                        [("precision", r.precision), ("recall", r.recall), ("fscore", r.f1)]
-                    {
+                    for (name, got) in [
+                        ("precision", r.precision),
+                        ("recall", r.recall),
+                        ("fscore", r.f1),
+                    ] {
                         let w = want[name].as_f64().expect("reference number");
                         assert!((got - w).abs() < 0.01, "{key} {name}: {got} vs {w}");
                     }

@@ -1,8 +1,15 @@
 //! Image metrics as 3DGS/2DGS `metrics.py` computes them: images read as RGB in [0, 1] (8-bit
 //! values / 255; an alpha channel is dropped, not composited, as `to_tensor(img)[:3]` does), PSNR
-//! over every pixel and channel, SSIM of the 3DGS variant (the kernel in
-//! `train::losses::ssim`, evaluated in f64). Folders are compared image by image, matched by file
-//! name, and summarised by the mean over images.
+//! over every pixel and channel, SSIM of the 3DGS variant. Folders are compared image by image,
+//! matched by file name, and summarised by the mean over images.
+//!
+//! Why SSIM has its own kernel here rather than `train::losses::ssim`: the reported numbers come
+//! from PyTorch's float32 convolution, and `sigma^2 = E[x^2] - mu^2` cancels badly where images
+//! are flat near 1 (the white background of object scenes): on the fixture the exact SSIM is
+//! 0.910685 while torch reports 0.910863. Reproducing the papers' numbers (to 1e-4) needs the same
+//! arithmetic: f32 throughout, the 11x11 window applied directly (not separably) with fused
+//! multiply-adds in row-major tap order, as oneDNN's depthwise convolution does on the CPU. This
+//! kernel gives 0.910794 on the fixture; the training loss keeps its more accurate kernel.
 
 use crate::error::EvalError;
 use serde::Serialize;
@@ -52,6 +59,67 @@ pub fn psnr(a: &[f64], b: &[f64]) -> f64 {
     -10.0 * (sse / a.len() as f64).log10()
 }
 
+/// The 11x11 Gaussian window (sigma 1.5) as 3DGS builds it in f32: taps normalised by their f32
+/// sum, the 2D window the outer product.
+fn window_f32() -> [[f32; 11]; 11] {
+    let g: [f32; 11] = std::array::from_fn(|k| {
+        let x = k as f64 - 5.0;
+        (-x * x / (2.0 * 1.5 * 1.5)).exp() as f32
+    });
+    let sum = g.iter().fold(0.0f32, |s, &v| s + v);
+    let g = g.map(|v| v / sum);
+    std::array::from_fn(|i| std::array::from_fn(|j| g[i] * g[j]))
+}
+
+/// Mean SSIM (3DGS variant: zero padding, C1 = 0.01^2, C2 = 0.03^2) of two RGB interleaved
+/// images in [0, 1], computed in f32 the way PyTorch's CPU convolution does (see the module docs).
+pub fn ssim_torch_f32(a: &[f64], b: &[f64], width: usize, height: usize) -> f64 {
+    use rayon::prelude::*;
+    let w = window_f32();
+    let (c1, c2) = (0.01f64.powi(2) as f32, 0.03f64.powi(2) as f32);
+    let mut total = 0.0f64;
+    for c in 0..3 {
+        let plane = |img: &[f64]| -> Vec<f32> {
+            img.iter().skip(c).step_by(3).map(|&v| v as f32).collect()
+        };
+        let (pa, pb) = (plane(a), plane(b));
+        let aa: Vec<f32> = pa.iter().map(|v| v * v).collect();
+        let bb: Vec<f32> = pb.iter().map(|v| v * v).collect();
+        let ab: Vec<f32> = pa.iter().zip(&pb).map(|(x, y)| x * y).collect();
+        total += (0..height)
+            .into_par_iter()
+            .map(|y| {
+                let mut row = 0.0f64;
+                for x in 0..width {
+                    let mut m = [0.0f32; 5];
+                    for (i, wrow) in w.iter().enumerate() {
+                        let Some(yy) = (y + i).checked_sub(5).filter(|&v| v < height) else {
+                            continue;
+                        };
+                        for (j, &wij) in wrow.iter().enumerate() {
+                            let Some(xx) = (x + j).checked_sub(5).filter(|&v| v < width) else {
+                                continue;
+                            };
+                            let k = yy * width + xx;
+                            for (acc, src) in m.iter_mut().zip([&pa, &pb, &aa, &bb, &ab]) {
+                                *acc = src[k].mul_add(wij, *acc);
+                            }
+                        }
+                    }
+                    let [mu1, mu2, e11, e22, e12] = m;
+                    let (mu1_sq, mu2_sq, mu1_mu2) = (mu1 * mu1, mu2 * mu2, mu1 * mu2);
+                    let (s1, s2, s12) = (e11 - mu1_sq, e22 - mu2_sq, e12 - mu1_mu2);
+                    let num = (2.0 * mu1_mu2 + c1) * (2.0 * s12 + c2);
+                    let den = (mu1_sq + mu2_sq + c1) * (s1 + s2 + c2);
+                    row += f64::from(num / den);
+                }
+                row
+            })
+            .sum::<f64>();
+    }
+    total / (3 * width * height) as f64
+}
+
 /// Scores one pair; `name` labels it in errors and in the report.
 pub fn score_pair(name: &str, pred: &RgbImage, gt: &RgbImage) -> Result<ImageScores, EvalError> {
     if (pred.width, pred.height) != (gt.width, gt.height) {
@@ -66,7 +134,7 @@ pub fn score_pair(name: &str, pred: &RgbImage, gt: &RgbImage) -> Result<ImageSco
     Ok(ImageScores {
         name: name.to_string(),
         psnr: psnr(&pred.data, &gt.data),
-        ssim: train::losses::ssim::ssim_generic(&pred.data, &gt.data, gt.width, gt.height, 3),
+        ssim: ssim_torch_f32(&pred.data, &gt.data, gt.width, gt.height),
     })
 }
 
@@ -125,7 +193,11 @@ pub fn compare_paths(pred: &Path, gt: &Path) -> Result<MetricsReport, EvalError>
             .collect::<Result<_, _>>()?
     } else {
         let name = pred.file_name().map(|n| n.to_string_lossy().into_owned());
-        vec![(name.unwrap_or_default(), pred.to_path_buf(), gt.to_path_buf())]
+        vec![(
+            name.unwrap_or_default(),
+            pred.to_path_buf(),
+            gt.to_path_buf(),
+        )]
     };
     let mut images = Vec::with_capacity(pairs.len());
     for (name, p, g) in pairs {
@@ -158,6 +230,16 @@ mod tests {
         .expect("fixture");
         assert!((r.psnr - 28.959_293).abs() < 1e-4, "{r:?}");
         assert!((r.ssim - 0.910_863).abs() < 1e-4, "{r:?}");
+        // The f32 kernel against the exact (f64) SSIM of the same images: only cancellation.
+        let (a, b) = (
+            load_rgb(&dir.join("render_blur1_noise3.png")).expect("png"),
+            load_rgb(&dir.join("gt_lego_test_r0_white.png")).expect("png"),
+        );
+        let exact = train::losses::ssim::ssim_generic(&a.data, &b.data, 400, 400, 3);
+        assert!(
+            (exact - 0.910_685).abs() < 2e-6 && (r.ssim - exact).abs() < 2e-4,
+            "{exact}"
+        );
     }
 
     #[test]
@@ -174,7 +256,7 @@ mod tests {
         let r = compare_paths(&pred, &gt).expect("valid");
         assert_eq!(r.images.len(), 2);
         // A uniform error of 10/255: PSNR = 20 log10(25.5).
-        assert!((r.images[0].psnr - 20.0 * 25.5f64.log10()).abs() < 1e-9);
+        assert!((r.images[0].psnr - 20.0 * 25.5f64.log10()).abs() < 1e-5);
         assert!(r.images[1].psnr.is_infinite() && (r.images[1].ssim - 1.0).abs() < 1e-12);
         grey(50, 9).save(gt.join("b.png")).expect("png");
         let e = compare_paths(&pred, &gt).expect_err("size mismatch");

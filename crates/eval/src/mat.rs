@@ -235,7 +235,11 @@ fn parse_matrix(data: &[u8], big_endian: bool) -> Result<MatArray, String> {
     let name = String::from_utf8_lossy(name_raw).into_owned();
     let numeric = (6..=15).contains(&class);
     if !numeric || complex {
-        let what = if complex { "complex" } else { class_name(class) };
+        let what = if complex {
+            "complex"
+        } else {
+            class_name(class)
+        };
         return Ok(MatArray {
             name,
             dims,
@@ -322,7 +326,9 @@ impl MatFile {
             return Err(not_mat("shorter than the 128-byte header"));
         }
         if bytes.starts_with(b"MATLAB 7.3") {
-            return Err(not_mat("MATLAB 7.3 (HDF5) files are not supported; save with -v7"));
+            return Err(not_mat(
+                "MATLAB 7.3 (HDF5) files are not supported; save with -v7",
+            ));
         }
         let big_endian = match &bytes[126..128] {
             b"IM" => false,
@@ -451,7 +457,13 @@ mod tests {
         bytes.extend(matrix("BB", 6, &[2, 3], MI_DOUBLE, &bb));
         // A double scalar stored as miUINT8, as MATLAB does for small integers.
         bytes.extend(matrix("Res", 6, &[1, 1], MI_UINT8, &[4]));
-        let mask = matrix("ObsMask", 9, &[2, 2, 2], MI_UINT8, &[1, 0, 0, 1, 1, 1, 0, 0]);
+        let mask = matrix(
+            "ObsMask",
+            9,
+            &[2, 2, 2],
+            MI_UINT8,
+            &[1, 0, 0, 1, 1, 1, 0, 0],
+        );
         let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
         z.write_all(&mask).expect("in memory");
         let compressed = z.finish().expect("in memory");
@@ -478,12 +490,21 @@ mod tests {
         let p = Path::new("t.mat");
         let good = test_file();
         let cut = &good[..good.len() - 20];
-        assert!(matches!(MatFile::parse(p, cut), Err(MatError::Corrupt { .. })));
-        assert!(matches!(MatFile::parse(p, b"hello"), Err(MatError::NotMat { .. })));
+        assert!(matches!(
+            MatFile::parse(p, cut),
+            Err(MatError::Corrupt { .. })
+        ));
+        assert!(matches!(
+            MatFile::parse(p, b"hello"),
+            Err(MatError::NotMat { .. })
+        ));
         let f = MatFile::parse(p, &good).expect("valid");
         let e = f.get("P").expect_err("no P");
         assert!(e.to_string().contains("no variable 'P'") && e.to_string().contains("ObsMask"));
-        assert!(matches!(f.f64_values("BB", 4), Err(MatError::BadVariable { .. })));
+        assert!(matches!(
+            f.f64_values("BB", 4),
+            Err(MatError::BadVariable { .. })
+        ));
         let missing = MatFile::read(Path::new("/nonexistent/ObsMask1_10.mat"));
         let e = missing.expect_err("missing");
         assert!(matches!(e, MatError::Io { .. }));
@@ -499,7 +520,10 @@ mod tests {
             return;
         };
         let plane = MatFile::read(&dir.join("Plane1.mat")).expect("plane");
-        assert_eq!(plane.f64_values("P", 4).expect("P"), vec![0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(
+            plane.f64_values("P", 4).expect("P"),
+            vec![0.0, 0.0, 0.0, 1.0]
+        );
         let obs = MatFile::read(&dir.join("ObsMask1_10.mat")).expect("mask");
         let (dims, mask) = obs.u8_array("ObsMask").expect("ObsMask");
         assert_eq!(dims, vec![167, 166, 132]);

@@ -54,13 +54,21 @@ mod tests {
             .collect();
         targets.extend_from_slice(&targets.clone()[..100]);
         let queries: Vec<[f64; 3]> = (0..500)
-            .map(|_| [rng.next_f64() * 4.0, rng.next_f64() * 5.0, rng.next_f64() - 0.5])
+            .map(|_| {
+                [
+                    rng.next_f64() * 4.0,
+                    rng.next_f64() * 5.0,
+                    rng.next_f64() - 0.5,
+                ]
+            })
             .collect();
         let fast = nearest_distances(&targets, &queries);
         for (q, d) in queries.iter().zip(&fast) {
             let brute = targets
                 .iter()
-                .map(|t| ((t[0] - q[0]).powi(2) + (t[1] - q[1]).powi(2) + (t[2] - q[2]).powi(2)).sqrt())
+                .map(|t| {
+                    ((t[0] - q[0]).powi(2) + (t[1] - q[1]).powi(2) + (t[2] - q[2]).powi(2)).sqrt()
+                })
                 .fold(f64::INFINITY, f64::min);
             assert!((brute - d).abs() < 1e-12);
         }

@@ -103,7 +103,8 @@ pub fn sample_surface_uniform(mesh: &Mesh, count: usize, seed: u64) -> Vec<[f64;
     out.par_chunks_mut(CHUNK)
         .enumerate()
         .for_each(|(chunk, points)| {
-            let mut rng = SplitMix64::new(seed ^ (chunk as u64).wrapping_mul(0xA24B_AED4_963E_E407));
+            let mut rng =
+                SplitMix64::new(seed ^ (chunk as u64).wrapping_mul(0xA24B_AED4_963E_E407));
             for p in points {
                 let target = rng.next_f64() * total;
                 let f = cdf.partition_point(|&c| c <= target).min(cdf.len() - 1);
@@ -116,6 +117,9 @@ pub fn sample_surface_uniform(mesh: &Mesh, count: usize, seed: u64) -> Vec<[f64;
     out
 }
 
+/// A triangle's grid: corner v0, edges e1 and e2, and the steps n1, n2 along them.
+type TriangleGrid = ([f64; 3], [f64; 3], [f64; 3], f64, f64);
+
 /// The DTU script's mesh sampling: every vertex, plus for each triangle with non-zero area
 /// (corners v0, v1, v2; edges e1 = v1 - v0, e2 = v2 - v0 of lengths l1, l2; |e1 x e2| = 2A) the
 /// grid `v0 + e1 (i + 1/2)/n1 + e2 (j + 1/2)/n2` for `0 <= i <= n1`, `0 <= j <= n2` with
@@ -127,12 +131,12 @@ pub fn sample_dtu_grid(
     density: f64,
     max_points: usize,
 ) -> Result<Vec<[f64; 3]>, EvalError> {
-    let grid = |f: usize| -> Option<([f64; 3], [f64; 3], [f64; 3], f64, f64)> {
+    let grid = |f: usize| -> Option<TriangleGrid> {
         let [a, b, c] = corners(mesh, f);
         let (e1, e2) = (sub(b, a), sub(c, a));
         let (l1, l2) = (norm(e1), norm(e2));
         let area2 = norm(cross(e1, e2));
-        if !(area2 > 0.0) {
+        if area2.is_nan() || area2 <= 0.0 {
             return None;
         }
         let thr = density * (l1 * l2 / area2).sqrt();
@@ -221,8 +225,14 @@ pub fn thin_by_radius(points: &[[f64; 3]], radius: f64, seed: u64) -> Vec<[f64; 
     let cells: Vec<[i64; 3]> = points.par_iter().map(|p| cell_of(p, radius)).collect();
     let mut point_from_sorted: Vec<u32> = (0..points.len() as u32).collect();
     point_from_sorted.par_sort_unstable_by_key(|&i| cells[i as usize]);
-    let sorted: Vec<[f64; 3]> = point_from_sorted.iter().map(|&i| points[i as usize]).collect();
-    let sorted_cells: Vec<[i64; 3]> = point_from_sorted.iter().map(|&i| cells[i as usize]).collect();
+    let sorted: Vec<[f64; 3]> = point_from_sorted
+        .iter()
+        .map(|&i| points[i as usize])
+        .collect();
+    let sorted_cells: Vec<[i64; 3]> = point_from_sorted
+        .iter()
+        .map(|&i| cells[i as usize])
+        .collect();
     drop(cells);
     let mut columns: GridMap<[i64; 2], (u32, u32)> = GridMap::default();
     let mut start = 0usize;
@@ -313,7 +323,12 @@ mod tests {
 
     pub(crate) fn unit_square() -> Mesh {
         Mesh {
-            positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
+            positions: vec![
+                [0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0],
+                [1.0, 1.0, 0.0],
+                [0.0, 1.0, 0.0],
+            ],
             triangles: vec![[0, 1, 2], [0, 2, 3]],
             ..Mesh::default()
         }
@@ -327,16 +342,24 @@ mod tests {
         let e = validate_mesh(&m, "pred.ply").expect_err("nan");
         assert!(e.to_string().contains("pred.ply: vertex 2 is not finite"));
         m.triangles.clear();
-        assert!(matches!(validate_mesh(&m, "m"), Err(EvalError::NoFaces { .. })));
+        assert!(matches!(
+            validate_mesh(&m, "m"),
+            Err(EvalError::NoFaces { .. })
+        ));
         let mut m = unit_square();
         m.triangles[1][2] = 9;
-        assert!(matches!(validate_mesh(&m, "m"), Err(EvalError::BadFaceIndex { .. })));
+        assert!(matches!(
+            validate_mesh(&m, "m"),
+            Err(EvalError::BadFaceIndex { .. })
+        ));
     }
 
     #[test]
     fn uniform_samples_cover_the_square_evenly() {
         let pts = sample_surface_uniform(&unit_square(), 40_000, 1);
-        assert!(pts.iter().all(|p| (0.0..=1.0).contains(&p[0]) && p[2] == 0.0));
+        assert!(pts
+            .iter()
+            .all(|p| (0.0..=1.0).contains(&p[0]) && p[2] == 0.0));
         // Both triangles get half the samples; the mean is the centre.
         let lower = pts.iter().filter(|p| p[1] < p[0]).count() as f64 / pts.len() as f64;
         let mean_x = pts.iter().map(|p| p[0]).sum::<f64>() / pts.len() as f64;
@@ -355,7 +378,9 @@ mod tests {
         };
         let pts = sample_dtu_grid(&tri, 0.125, 1 << 20).expect("small");
         assert_eq!(pts.len(), 3 + 8 * 7 / 2);
-        assert!(pts[3..].iter().all(|p| p[0] > 0.0 && p[1] > 0.0 && p[0] + p[1] < 1.0));
+        assert!(pts[3..]
+            .iter()
+            .all(|p| p[0] > 0.0 && p[1] > 0.0 && p[0] + p[1] < 1.0));
         // Any triangle: about area / d^2 points.
         let pts = sample_dtu_grid(&unit_square(), 0.01, 1 << 24).expect("small");
         assert!((pts.len() as f64 / 1e4 - 1.0).abs() < 0.03, "{}", pts.len());

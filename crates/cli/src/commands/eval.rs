@@ -1,9 +1,119 @@
-//! `toposurfel eval` (not built yet: the subcommand reports that instead of pretending to work).
+//! `toposurfel eval`: scores a mesh against ground truth and prints JSON. Protocols: `chamfer`
+//! (uniform samples of both meshes), `dtu` (the DTU script on a folder in the official DTU
+//! evaluation layout) and `f1` (TNT-style precision/recall/F at a threshold).
+
+use anyhow::Context;
+use eval::{ChamferOptions, DtuGroundTruth, DtuOptions, F1Source};
+use std::path::PathBuf;
+
+/// Which score to compute.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Protocol {
+    /// Accuracy/completeness/overall from uniform surface samples (needs --gt).
+    Chamfer,
+    /// The DTU protocol in millimetres (needs --dtu-dir and --scan).
+    Dtu,
+    /// Precision/recall/F at --threshold (needs --gt: a mesh or a point cloud).
+    F1,
+}
+
+/// Which mesh points form the F1 source cloud.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum SourcePoints {
+    /// Vertices and face centroids (2DGS).
+    VerticesCentroids,
+    /// Vertices only (PGSR).
+    Vertices,
+}
 
 /// Flags of `toposurfel eval`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The mesh to score (.ply or .obj).
+    #[arg(long)]
+    pub mesh: PathBuf,
+    /// Ground-truth mesh (chamfer) or mesh/point cloud (f1).
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
+    #[arg(long, value_enum, default_value_t = Protocol::Chamfer)]
+    pub protocol: Protocol,
+    /// F1 distance threshold tau, in the meshes' units.
+    #[arg(long)]
+    pub threshold: Option<f64>,
+    /// Folder with Points/stl/stlNNN_total.ply and ObsMask/{ObsMaskN_10,PlaneN}.mat (dtu).
+    #[arg(long)]
+    pub dtu_dir: Option<PathBuf>,
+    /// DTU scan number (dtu).
+    #[arg(long)]
+    pub scan: Option<u32>,
+    /// Surface samples per mesh (chamfer).
+    #[arg(long, default_value_t = 100_000)]
+    pub samples: usize,
+    /// Seed of the sampling (chamfer) and thinning shuffle (dtu).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// F1 source points.
+    #[arg(long, value_enum, default_value_t = SourcePoints::VerticesCentroids)]
+    pub f1_source: SourcePoints,
+}
 
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("'toposurfel eval' is not implemented in this version")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mesh = mesh::io::read_mesh(&args.mesh)?;
+    let what = args.mesh.display().to_string();
+    eval::sampling::validate_mesh(&mesh, &what)?;
+    let json = match args.protocol {
+        Protocol::Chamfer => {
+            let gt_path = args
+                .gt
+                .as_ref()
+                .context("--protocol chamfer needs --gt GT.ply")?;
+            let gt = mesh::io::read_mesh(gt_path)?;
+            eval::sampling::validate_mesh(&gt, &gt_path.display().to_string())?;
+            let options = ChamferOptions {
+                samples: args.samples,
+                seed: args.seed,
+            };
+            serde_json::to_value(eval::chamfer(&mesh, &gt, &options)?)?
+        }
+        Protocol::Dtu => {
+            let dir = args
+                .dtu_dir
+                .as_ref()
+                .context("--protocol dtu needs --dtu-dir DIR")?;
+            let scan = args.scan.context("--protocol dtu needs --scan N")?;
+            let gt = DtuGroundTruth::load(dir, scan)?;
+            let options = DtuOptions {
+                seed: args.seed,
+                ..DtuOptions::default()
+            };
+            serde_json::to_value(eval::evaluate_dtu(&mesh, &gt, &options)?)?
+        }
+        Protocol::F1 => {
+            let gt_path = args
+                .gt
+                .as_ref()
+                .context("--protocol f1 needs --gt GT.ply")?;
+            let tau = args
+                .threshold
+                .context("--protocol f1 needs --threshold TAU")?;
+            let gt = mesh::io::read_points_ply(gt_path)
+                .or_else(|_| mesh::io::read_mesh(gt_path).map(|m| points_of(&m)))?;
+            let target: Vec<[f64; 3]> = gt.positions.iter().map(|p| p.map(f64::from)).collect();
+            let source = match args.f1_source {
+                SourcePoints::VerticesCentroids => F1Source::VerticesAndCentroids,
+                SourcePoints::Vertices => F1Source::Vertices,
+            };
+            serde_json::to_value(eval::f1_mesh(&mesh, &target, tau, source)?)?
+        }
+    };
+    println!("{}", serde_json::to_string_pretty(&json)?);
+    Ok(())
+}
+
+/// The vertices of a mesh read from OBJ, as a point cloud.
+fn points_of(m: &mesh::Mesh) -> mesh::io::PlyPoints {
+    mesh::io::PlyPoints {
+        positions: m.positions.clone(),
+        ..mesh::io::PlyPoints::default()
+    }
 }

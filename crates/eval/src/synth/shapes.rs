@@ -208,7 +208,10 @@ mod tests {
         assert_eq!(m.face_count(), 20 * 64);
         assert_watertight(&m);
         let v = signed_volume(&m);
-        assert!(v > 0.0 && (v - 4.0 / 3.0 * std::f64::consts::PI).abs() < 0.05, "{v}");
+        assert!(
+            v > 0.0 && (v - 4.0 / 3.0 * std::f64::consts::PI).abs() < 0.05,
+            "{v}"
+        );
         assert!(m.positions.iter().all(|p| {
             let r = p.iter().map(|c| c * c).sum::<f32>().sqrt();
             (r - 1.0).abs() < 1e-6
@@ -225,7 +228,10 @@ mod tests {
         // The knot's tube volume: pi r^2 times the curve length (about 15.9).
         let knot = builtin_shape("torus-knot").expect("known");
         let v = signed_volume(&knot);
-        assert!((v / (std::f64::consts::PI * 0.09 * 15.9) - 1.0).abs() < 0.05, "{v}");
+        assert!(
+            (v / (std::f64::consts::PI * 0.09 * 15.9) - 1.0).abs() < 0.05,
+            "{v}"
+        );
         assert!(builtin_shape("cube").is_none());
     }
 }
