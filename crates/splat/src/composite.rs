@@ -4,13 +4,22 @@
 //! Per pixel, exactly as the 3DGS/PGSR rasteriser: `alpha = min(0.99, o exp(power))`, skipped
 //! when `power > 0` or `alpha < 1/255`; the pixel stops as soon as `T (1 - alpha) < 1e-4` (that
 //! splat is not added). Blended features: rgb, camera-space normal, plane distance (and alpha).
+//! `exp` is [`Real::fast_exp`] (exact for f64, a ~2 ulp polynomial for f32), the same in both
+//! passes, so the backward sees exactly the alphas the forward composited.
 //!
-//! Loop order: splat-major inside a tile. Each splat visits only the pixels of its `bbox` (where
-//! alpha can reach 1/255), keeping per-pixel transmittance and accumulators in stack arrays, so a
-//! pixel still sees its splats in the same front-to-back order and every result is identical to the
-//! pixel-major reference loop, with no allocation per pixel or per tile. The backward recovers T by
-//! dividing by `1 - alpha` (3DGS) and writes gradients per (tile, splat) intersection into that
-//! tile's own slice: no atomics, no races, and a fixed summation order.
+//! Loop order: splat-major inside a tile. Per row of the tile a 16-bit mask holds the pixels still
+//! in play: in the forward those not yet terminated, in the backward those whose last contributor
+//! is the current splat or one behind it (pixels join as the replay passes their last
+//! contributor). Each splat visits the rows of its `bbox` (where alpha can reach 1/255) and, by
+//! iterating the set bits of `mask & bbox columns`, only the pixels in play: no per-pixel `done`
+//! or `last` test, and rows with nothing left are skipped. A pixel still sees its splats in the
+//! same front-to-back order with the same termination rule, so every image equals the
+//! pixel-major reference loop. The features are padded to 8 channels inside the loops so blending
+//! and the backward's per-channel terms are a few SIMD operations (the backward sums its 8
+//! `dL/dalpha` terms pairwise: float rounding only). No allocation per pixel or per tile. The
+//! backward recovers T by dividing by `1 - alpha` (3DGS) and writes gradients per (tile, splat)
+//! intersection into that tile's own slice: no atomics, no races, and a fixed summation order
+//! (deterministic for any thread count).
 
 use crate::camera_f::{cast, CameraF};
 use crate::plane_depth;
@@ -22,6 +31,8 @@ use rayon::prelude::*;
 /// Blended features per splat: rgb (3), camera-space normal (3), plane distance (1).
 pub const FEAT: usize = 7;
 const TILE_PIXELS: usize = TILE * TILE;
+/// Features padded to 8 inside the tile loops, so per-pixel blending is two or one SIMD vectors.
+const FEAT_PAD: usize = 8;
 const ALPHA_MAX: f64 = 0.99;
 const ALPHA_MIN: f64 = 1.0 / 255.0;
 const T_MIN: f64 = 1e-4;
@@ -72,24 +83,43 @@ fn clip(bbox: [i32; 4], b: [usize; 4]) -> Option<[usize; 4]> {
     (x0 < x1 && y0 < y1).then_some([x0, x1, y0, y1])
 }
 
-/// `power` and `alpha` of splat `s` at pixel (x, y); `None` when the pixel skips it. The third
-/// value says whether alpha is below the 0.99 clamp (so it depends on o and G).
+/// `power` and `alpha` of splat `s` at offset `(dx, dy)` (centre minus pixel); `None` when the
+/// pixel skips it. Also returns the Gaussian `exp(power)` and whether alpha is below the 0.99
+/// clamp (so it depends on o and G).
 #[inline(always)]
-fn eval<F: Real>(s: &Splat<F>, x: usize, y: usize) -> Option<(F, F, F, F, bool)> {
-    let dx = s.xy[0] - cast(x as f64);
-    let dy = s.xy[1] - cast(y as f64);
+fn eval<F: Real>(s: &Splat<F>, dx: F, dy: F) -> Option<(F, F, bool)> {
     let half: F = cast(0.5);
     let power = -half * (s.conic[0] * dx * dx + s.conic[2] * dy * dy) - s.conic[1] * dx * dy;
     if power > F::zero() {
         return None;
     }
-    let oa = s.opacity * power.exp();
+    let gauss = power.fast_exp();
+    let oa = s.opacity * gauss;
     let amax: F = cast(ALPHA_MAX);
     let alpha = oa.min(amax);
     if alpha < cast(ALPHA_MIN) {
         return None;
     }
-    Some((dx, dy, oa, alpha, oa < amax))
+    Some((gauss, alpha, oa < amax))
+}
+
+/// `f` padded with a zero to [`FEAT_PAD`] channels.
+fn pad<F: Real>(f: &[F; FEAT]) -> [F; FEAT_PAD] {
+    std::array::from_fn(|c| if c < FEAT { f[c] } else { F::zero() })
+}
+
+/// Pixel x coordinates of the tile's columns.
+fn column_coords<F: Real>(x0: usize) -> [F; TILE] {
+    std::array::from_fn(|i| cast((x0 + i) as f64))
+}
+
+/// Bits `lo..hi` of a row mask.
+fn span_bits(lo: usize, hi: usize) -> u32 {
+    if lo >= hi {
+        0
+    } else {
+        ((1u32 << (hi - lo)) - 1) << lo
+    }
 }
 
 /// Splits `buf` into one slice per tile following `bins`' ranges.
@@ -139,6 +169,8 @@ pub fn forward<F: Real>(state: &mut RenderState<F>) {
         });
 }
 
+// Kept out of line: one call per tile, and profiles attribute the cost.
+#[inline(never)]
 fn forward_tile<F: Real>(
     splats: &[Splat<F>],
     b: [usize; 4],
@@ -147,49 +179,63 @@ fn forward_tile<F: Real>(
     feat: &mut [[F; FEAT]],
     observe: &mut [u32],
 ) {
-    let mut done = [true; TILE_PIXELS];
-    let mut active = 0usize;
-    for y in b[2]..b[3] {
-        for x in b[0]..b[1] {
-            done[(y - b[2]) * TILE + (x - b[0])] = false;
-            active += 1;
-        }
+    let one = F::one();
+    let (w, h) = (b[1] - b[0], b[3] - b[2]);
+    // Per row, the bits of the pixels still compositing.
+    let mut live_bits = [0u32; TILE];
+    for bits in &mut live_bits[..h] {
+        *bits = span_bits(0, w);
     }
+    let mut live = w * h;
+    // Blended features per pixel, padded (copied out at the end).
+    let mut acc = [[F::zero(); FEAT_PAD]; TILE_PIXELS];
+    let xs = column_coords::<F>(b[0]);
     let t_min: F = cast(T_MIN);
     let half: F = cast(0.5);
     for (k, s) in splats.iter().enumerate() {
-        if active == 0 {
+        if live == 0 {
             break;
         }
         let Some(r) = clip(s.bbox, b) else { continue };
+        let span = span_bits(r[0] - b[0], r[1] - b[0]);
+        let sf = pad(&s.feat);
+        let tag = k as u32 + 1;
+        let mut seen = 0u32;
         for y in r[2]..r[3] {
-            for x in r[0]..r[1] {
-                let p = (y - b[2]) * TILE + (x - b[0]);
-                if done[p] {
-                    continue;
-                }
-                let Some((_, _, _, alpha, _)) = eval(s, x, y) else {
+            let ly = y - b[2];
+            if live_bits[ly] == 0 {
+                continue;
+            }
+            let mut m = live_bits[ly] & span;
+            let dy = s.xy[1] - cast(y as f64);
+            while m != 0 {
+                let lx = m.trailing_zeros() as usize;
+                m &= m - 1;
+                let Some((_, alpha, _)) = eval(s, s.xy[0] - xs[lx], dy) else {
                     continue;
                 };
+                let p = ly * TILE + lx;
                 let t = tf[p];
-                let test_t = t * (F::one() - alpha);
+                let test_t = t * (one - alpha);
                 if test_t < t_min {
-                    done[p] = true;
-                    active -= 1;
+                    live_bits[ly] &= !(1 << lx);
+                    live -= 1;
                     continue;
                 }
-                let w = alpha * t;
-                let f = &mut feat[p];
-                for c in 0..FEAT {
-                    f[c] = f[c] + s.feat[c] * w;
+                let wgt = alpha * t;
+                let f = &mut acc[p];
+                for c in 0..FEAT_PAD {
+                    f[c] = f[c] + sf[c] * wgt;
                 }
-                if t > half {
-                    observe[k] += 1;
-                }
+                seen += u32::from(t > half);
                 tf[p] = test_t;
-                last[p] = k as u32 + 1;
+                last[p] = tag;
             }
         }
+        observe[k] += seen;
+    }
+    for (f, a) in feat.iter_mut().zip(&acc) {
+        f.copy_from_slice(&a[..FEAT]);
     }
 }
 
@@ -263,6 +309,8 @@ fn pixel_grads<F: Real>(
     (g, extra)
 }
 
+// Kept out of line: one call per tile, and profiles attribute the cost.
+#[inline(never)]
 fn backward_tile<F: Real>(
     state: &RenderState<F>,
     cam: &CameraF<F>,
@@ -275,16 +323,21 @@ fn backward_tile<F: Real>(
     let b = tile_bounds(t, state.bins.tiles_x, cam.width, cam.height);
     let base = t * TILE_PIXELS;
     let zero = F::zero();
-    let mut dfeat = [[zero; FEAT]; TILE_PIXELS];
+    let one = F::one();
+    // Per pixel: upstream feature gradients, the alpha-output gradient, the features blended
+    // behind the current splat, T before it, final T, last contributor.
+    let mut dfeat = [[zero; FEAT_PAD]; TILE_PIXELS];
     let mut dextra = [zero; TILE_PIXELS];
-    let mut rec = [[zero; FEAT]; TILE_PIXELS];
+    let mut rec = [[zero; FEAT_PAD]; TILE_PIXELS];
     let mut tcur = [zero; TILE_PIXELS];
     let mut tfin = [zero; TILE_PIXELS];
     let mut last = [0u32; TILE_PIXELS];
-    let mut max_last = 0u32;
+    let mut order = [0u16; TILE_PIXELS];
+    let mut n_px = 0;
     for y in b[2]..b[3] {
+        let ly = y - b[2];
         for x in b[0]..b[1] {
-            let lp = (y - b[2]) * TILE + (x - b[0]);
+            let lp = ly * TILE + (x - b[0]);
             let (g, e) = pixel_grads(
                 grads,
                 bg,
@@ -292,43 +345,73 @@ fn backward_tile<F: Real>(
                 &state.feat[base + lp],
                 cam.pixel_ray(x, y),
             );
-            dfeat[lp] = g;
+            dfeat[lp] = pad(&g);
             dextra[lp] = e;
             tcur[lp] = state.t_final[base + lp];
             tfin[lp] = tcur[lp];
             last[lp] = state.last[base + lp];
-            max_last = max_last.max(last[lp]);
+            if last[lp] > 0 {
+                order[n_px] = lp as u16;
+                n_px += 1;
+            }
         }
     }
+    // Pixels by last contributor, latest first: pixel p joins the replay at splat last[p] - 1.
+    let order = &mut order[..n_px];
+    order.sort_unstable_by_key(|&p| std::cmp::Reverse(last[p as usize]));
+    let max_last = order.first().map_or(0, |&p| last[p as usize]);
+    let mut joined = 0;
+    // Per row, the bits of the pixels whose last contributor is this splat or one behind it.
+    let mut active_bits = [0u32; TILE];
+    let xs = column_coords::<F>(b[0]);
     let half: F = cast(0.5);
     for k in (0..max_last as usize).rev() {
         let s = &splats[k];
+        let kk = k as u32;
+        while let Some(&p) = order.get(joined) {
+            if last[p as usize] <= kk {
+                break;
+            }
+            active_bits[p as usize / TILE] |= 1 << (p as usize % TILE);
+            joined += 1;
+        }
         let Some(r) = clip(s.bbox, b) else { continue };
+        let span = span_bits(r[0] - b[0], r[1] - b[0]);
+        let sf = pad(&s.feat);
         let mut acc = IsectGrad::default();
+        let mut acc_feat = [zero; FEAT_PAD];
         for y in r[2]..r[3] {
-            for x in r[0]..r[1] {
-                let p = (y - b[2]) * TILE + (x - b[0]);
-                if k as u32 >= last[p] {
-                    continue;
-                }
-                let Some((dx, dy, oa, alpha, free)) = eval(s, x, y) else {
+            let ly = y - b[2];
+            if active_bits[ly] == 0 {
+                continue;
+            }
+            let mut m = active_bits[ly] & span;
+            let dy = s.xy[1] - cast(y as f64);
+            while m != 0 {
+                let lx = m.trailing_zeros() as usize;
+                m &= m - 1;
+                let dx = s.xy[0] - xs[lx];
+                let Some((gauss, alpha, free)) = eval(s, dx, dy) else {
                     continue;
                 };
-                let one_m = F::one() - alpha;
+                let p = ly * TILE + lx;
+                let one_m = one - alpha;
                 let t_before = tcur[p] / one_m;
                 tcur[p] = t_before;
                 let w = alpha * t_before;
-                let mut d_alpha = zero;
                 let df = &dfeat[p];
                 let rc = &mut rec[p];
-                for c in 0..FEAT {
-                    acc.feat[c] = acc.feat[c] + w * df[c];
-                    d_alpha = d_alpha + (s.feat[c] - rc[c]) * df[c];
-                    rc[c] = alpha * s.feat[c] + one_m * rc[c];
+                let mut dots = [zero; FEAT_PAD];
+                for c in 0..FEAT_PAD {
+                    acc_feat[c] = acc_feat[c] + w * df[c];
+                    dots[c] = (sf[c] - rc[c]) * df[c];
+                    rc[c] = alpha * sf[c] + one_m * rc[c];
                 }
+                // Pairwise sum of the channel terms (the padding channel adds 0).
+                let mut d_alpha = ((dots[0] + dots[4]) + (dots[2] + dots[6]))
+                    + ((dots[1] + dots[5]) + (dots[3] + dots[7]));
                 d_alpha = d_alpha * t_before + tfin[p] / one_m * dextra[p];
                 if free {
-                    let gauss = oa / s.opacity;
                     acc.opacity = acc.opacity + gauss * d_alpha;
                     let dpow = alpha * d_alpha;
                     acc.conic[0] = acc.conic[0] - half * dx * dx * dpow;
@@ -343,6 +426,7 @@ fn backward_tile<F: Real>(
                 }
             }
         }
+        acc.feat.copy_from_slice(&acc_feat[..FEAT]);
         out[k] = acc;
     }
 }

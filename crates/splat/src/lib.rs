@@ -29,6 +29,61 @@ pub use render::{
 pub use surfels::{Surfels, SH_COEFFS};
 
 /// The float types the kernels run in: f32 for speed, f64 for finite-difference tests.
-pub trait Real: num_traits::Float + Default + Send + Sync + std::fmt::Debug + 'static {}
-impl Real for f32 {}
+pub trait Real: num_traits::Float + Default + Send + Sync + std::fmt::Debug + 'static {
+    /// `e^self` as the compositor evaluates it: exact `exp` unless a type overrides it. f32 uses
+    /// a branch-free, inlined polynomial (relative error < 2.5e-7, about 2 ulp) instead of a libm
+    /// call; f64 stays exact so the finite-difference tests keep their precision.
+    #[inline(always)]
+    fn fast_exp(self) -> Self {
+        self.exp()
+    }
+}
+impl Real for f32 {
+    #[inline(always)]
+    fn fast_exp(self) -> Self {
+        exp_f32(self)
+    }
+}
 impl Real for f64 {}
+
+/// `e^x` for f32 without branches or table lookups (Cephes `expf`): `x = n ln 2 + r` with
+/// `|r| <= ln 2 / 2` (Cody-Waite split of ln 2), `e^r` by a degree-7 polynomial, `2^n` added to
+/// the exponent bits. Relative error below 2.5e-7 for `x` in [-87, 88]; inputs outside are clamped
+/// there (so it never returns 0 or infinity); NaN stays NaN.
+#[inline(always)]
+fn exp_f32(x: f32) -> f32 {
+    // Adding 1.5 * 2^23 rounds to an integer held in the low mantissa bits.
+    const SHIFT: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 88.0);
+    let k = x * std::f32::consts::LOG2_E + SHIFT;
+    let n = k - SHIFT;
+    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    let mut p = 1.987_569_1e-4_f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 0.166_666_66;
+    p = p * r + 0.5;
+    let y = p * r * r + r + 1.0;
+    let n_bits = (k.to_bits() as i32).wrapping_sub(SHIFT.to_bits() as i32);
+    f32::from_bits((y.to_bits() as i32).wrapping_add(n_bits << 23) as u32)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn exp_f32_is_within_a_few_ulp_of_exp() {
+        let mut worst = 0.0f64;
+        let mut x = -87.0f32;
+        while x <= 88.0 {
+            let exact = f64::from(x).exp();
+            let rel = ((f64::from(super::exp_f32(x)) - exact) / exact).abs();
+            worst = worst.max(rel);
+            x += 1.37e-3;
+        }
+        assert!(worst < 2.5e-7, "worst relative error {worst:e}");
+        assert_eq!(super::exp_f32(0.0), 1.0);
+        assert!(super::exp_f32(-1000.0) > 0.0 && super::exp_f32(1000.0).is_finite());
+        assert!(super::exp_f32(f32::NAN).is_nan());
+    }
+}

@@ -147,8 +147,19 @@ fn geometry<F: Real>(
     let rot = rotation(qn);
     let ls = params.log_scales[i];
     let scale = ls.map(F::exp);
-    let m = [0, 1, 2].map(|r| [0, 1, 2].map(|c| rot[r][c] * scale[c]));
-    let sigma = [0, 1, 2].map(|r| [0, 1, 2].map(|c| dot3(m[r], m[c])));
+    // Explicit loops rather than nested `array::map` closures, which are not always inlined.
+    let mut m = [[F::zero(); 3]; 3];
+    let mut sigma = [[F::zero(); 3]; 3];
+    for r in 0..3 {
+        for c in 0..3 {
+            m[r][c] = rot[r][c] * scale[c];
+        }
+    }
+    for r in 0..3 {
+        for c in 0..3 {
+            sigma[r][c] = dot3(m[r], m[c]);
+        }
+    }
     let z = p_c[2];
     let lim = cast::<F>(1.3);
     let clamp_x = clamp_ratio(p_c[0] / z, lim * cam.tan_half_fov_x);
@@ -161,9 +172,18 @@ fn geometry<F: Real>(
         [zero, cam.fy / z, -cam.fy * ry / z],
     ];
     let w = &cam.rot;
-    let t = [0, 1]
-        .map(|r| [0, 1, 2].map(|c| j[r][0] * w[0][c] + j[r][1] * w[1][c] + j[r][2] * w[2][c]));
-    let ts = [0, 1].map(|r| [0, 1, 2].map(|c| dot3(t[r], [sigma[0][c], sigma[1][c], sigma[2][c]])));
+    let mut t = [[zero; 3]; 2];
+    let mut ts = [[zero; 3]; 2];
+    for r in 0..2 {
+        for c in 0..3 {
+            t[r][c] = j[r][0] * w[0][c] + j[r][1] * w[1][c] + j[r][2] * w[2][c];
+        }
+    }
+    for r in 0..2 {
+        for c in 0..3 {
+            ts[r][c] = dot3(t[r], [sigma[0][c], sigma[1][c], sigma[2][c]]);
+        }
+    }
     let low_pass: F = cast(0.3);
     let cov = [
         dot3(ts[0], t[0]) + low_pass,
@@ -378,7 +398,12 @@ fn backward_one<F: Real>(
     let half: F = cast(0.5);
     let gm = [[da, half * db], [half * db, dc]];
     let t = &geo.t;
-    let gt = [0, 1].map(|r| [0, 1, 2].map(|k| gm[r][0] * t[0][k] + gm[r][1] * t[1][k]));
+    let mut gt = [[zero; 3]; 2];
+    for r in 0..2 {
+        for k in 0..3 {
+            gt[r][k] = gm[r][0] * t[0][k] + gm[r][1] * t[1][k];
+        }
+    }
     let mut d_t = [[zero; 3]; 2];
     for r in 0..2 {
         for k in 0..3 {
@@ -389,10 +414,20 @@ fn backward_one<F: Real>(
             d_t[r][k] = two * s;
         }
     }
-    let d_sigma = [0, 1, 2].map(|r| [0, 1, 2].map(|k| t[0][r] * gt[0][k] + t[1][r] * gt[1][k]));
+    let mut d_sigma = [[zero; 3]; 3];
+    for r in 0..3 {
+        for k in 0..3 {
+            d_sigma[r][k] = t[0][r] * gt[0][k] + t[1][r] * gt[1][k];
+        }
+    }
     // T = J W -> dJ = dT W^T.
     let w = &cam.rot;
-    let d_j = [0, 1].map(|r| [0, 1, 2].map(|k| dot3(d_t[r], w[k])));
+    let mut d_j = [[zero; 3]; 2];
+    for r in 0..2 {
+        for k in 0..3 {
+            d_j[r][k] = dot3(d_t[r], w[k]);
+        }
+    }
     dp[2] = dp[2] - d_j[0][0] * cam.fx / (z * z) - d_j[1][1] * cam.fy / (z * z);
     // J02 = -fx rx / z with rx = x/z (free) or a clamped constant.
     match geo.clamp_x {
