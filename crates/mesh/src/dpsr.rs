@@ -271,20 +271,7 @@ impl<T: FftNum + Float> DpsrSolver<T> {
                 )
             })?;
         }
-        let spec = &self.spec;
-        tracing::trace_span!("dpsr_fft_inverse").in_scope(|| {
-            op.fft.inverse(
-                |j, lines| {
-                    for i in 0..r {
-                        for kz in 0..nzc {
-                            lines[kz * r + i] = spec[(j * r + i) * nzc + kz];
-                        }
-                    }
-                },
-                &mut self.half,
-                &mut self.phi,
-            )
-        })?;
+        tracing::trace_span!("dpsr_fft_inverse").in_scope(|| self.spec_to_phi())?;
         self.normalise(points)?;
         Ok(self.field())
     }
@@ -294,24 +281,35 @@ impl<T: FftNum + Float> DpsrSolver<T> {
     /// benchmarks. Leaves the solver without a saved forward.
     pub fn transforms_only(&mut self) -> Result<(), DpsrError> {
         self.saved = None;
-        let op = &self.op;
-        let (r, nzc) = (op.r, op.fft.nzc);
         for _ in 0..3 {
-            op.fft.forward(
-                &mut self.real,
-                &mut self.half,
-                &mut self.spec,
-                |_, lines, out| {
-                    for i in 0..r {
-                        for kz in 0..nzc {
-                            out[i * nzc + kz] = lines[kz * r + i];
-                        }
-                    }
-                },
-            )?;
+            self.real_to_spec()?;
         }
+        self.spec_to_phi()?;
+        Ok(())
+    }
+
+    /// `spec = rfftn(real)`, unfiltered.
+    fn real_to_spec(&mut self) -> Result<(), FftError> {
+        let (r, nzc) = (self.op.r, self.op.fft.nzc);
+        self.op.fft.forward(
+            &mut self.real,
+            &mut self.half,
+            &mut self.spec,
+            |_, lines, out| {
+                for i in 0..r {
+                    for kz in 0..nzc {
+                        out[i * nzc + kz] = lines[kz * r + i];
+                    }
+                }
+            },
+        )
+    }
+
+    /// `phi = irfftn(spec)`.
+    fn spec_to_phi(&mut self) -> Result<(), FftError> {
+        let (r, nzc) = (self.op.r, self.op.fft.nzc);
         let spec = &self.spec;
-        op.fft.inverse(
+        self.op.fft.inverse(
             |j, lines| {
                 for i in 0..r {
                     for kz in 0..nzc {
@@ -321,8 +319,7 @@ impl<T: FftNum + Float> DpsrSolver<T> {
             },
             &mut self.half,
             &mut self.phi,
-        )?;
-        Ok(())
+        )
     }
 
     /// The field of the last forward (blended with the prior if one is set).
@@ -431,20 +428,8 @@ impl<T: FftNum + Float> DpsrSolver<T> {
             vectors: vec![[T::zero(); 3]; np],
         };
         // dL/dV_d = adjoint solve: forward FFT of dL/dr, conj(m_d), inverse.
-        tracing::trace_span!("dpsr_fft_forward").in_scope(|| {
-            op.fft.forward(
-                &mut self.real,
-                &mut self.half,
-                &mut self.spec,
-                |_, lines, out| {
-                    for i in 0..r {
-                        for kz in 0..nzc {
-                            out[i * nzc + kz] = lines[kz * r + i];
-                        }
-                    }
-                },
-            )
-        })?;
+        tracing::trace_span!("dpsr_fft_forward").in_scope(|| self.real_to_spec())?;
+        let op = &self.op;
         let spec = &self.spec;
         for d in 0..3 {
             tracing::trace_span!("dpsr_fft_inverse").in_scope(|| {

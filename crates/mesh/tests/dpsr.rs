@@ -4,6 +4,9 @@
 use mesh::dpsr::{prior::surface_prior_keep, DpsrError, DpsrSolver};
 use std::path::Path;
 
+mod common;
+use common::Rng;
+
 /// Tiny `.npy` reader for little-endian float64 C-order arrays.
 fn read_npy_f64(path: &Path) -> (Vec<usize>, Vec<f64>) {
     let bytes = std::fs::read(path).expect("npy file");
@@ -92,16 +95,6 @@ fn matches_numpy_reference_r32() {
             .collect();
         let err32 = max_abs_diff(&phi32, &want);
         assert!(err32 < 2e-5, "f32 sigma {sigma}: max abs error {err32}");
-    }
-}
-
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
     }
 }
 

@@ -10,15 +10,8 @@ use mesh::points::{sample_points, sample_points_backward, SampleMode, SurfelArra
 use mesh::raster::{rasterize, shade, shade_backward, NO_FACE};
 use scene::Camera;
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+mod common;
+use common::Rng;
 
 #[test]
 fn point_sampling_backward_matches_finite_differences() {

@@ -5,42 +5,9 @@
 use mesh::dpsr::{poisson_mesh, DpsrError, PoissonOptions};
 use mesh::spatial::FaceIndex;
 use mesh::Mesh;
-use std::collections::HashMap;
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
-fn assert_closed_oriented(m: &Mesh) {
-    let mut directed: HashMap<(u32, u32), u32> = HashMap::new();
-    for t in &m.triangles {
-        for e in 0..3 {
-            *directed.entry((t[e], t[(e + 1) % 3])).or_default() += 1;
-        }
-    }
-    for (&(a, b), &n) in &directed {
-        assert_eq!(n, 1, "directed edge {a}->{b} appears {n} times");
-        assert_eq!(directed.get(&(b, a)), Some(&1), "edge {a}-{b} is open");
-    }
-}
-
-fn signed_volume(m: &Mesh) -> f64 {
-    m.triangles
-        .iter()
-        .map(|t| {
-            let [a, b, c] = t.map(|v| m.positions[v as usize].map(f64::from));
-            (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
-                + a[2] * (b[0] * c[1] - b[1] * c[0]))
-                / 6.0
-        })
-        .sum()
-}
+mod common;
+use common::{assert_closed_oriented, signed_volume, Rng};
 
 /// `n` points on the mesh by area, with the faces' unit normals.
 fn sample_on_mesh(m: &Mesh, n: usize, rng: &mut Rng) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {

@@ -5,47 +5,20 @@ use mesh::isosurface::{
     marching_cubes, marching_cubes_masked, marching_cubes_padded, vertex_positions,
     vertex_positions_backward, IsoMesh,
 };
-use std::collections::HashMap;
 
-/// Small deterministic generator (xorshift64*), uniform in [0, 1).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+mod common;
+use common::{signed_volume, Rng};
 
-/// Asserts every undirected edge is in exactly two faces and each directed edge appears once
-/// (closed, consistently oriented 2-manifold edges); returns the Euler characteristic.
+/// Asserts no face repeats a vertex, then that the mesh is closed and consistently oriented;
+/// returns the Euler characteristic.
 fn assert_closed_oriented(m: &IsoMesh) -> i64 {
-    let mut directed: HashMap<(u32, u32), u32> = HashMap::new();
     for t in &m.triangles {
-        assert!(t[0] != t[1] && t[1] != t[2] && t[0] != t[2], "degenerate index triple");
-        for e in 0..3 {
-            *directed.entry((t[e], t[(e + 1) % 3])).or_default() += 1;
-        }
+        assert!(
+            t[0] != t[1] && t[1] != t[2] && t[0] != t[2],
+            "degenerate index triple"
+        );
     }
-    for (&(a, b), &n) in &directed {
-        assert_eq!(n, 1, "directed edge {a}->{b} appears {n} times");
-        assert_eq!(directed.get(&(b, a)), Some(&1), "edge {a}-{b} is on the boundary");
-    }
-    let edges = directed.len() as i64 / 2;
-    m.vertex_count() as i64 - edges + m.triangles.len() as i64
-}
-
-fn signed_volume(m: &IsoMesh) -> f64 {
-    m.triangles
-        .iter()
-        .map(|t| {
-            let [a, b, c] = t.map(|v| m.positions[v as usize].map(f64::from));
-            (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
-                + a[2] * (b[0] * c[1] - b[1] * c[0]))
-                / 6.0
-        })
-        .sum()
+    common::assert_closed_oriented(m)
 }
 
 fn grid(dims: [usize; 3], mut f: impl FnMut(f64, f64, f64) -> f64) -> Vec<f32> {
@@ -124,7 +97,10 @@ fn masked_block_skips_cells_and_keeps_used_vertices_only() {
     });
     let full = marching_cubes(&v, dims, 0.0).expect("valid");
     let all = vec![true; v.len()];
-    assert_eq!(marching_cubes_masked(&v, &all, dims, 0.0).expect("valid"), full);
+    assert_eq!(
+        marching_cubes_masked(&v, &all, dims, 0.0).expect("valid"),
+        full
+    );
     // Invalidate the half x >= 6: only cells entirely in x <= 5 remain.
     let valid: Vec<bool> = (0..v.len()).map(|n| n / 100 < 6).collect();
     let half = marching_cubes_masked(&v, &valid, dims, 0.0).expect("valid");

@@ -5,15 +5,8 @@ use glam::{DMat3, DVec3};
 use mesh::raster::{rasterize, rasterize_backward, shade, shade_backward, RasterError, NO_FACE};
 use scene::Camera;
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+mod common;
+use common::Rng;
 
 /// A camera at the origin looking along +z (world = camera axes), `w x h`, centred.
 fn camera(w: u32, h: u32) -> Camera {

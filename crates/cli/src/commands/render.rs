@@ -3,6 +3,11 @@
 //! `--save-depth` also `DIR/depth/NAME.npy` (float32 plane depth, H x W, 0 where empty) and
 //! `DIR/alpha/NAME.npy` (float32 accumulated opacity). Only camera files and image headers are
 //! read (`scene::load_cameras`), never the pixels.
+//!
+//! With `-m OUT` (a `train` output folder) it renders the run's latest surfels with the run's
+//! resolution, background and split, also writes the split's ground-truth images to `DIR/gt/`,
+//! and scores the 8-bit renders against them (PSNR/SSIM as 3DGS's `metrics.py`) into
+//! `DIR/metrics.json` (default `DIR` = `OUT/render_SPLIT`).
 
 use anyhow::Context;
 use scene::LoadOptions;
@@ -20,17 +25,20 @@ pub enum Split {
 #[derive(clap::Args)]
 pub struct Args {
     /// Surfels in the 3DGS PLY convention.
-    #[arg(long)]
-    pub ply: PathBuf,
+    #[arg(long, required_unless_present = "model", conflicts_with = "model")]
+    pub ply: Option<PathBuf>,
+    /// A `train` output folder: render its latest surfels with its settings and score them.
+    #[arg(short = 'm', long)]
+    pub model: Option<PathBuf>,
     /// Scene folder (COLMAP, DTU, Blender or instant-ngp layout; detected).
     #[arg(short = 's', long = "source")]
     pub source: PathBuf,
     /// Split to render.
     #[arg(long, value_enum, default_value = "test")]
     pub split: Split,
-    /// Output folder.
-    #[arg(short = 'o', long)]
-    pub output: PathBuf,
+    /// Output folder (default with -m: MODEL/render_SPLIT).
+    #[arg(short = 'o', long, required_unless_present = "model")]
+    pub output: Option<PathBuf>,
     /// Background colour `r,g,b` in [0, 1].
     #[arg(long, value_parser = parse_rgb, default_value = "1,1,1")]
     pub bg: [f32; 3],
@@ -85,9 +93,177 @@ fn stem(name: &str) -> String {
     base.replace(['/', '\\'], "_")
 }
 
+/// The settings of a `train` run that decide what its views look like.
+struct RunSettings {
+    ply: PathBuf,
+    resolution: i32,
+    eval: bool,
+    white_background: bool,
+}
+
+/// The latest `point_cloud/iteration_N/point_cloud.ply` of a run and its `config.json` settings.
+fn run_settings(model: &Path) -> anyhow::Result<RunSettings> {
+    let config_path = model.join("config.json");
+    let text = std::fs::read_to_string(&config_path)
+        .with_context(|| format!("{}: not a train output folder", config_path.display()))?;
+    let config: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("{}: malformed JSON", config_path.display()))?;
+    let resolution = config["resolution"]
+        .as_i64()
+        .and_then(|r| i32::try_from(r).ok());
+    let resolution = resolution
+        .with_context(|| format!("{}: no integer 'resolution'", config_path.display()))?;
+    let clouds = model.join("point_cloud");
+    let latest = std::fs::read_dir(&clouds)
+        .with_context(|| format!("{}: no surfels saved by the run", clouds.display()))?
+        .filter_map(Result::ok)
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let n = name.strip_prefix("iteration_")?.parse::<usize>().ok()?;
+            let ply = e.path().join("point_cloud.ply");
+            ply.is_file().then_some((n, ply))
+        })
+        .max_by_key(|(n, _)| *n);
+    let (_, ply) =
+        latest.with_context(|| format!("{}: no iteration_N/point_cloud.ply", clouds.display()))?;
+    Ok(RunSettings {
+        ply,
+        resolution,
+        eval: config["eval"].as_bool().unwrap_or(false),
+        white_background: config["white_background"].as_bool().unwrap_or(false),
+    })
+}
+
+fn to_8bit(values: &[f32]) -> Vec<u8> {
+    values
+        .iter()
+        .map(|&c| (c.clamp(0.0, 1.0) * 255.0).round() as u8)
+        .collect()
+}
+
+fn from_8bit(pixels: &[u8], width: u32, height: u32) -> eval::image_metrics::RgbImage {
+    eval::image_metrics::RgbImage {
+        width: width as usize,
+        height: height as usize,
+        data: pixels.iter().map(|&p| f64::from(p) / 255.0).collect(),
+    }
+}
+
+fn save_png(path: &Path, pixels: &[u8], width: u32, height: u32) -> anyhow::Result<()> {
+    image::save_buffer(path, pixels, width, height, image::ExtendedColorType::Rgb8)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// `render -m`: the run's split rendered with its settings, ground truth beside it, and scores.
+fn run_model(args: &Args, model: &Path) -> anyhow::Result<()> {
+    let run = run_settings(model)?;
+    let surfels = splat::ply::read_surfels(&run.ply)
+        .with_context(|| format!("reading surfels {}", run.ply.display()))?;
+    let background = if run.white_background {
+        [1.0; 3]
+    } else {
+        [0.0; 3]
+    };
+    let options = LoadOptions {
+        resolution: run.resolution,
+        eval: run.eval,
+        background,
+        ..LoadOptions::default()
+    };
+    let mut cams = scene::load_cameras(&args.source, &options)
+        .with_context(|| format!("loading scene {}", args.source.display()))?;
+    let split_name = match args.split {
+        Split::Train => "train",
+        Split::Test => "test",
+    };
+    match args.split {
+        Split::Train => cams.test.clear(),
+        Split::Test => cams.train.clear(),
+    }
+    let scene = cams
+        .decode()
+        .with_context(|| format!("decoding images of {}", args.source.display()))?;
+    let views = match args.split {
+        Split::Train => &scene.train,
+        Split::Test => &scene.test,
+    };
+    if views.is_empty() {
+        anyhow::bail!(
+            "{}: the {split_name} split has no views (train with --eval to hold some out)",
+            args.source.display()
+        );
+    }
+    let output = args
+        .output
+        .clone()
+        .unwrap_or_else(|| model.join(format!("render_{split_name}")));
+    for d in ["rgb", "gt"] {
+        let p = output.join(d);
+        std::fs::create_dir_all(&p).with_context(|| format!("creating {}", p.display()))?;
+    }
+    let settings = RenderSettings {
+        background,
+        sh_degree: args.sh_degree,
+        near: 0.2,
+    };
+    let mut state = RenderState::default();
+    let mut scores = Vec::with_capacity(views.len());
+    for v in views {
+        let cam = &v.camera;
+        let out = render(&surfels, cam, &settings, &mut state)
+            .with_context(|| format!("rendering {}", cam.name))?;
+        let name = stem(&cam.name);
+        let pred = to_8bit(&out.rgb);
+        let gt = to_8bit(&v.image.data);
+        save_png(
+            &output.join("rgb").join(format!("{name}.png")),
+            &pred,
+            cam.width,
+            cam.height,
+        )?;
+        save_png(
+            &output.join("gt").join(format!("{name}.png")),
+            &gt,
+            cam.width,
+            cam.height,
+        )?;
+        let score = eval::image_metrics::score_pair(
+            &name,
+            &from_8bit(&pred, cam.width, cam.height),
+            &from_8bit(&gt, cam.width, cam.height),
+        )?;
+        scores.push(score);
+    }
+    let n = scores.len() as f64;
+    let report = serde_json::json!({
+        "split": split_name,
+        "surfels": run.ply,
+        "views": scores.len(),
+        "psnr": scores.iter().map(|s| s.psnr).sum::<f64>() / n,
+        "ssim": scores.iter().map(|s| s.ssim).sum::<f64>() / n,
+        "images": scores,
+    });
+    let path = output.join("metrics.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&report)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&serde_json::json!({
+            "psnr": report["psnr"], "ssim": report["ssim"], "views": scores.len(), "metrics": path,
+        }))?
+    );
+    Ok(())
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let surfels = splat::ply::read_surfels(&args.ply)
-        .with_context(|| format!("reading surfels {}", args.ply.display()))?;
+    if let Some(model) = &args.model {
+        return run_model(&args, model);
+    }
+    let (Some(ply), Some(output)) = (&args.ply, &args.output) else {
+        anyhow::bail!("give --ply and -o, or -m with a train output folder");
+    };
+    let surfels = splat::ply::read_surfels(ply)
+        .with_context(|| format!("reading surfels {}", ply.display()))?;
     let options = LoadOptions {
         resolution: args.resolution,
         eval: args.eval,
@@ -111,11 +287,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sh_degree: args.sh_degree,
         near: 0.2,
     };
-    let rgb_dir = args.output.join("rgb");
+    let rgb_dir = output.join("rgb");
     std::fs::create_dir_all(&rgb_dir).with_context(|| format!("creating {}", rgb_dir.display()))?;
     if args.save_depth {
         for d in ["depth", "alpha"] {
-            let p = args.output.join(d);
+            let p = output.join(d);
             std::fs::create_dir_all(&p).with_context(|| format!("creating {}", p.display()))?;
         }
     }
@@ -141,13 +317,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("writing {}", png.display()))?;
         if args.save_depth {
             write_npy(
-                &args.output.join("depth").join(format!("{name}.npy")),
+                &output.join("depth").join(format!("{name}.npy")),
                 out.height,
                 out.width,
                 &out.depth,
             )?;
             write_npy(
-                &args.output.join("alpha").join(format!("{name}.npy")),
+                &output.join("alpha").join(format!("{name}.npy")),
                 out.height,
                 out.width,
                 &out.alpha,
@@ -158,7 +334,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "rendered {} views of {} surfels into {}",
         views.len(),
         surfels.count(),
-        args.output.display()
+        output.display()
     );
     Ok(())
 }

@@ -50,9 +50,7 @@ pub(super) fn colours(data: &PlyData, element: &str) -> Result<Option<Vec<[f32; 
         ScalarType::U32 | ScalarType::I32 => 4_294_967_295.0,
         ScalarType::U8 | ScalarType::I8 => 255.0,
     };
-    Ok(Some(
-        raw.into_iter().map(|c| c.map(|x| x / max)).collect(),
-    ))
+    Ok(Some(raw.into_iter().map(|c| c.map(|x| x / max)).collect()))
 }
 
 /// Converts decoded PLY data to a mesh (see the module docs for the properties used).
@@ -130,28 +128,26 @@ pub fn mesh_from_ply(data: &PlyData) -> Result<Mesh, MeshIoError> {
     })
 }
 
-/// Builds the PLY data written by [`write_mesh_ply`].
-pub(super) fn mesh_to_ply(mesh: &Mesh) -> PlyData {
+/// The `vertex` element: float `x y z`, then float `nx ny nz` and uchar `red green blue` (from
+/// colours in [0, 1]) when present with one per position.
+pub(super) fn vertex_element(
+    positions: &[[f32; 3]],
+    normals: Option<&[[f32; 3]]>,
+    colors: Option<&[[f32; 3]]>,
+) -> Element {
+    let n = positions.len();
     let axis = |v: &[[f32; 3]], a: usize| Values::F32(v.iter().map(|p| p[a]).collect());
     let mut vertex = Element::new("vertex")
-        .with_scalar("x", axis(&mesh.positions, 0))
-        .with_scalar("y", axis(&mesh.positions, 1))
-        .with_scalar("z", axis(&mesh.positions, 2));
-    if let Some(n) = mesh
-        .normals
-        .as_ref()
-        .filter(|n| n.len() == mesh.positions.len())
-    {
+        .with_scalar("x", axis(positions, 0))
+        .with_scalar("y", axis(positions, 1))
+        .with_scalar("z", axis(positions, 2));
+    if let Some(nr) = normals.filter(|v| v.len() == n) {
         vertex = vertex
-            .with_scalar("nx", axis(n, 0))
-            .with_scalar("ny", axis(n, 1))
-            .with_scalar("nz", axis(n, 2));
+            .with_scalar("nx", axis(nr, 0))
+            .with_scalar("ny", axis(nr, 1))
+            .with_scalar("nz", axis(nr, 2));
     }
-    if let Some(c) = mesh
-        .colors
-        .as_ref()
-        .filter(|c| c.len() == mesh.positions.len())
-    {
+    if let Some(c) = colors.filter(|v| v.len() == n) {
         #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
         let byte = |a: usize| {
             Values::U8(
@@ -165,6 +161,16 @@ pub(super) fn mesh_to_ply(mesh: &Mesh) -> PlyData {
             .with_scalar("green", byte(1))
             .with_scalar("blue", byte(2));
     }
+    vertex
+}
+
+/// Builds the PLY data written by [`write_mesh_ply`].
+pub(super) fn mesh_to_ply(mesh: &Mesh) -> PlyData {
+    let vertex = vertex_element(
+        &mesh.positions,
+        mesh.normals.as_deref(),
+        mesh.colors.as_deref(),
+    );
     let faces = mesh.triangles.len();
     let offsets: Vec<usize> = (0..=faces).map(|f| 3 * f).collect();
     #[allow(clippy::cast_possible_wrap)]

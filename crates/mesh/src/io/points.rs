@@ -2,9 +2,9 @@
 //! optional normals and colours, and every other scalar vertex property (such as a weight `w`)
 //! as a named f32 column.
 
-use super::ply::{colours, triple};
+use super::ply::{colours, triple, vertex_element};
 use super::{check_finite, MeshIoError};
-use scene::ply::{read_ply, write_ply, Column, Element, Format, PlyData, PlyError, Values};
+use scene::ply::{read_ply, write_ply, Column, Format, PlyData, PlyError, Values};
 use std::path::Path;
 
 /// A point cloud read from PLY.
@@ -63,31 +63,11 @@ pub fn read_points_ply(path: &Path) -> Result<PlyPoints, MeshIoError> {
 /// `red green blue` and the float extra columns when present with matching lengths.
 pub fn write_points_ply(path: &Path, points: &PlyPoints) -> Result<(), MeshIoError> {
     let n = points.positions.len();
-    let axis = |v: &[[f32; 3]], a: usize| Values::F32(v.iter().map(|p| p[a]).collect());
-    let mut e = Element::new("vertex")
-        .with_scalar("x", axis(&points.positions, 0))
-        .with_scalar("y", axis(&points.positions, 1))
-        .with_scalar("z", axis(&points.positions, 2));
-    if let Some(nr) = points.normals.as_ref().filter(|v| v.len() == n) {
-        e = e
-            .with_scalar("nx", axis(nr, 0))
-            .with_scalar("ny", axis(nr, 1))
-            .with_scalar("nz", axis(nr, 2));
-    }
-    if let Some(c) = points.colors.as_ref().filter(|v| v.len() == n) {
-        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-        let byte = |a: usize| {
-            Values::U8(
-                c.iter()
-                    .map(|p| (p[a].clamp(0.0, 1.0) * 255.0).round() as u8)
-                    .collect(),
-            )
-        };
-        e = e
-            .with_scalar("red", byte(0))
-            .with_scalar("green", byte(1))
-            .with_scalar("blue", byte(2));
-    }
+    let mut e = vertex_element(
+        &points.positions,
+        points.normals.as_deref(),
+        points.colors.as_deref(),
+    );
     for (name, v) in points.extra.iter().filter(|(_, v)| v.len() == n) {
         e = e.with_scalar(name.clone(), Values::F32(v.clone()));
     }

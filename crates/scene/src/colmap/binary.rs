@@ -405,38 +405,35 @@ mod tests {
         );
     }
 
+    /// `(offset, needed, len)` of a truncation error; panics on any other result.
+    fn truncation(result: Result<Vec<ColmapImage>, SceneError>) -> (usize, usize, usize) {
+        match result {
+            Err(SceneError::Truncated {
+                offset,
+                needed,
+                len,
+                ..
+            }) => (offset, needed, len),
+            other => panic!("expected truncation, got {other:?}"),
+        }
+    }
+
     #[test]
     fn truncation_reports_offset_and_sizes() {
         let m = model();
         let bytes = encode_images(&m.images);
         // Cut inside the first record: the image count no longer fits (73 bytes at least).
         let cut = &bytes[..8 + 4 + 56 + 4 + 2];
-        match parse_images(Path::new("images.bin"), cut) {
-            Err(SceneError::Truncated {
-                offset,
-                needed,
-                len,
-                ..
-            }) => {
-                assert_eq!((offset, needed, len), (8, 73, cut.len()));
-            }
-            other => panic!("expected truncation, got {other:?}"),
-        }
+        assert_eq!(
+            truncation(parse_images(Path::new("images.bin"), cut)),
+            (8, 73, cut.len())
+        );
         // Cut inside the last observation: the observation count no longer fits.
         let cut = &bytes[..bytes.len() - 5];
-        match parse_images(Path::new("images.bin"), cut) {
-            Err(SceneError::Truncated {
-                offset,
-                needed,
-                len,
-                ..
-            }) => {
-                assert_eq!(len, bytes.len() - 5);
-                assert_eq!(needed, 48);
-                assert_eq!(offset, bytes.len() - 48);
-            }
-            other => panic!("expected truncation, got {other:?}"),
-        }
+        assert_eq!(
+            truncation(parse_images(Path::new("images.bin"), cut)),
+            (bytes.len() - 48, 48, bytes.len() - 5)
+        );
     }
 
     #[test]
