@@ -15,7 +15,10 @@ fn psnr_and_ssim_reproduce_the_fixture() {
     let ssim = f64::from(train::ssim(&render.rgb.data, &gt.rgb.data, w, h, 3));
     eprintln!("PSNR {psnr:.6} SSIM {ssim:.6}");
     assert!((psnr - 28.959293).abs() < 1e-4, "PSNR {psnr}");
-    // Measured 0.910687 against the reference 0.910863 (see the crate report: the valid-region
-    // mean of the same map, 0.906236, matches skimage's 0.906237 to 1e-6).
-    assert!((ssim - 0.910863).abs() < 3e-4, "SSIM {ssim}");
+    // The fixture's 0.910863 is torch's float32 result; torch computes the same formula in
+    // float64 as 0.910689 (checked with torch 2.15 on these two files): the 1.7e-4 gap is float32
+    // cancellation in `E[x^2] - mu^2` on the flat white background. The training loss is the
+    // exact value; `eval::image_metrics::ssim_torch_f32` reproduces the float32 number for
+    // paper tables.
+    assert!((ssim - 0.910689).abs() < 2e-5, "SSIM {ssim}");
 }
