@@ -122,6 +122,26 @@ pub struct TrainConfig {
     /// The single-view loss is on from this iteration.
     #[arg(long, default_value_t = 7000, help_heading = "Losses")]
     pub single_view_from: usize,
+    /// Weight of PGSR's multi-view geometric (forward-backward reprojection) loss.
+    #[arg(long, default_value_t = 0.03, help_heading = "Losses")]
+    pub multi_view_geo_weight: f64,
+    /// Weight of PGSR's multi-view photometric (patch NCC) loss.
+    #[arg(long, default_value_t = 0.15, help_heading = "Losses")]
+    pub multi_view_ncc_weight: f64,
+    /// The multi-view losses are on from this iteration (paper: 0; PGSR code: 7000).
+    #[arg(long, default_value_t = 0, help_heading = "Losses")]
+    pub multi_view_from: usize,
+    /// Multi-view pixels whose forward-backward reprojection error reaches this many pixels are
+    /// masked out.
+    #[arg(long, default_value_t = 1.0, help_heading = "Losses")]
+    pub multi_view_max_error: f64,
+    /// At most this many pixels per iteration enter the NCC loss.
+    #[arg(long, default_value_t = 102_400, help_heading = "Losses")]
+    pub multi_view_samples: usize,
+    /// The NCC grey images are the training size divided by this (PGSR; DTU/TNT: 0.5). They are
+    /// resampled from the training image.
+    #[arg(long, default_value_t = 1.0, help_heading = "Losses")]
+    pub ncc_scale: f64,
 
     /// Densify from this iteration.
     #[arg(long, default_value_t = 500, help_heading = "Densification")]
@@ -182,6 +202,10 @@ pub struct TrainConfig {
 
     #[command(flatten)]
     pub mesh: MeshConfig,
+
+    /// Stage 2: re-initialisation and the proxy-mesh co-evolution.
+    #[command(flatten)]
+    pub stage2: crate::stage2::Stage2Config,
 }
 
 impl Default for TrainConfig {
@@ -205,6 +229,12 @@ impl Default for TrainConfig {
             scale_loss_weight: 100.0,
             single_view_weight: 0.015,
             single_view_from: 7000,
+            multi_view_geo_weight: 0.03,
+            multi_view_ncc_weight: 0.15,
+            multi_view_from: 0,
+            multi_view_max_error: 1.0,
+            multi_view_samples: 102_400,
+            ncc_scale: 1.0,
             densify_from: 500,
             densify_until: 9000,
             densify_interval: 100,
@@ -224,6 +254,7 @@ impl Default for TrainConfig {
             checkpoint_interval: 1000,
             log_interval: 10,
             mesh: MeshConfig::default(),
+            stage2: crate::stage2::Stage2Config::default(),
         }
     }
 }
@@ -232,7 +263,8 @@ impl Default for TrainConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Preset {
-    /// Sized for a 2-core CPU: 2500 iterations at 256 px width, 30k surfels at most.
+    /// Sized for a 2-core CPU: 2500 warm-up and 1000 stage-2 iterations at 256 px width, 30k
+    /// surfels at most, DPSR grid 96.
     Fast,
     /// NeRF-synthetic (Blender): 2x downscale, white background, TSDF voxel 0.01 with alpha masks.
     NerfSynthetic,
@@ -266,6 +298,14 @@ impl Preset {
                     voxel_divisor: 256.0,
                     ..base.mesh.clone()
                 },
+                stage2: crate::stage2::Stage2Config {
+                    stage2_iterations: 1000,
+                    mesh_loss_from: 200,
+                    stage2_densify_until: 700,
+                    dpsr_res: 96,
+                    proxy_snapshot_interval: 250,
+                    ..base.stage2.clone()
+                },
                 ..base
             },
             Preset::NerfSynthetic => TrainConfig {
@@ -280,6 +320,7 @@ impl Preset {
             },
             Preset::Dtu => TrainConfig {
                 resolution: 2,
+                ncc_scale: 0.5,
                 mesh: MeshConfig {
                     voxel_size: 0.002,
                     depth_trunc: 3.0,
@@ -290,6 +331,7 @@ impl Preset {
             },
             Preset::Tnt => TrainConfig {
                 resolution: 2,
+                ncc_scale: 0.5,
                 eval: false,
                 mesh: MeshConfig {
                     voxel_divisor: 2048.0,
@@ -321,7 +363,11 @@ impl TrainConfig {
         else {
             return parsed.clone();
         };
-        for (section, value) in [(None, &parsed_json), (Some("mesh"), &parsed_json["mesh"])] {
+        for (section, value) in [
+            (None, &parsed_json),
+            (Some("mesh"), &parsed_json["mesh"]),
+            (Some("stage2"), &parsed_json["stage2"]),
+        ] {
             let Some(fields) = value.as_object() else {
                 continue;
             };
@@ -358,6 +404,8 @@ impl TrainConfig {
             ("lambda-dssim", self.lambda_dssim),
             ("scale-loss-weight", self.scale_loss_weight),
             ("single-view-weight", self.single_view_weight),
+            ("multi-view-geo-weight", self.multi_view_geo_weight),
+            ("multi-view-ncc-weight", self.multi_view_ncc_weight),
             ("voxel-size", self.mesh.voxel_size),
             ("sdf-trunc", self.mesh.sdf_trunc),
             ("depth-trunc", self.mesh.depth_trunc),
@@ -373,10 +421,22 @@ impl TrainConfig {
                 self.init_opacity
             ));
         }
+        if !(self.multi_view_max_error.is_finite() && self.multi_view_max_error > 0.0) {
+            return bad(format!(
+                "--multi-view-max-error {} must be finite and positive",
+                self.multi_view_max_error
+            ));
+        }
+        if !(self.ncc_scale.is_finite() && self.ncc_scale >= 0.125 && self.ncc_scale <= 8.0) {
+            return bad(format!(
+                "--ncc-scale {} must be in [0.125, 8]",
+                self.ncc_scale
+            ));
+        }
         if self.log_interval == 0 {
             return bad("--log-interval must be at least 1".into());
         }
-        Ok(())
+        self.stage2.validate()
     }
 }
 

@@ -4,8 +4,13 @@
 
 use crate::adam::{adam_step, log_linear_lr, AdamSettings};
 use crate::config::TrainConfig;
+use crate::losses::multiview::{
+    geometric_loss, grey_size, ncc_loss, sample_pixels, MultiViewError, MultiViewScratch,
+    NccInputs, ViewPair,
+};
 use crate::losses::{depth_normal_loss, rgb_loss, scale_loss};
 use crate::model::Model;
+use crate::rng::Rng;
 use splat::{CameraF, RenderOutput, SurfelGrads, SH_COEFFS};
 
 /// Loss values of one iteration.
@@ -16,6 +21,10 @@ pub struct LossValues {
     pub ssim: f64,
     pub scale: f64,
     pub single_view: f64,
+    /// Multi-view geometric loss (0 when off or without a neighbour).
+    pub geometric: f64,
+    /// Multi-view NCC loss (0 when off or without a neighbour).
+    pub ncc: f64,
 }
 
 /// Upstream gradients of the render outputs (empty = none), reused between iterations.
@@ -24,6 +33,7 @@ pub struct OutputGrads {
     pub d_rgb: Vec<f32>,
     pub d_normal: Vec<f32>,
     pub d_depth: Vec<f32>,
+    pub d_distance: Vec<f32>,
     scratch: Vec<f32>,
     d_depth_normal: Vec<f32>,
 }
@@ -66,6 +76,7 @@ pub fn image_losses(
     };
     grads.d_normal.clear();
     grads.d_depth.clear();
+    grads.d_distance.clear();
     if single_view && config.single_view_weight > 0.0 {
         let raw = splat::depth_normal(&out.depth, camera)?;
         // depth_normal * detached alpha, as PGSR.
@@ -100,6 +111,145 @@ pub fn image_losses(
         values.total += f64::from(weight * sv);
     }
     Ok(values)
+}
+
+/// Gradients and scratch of the multi-view losses, reused between iterations.
+#[derive(Clone, Debug, Default)]
+pub struct MultiViewGrads {
+    /// Upstream gradient of the neighbour render's plane depth (empty = none).
+    pub d_depth: Vec<f32>,
+    reference_d_depth: Vec<f32>,
+    reference_d_normal: Vec<f32>,
+    reference_d_distance: Vec<f32>,
+    scratch: MultiViewScratch<f32>,
+}
+
+/// The neighbour side of the multi-view losses.
+#[derive(Clone, Copy, Debug)]
+pub struct MultiViewInputs<'a> {
+    pub reference: &'a scene::Camera,
+    pub neighbour: &'a scene::Camera,
+    /// The neighbour's render (same settings as the reference's).
+    pub neighbour_out: &'a RenderOutput,
+    /// Grey images of both views at `losses::multiview::grey_size(.., config.ncc_scale)`.
+    pub reference_grey: &'a [f32],
+    pub neighbour_grey: &'a [f32],
+}
+
+/// Adds `src` to `dst` where the render's alpha allows a plane-depth gradient.
+fn add_where_covered(dst: &mut Vec<f32>, src: &[f32], alpha: &[f32], channels: usize) {
+    dst.resize(src.len(), 0.0);
+    for (i, (d, s)) in dst.iter_mut().zip(src).enumerate() {
+        if alpha[i / channels] >= DEPTH_GRADIENT_MIN_ALPHA {
+            *d += *s;
+        }
+    }
+}
+
+/// PGSR's multi-view losses of the reference render `out` against one neighbour render
+/// (geometric term, then NCC on its mask with samples drawn from `rng`). Adds the weighted
+/// gradients into `grads` (reference depth, normal and distance) and `mv.d_depth` (neighbour
+/// depth), masked like the single-view depth gradient on pixels of low alpha, and the values
+/// into `values`.
+pub fn multi_view_losses(
+    out: &RenderOutput,
+    inputs: &MultiViewInputs<'_>,
+    config: &TrainConfig,
+    rng: &mut Rng,
+    grads: &mut OutputGrads,
+    mv: &mut MultiViewGrads,
+    values: &mut LossValues,
+) -> Result<(), MultiViewError> {
+    let _span = tracing::trace_span!("multi_view_losses").entered();
+    let nout = inputs.neighbour_out;
+    let (n, nn) = (out.width * out.height, nout.width * nout.height);
+    let pair = ViewPair::<f32>::new(inputs.reference, inputs.neighbour);
+    let reset = |v: &mut Vec<f32>, len: usize| {
+        v.clear();
+        v.resize(len, 0.0);
+    };
+    reset(&mut mv.reference_d_depth, n);
+    reset(&mut mv.d_depth, nn);
+    let geo_weight = config.multi_view_geo_weight as f32;
+    let geo = geometric_loss(
+        &pair,
+        &out.depth,
+        &nout.depth,
+        config.multi_view_max_error as f32,
+        geo_weight,
+        &mut mv.reference_d_depth,
+        &mut mv.d_depth,
+        &mut mv.scratch.geo,
+    )?;
+    values.geometric = f64::from(geo.value);
+    values.total += f64::from(geo_weight * geo.value);
+    for (d, a) in mv.d_depth.iter_mut().zip(&nout.alpha) {
+        if *a < DEPTH_GRADIENT_MIN_ALPHA {
+            *d = 0.0;
+        }
+    }
+    add_where_covered(&mut grads.d_depth, &mv.reference_d_depth, &out.alpha, 1);
+
+    let ncc_weight = config.multi_view_ncc_weight as f32;
+    if ncc_weight > 0.0 && geo.count > 0 {
+        let ref_size = grey_size(out.width, out.height, config.ncc_scale);
+        let nbr_size = grey_size(nout.width, nout.height, config.ncc_scale);
+        let grey_pair = pair.resized(ref_size, nbr_size);
+        let ncc_in = NccInputs {
+            grey_pair: &grey_pair,
+            reference_grey: inputs.reference_grey,
+            neighbour_grey: inputs.neighbour_grey,
+            render_width: out.width,
+            render_height: out.height,
+            normal: &out.normal,
+            distance: &out.distance,
+        };
+        let s = &mut mv.scratch;
+        sample_pixels(&s.geo, config.multi_view_samples, rng, &mut s.samples);
+        reset(&mut mv.reference_d_normal, 3 * n);
+        reset(&mut mv.reference_d_distance, n);
+        let ncc = ncc_loss(
+            &ncc_in,
+            &s.samples,
+            ncc_weight,
+            &mut mv.reference_d_normal,
+            &mut mv.reference_d_distance,
+            &mut s.ncc,
+        )?;
+        values.ncc = f64::from(ncc.value);
+        values.total += f64::from(ncc_weight * ncc.value);
+        add_where_covered(&mut grads.d_normal, &mv.reference_d_normal, &out.alpha, 3);
+        add_where_covered(
+            &mut grads.d_distance,
+            &mv.reference_d_distance,
+            &out.alpha,
+            1,
+        );
+    }
+    Ok(())
+}
+
+/// Adds the parameter gradients of `src` (another view's backward) into `dst`; the screen-space
+/// densification signals stay those of `dst`'s view, as in PGSR.
+pub fn add_parameter_grads(dst: &mut SurfelGrads, src: &SurfelGrads) {
+    let pairs = [
+        (dst.means.as_flattened_mut(), src.means.as_flattened()),
+        (
+            dst.rotations.as_flattened_mut(),
+            src.rotations.as_flattened(),
+        ),
+        (
+            dst.log_scales.as_flattened_mut(),
+            src.log_scales.as_flattened(),
+        ),
+        (&mut dst.opacity_logits[..], &src.opacity_logits[..]),
+        (dst.sh.as_flattened_mut(), src.sh.as_flattened()),
+    ];
+    for (d, s) in pairs {
+        for (a, b) in d.iter_mut().zip(s) {
+            *a += *b;
+        }
+    }
 }
 
 /// Adds the scale loss over the visible surfels into `grads` and returns its value.

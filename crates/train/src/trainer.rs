@@ -1,22 +1,49 @@
 //! `Trainer`: the warm-up's state machine behind a narrow interface (`new`, `step`, `model`,
 //! checkpoint state), so a GPU backend or the stage-2 co-evolution can drive the same loop.
 //! One `step` = pick the next view (shuffled, without replacement), render, losses, backward,
-//! Adam, then the density control that is due at this iteration.
+//! Adam, then the density control that is due at this iteration. With the multi-view losses on,
+//! a neighbour view (drawn with the trainer's generator from PGSR's neighbour list) is rendered
+//! too, and its backward adds into the surfel gradients.
 
 use crate::config::TrainConfig;
 use crate::density::{densify_and_prune, reset_opacity, trim_by_views, DensifyStats};
 use crate::error::TrainError;
 use crate::init;
+use crate::losses::multiview::{grey_image, grey_size};
 use crate::losses::{edge_weight, psnr};
 use crate::model::Model;
 use crate::rng::Rng;
 use crate::step::{
-    accumulate_density_stats, add_scale_loss, image_losses, optimiser_step, LearningRates,
-    LossValues, OutputGrads,
+    accumulate_density_stats, add_parameter_grads, add_scale_loss, image_losses, multi_view_losses,
+    optimiser_step, LearningRates, LossValues, MultiViewGrads, MultiViewInputs, OutputGrads,
 };
 use scene::Scene;
 use splat::{CameraF, RenderGrads, RenderSettings, RenderState};
 use std::time::Instant;
+
+/// Extra terms a later stage adds to the warm-up's step (stage 2's mesh losses): called once the
+/// image (and multi-view) losses of the view are known, and once the render's backward is done.
+pub trait StepHook {
+    /// Adds loss values and upstream gradients of the render outputs (`grads`, resized by the
+    /// hook where empty) for the view `camera` rendered as `out` at 1-based `iteration`.
+    fn after_losses(
+        &mut self,
+        iteration: usize,
+        camera: &scene::Camera,
+        out: &splat::RenderOutput,
+        model: &Model,
+        grads: &mut OutputGrads,
+        losses: &mut LossValues,
+    ) -> Result<(), TrainError>;
+
+    /// Adds parameter gradients (or masks them) before the optimiser step.
+    fn add_surfel_grads(
+        &mut self,
+        iteration: usize,
+        model: &Model,
+        grads: &mut splat::SurfelGrads,
+    ) -> Result<(), TrainError>;
+}
 
 /// Seconds spent in each phase of one step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -63,6 +90,31 @@ pub struct Trainer<'a> {
     grads: OutputGrads,
     /// Per training view, the single-view edge weight (computed on first use).
     weights: Vec<Option<Vec<f32>>>,
+    /// Per training view, its PGSR neighbour views (indices into `scene.train`).
+    neighbours: Vec<Vec<usize>>,
+    /// Per training view, the NCC grey image at `ncc_scale` (computed on first use).
+    greys: Vec<Option<Vec<f32>>>,
+    neighbour_state: RenderState,
+    multi_view: MultiViewGrads,
+}
+
+/// Makes sure `greys[i]` holds view `i`'s grey image at `ncc_scale`.
+fn ensure_grey(
+    greys: &mut [Option<Vec<f32>>],
+    view: &scene::View,
+    i: usize,
+    ncc_scale: f64,
+) -> Result<(), TrainError> {
+    if greys[i].is_some() {
+        return Ok(());
+    }
+    let (w, h) = (view.image.width as usize, view.image.height as usize);
+    let (gw, gh) = grey_size(w, h, ncc_scale);
+    let mut grey = Vec::new();
+    grey_image(&view.image.data, w, h, gw, gh, &mut grey)
+        .map_err(|e| TrainError::Scene(format!("view '{}': {e}", view.camera.name)))?;
+    greys[i] = Some(grey);
+    Ok(())
 }
 
 fn render_settings_of(config: &TrainConfig, sh_degree: usize) -> RenderSettings {
@@ -118,7 +170,12 @@ impl<'a> Trainer<'a> {
 
     /// A trainer continuing from a saved state.
     pub fn from_state(scene: &'a Scene, config: TrainConfig, state: TrainerState) -> Self {
+        let cameras = scene.train.iter().map(|v| &v.camera);
         Self {
+            neighbours: scene::neighbours(cameras, &scene::NeighbourParams::default()),
+            greys: vec![None; scene.train.len()],
+            neighbour_state: RenderState::default(),
+            multi_view: MultiViewGrads::default(),
             weights: vec![None; scene.train.len()],
             scene,
             config,
@@ -163,6 +220,14 @@ impl<'a> Trainer<'a> {
 
     /// Runs one iteration.
     pub fn step(&mut self) -> Result<StepReport, TrainError> {
+        self.step_with(None)
+    }
+
+    /// Runs one iteration with `hook`'s extra loss terms (stage 2's mesh losses).
+    pub fn step_with(
+        &mut self,
+        mut hook: Option<&mut dyn StepHook>,
+    ) -> Result<StepReport, TrainError> {
         let iteration = self.state.iteration + 1;
         let config = &self.config;
         let extent = self.scene.extent;
@@ -210,11 +275,68 @@ impl<'a> Trainer<'a> {
         let psnr = psnr(&out.rgb, &view.image.data);
         times.losses = t.elapsed().as_secs_f64();
 
+        let c = &self.config;
+        let multi_view = iteration >= c.multi_view_from
+            && (c.multi_view_geo_weight > 0.0 || c.multi_view_ncc_weight > 0.0)
+            && !self.neighbours[v].is_empty();
+        let neighbour = if multi_view {
+            let list = &self.neighbours[v];
+            Some(list[self.state.rng.below(list.len())])
+        } else {
+            None
+        };
+        if let Some(j) = neighbour {
+            let nview = &self.scene.train[j];
+            let t = Instant::now();
+            let nout = splat::render(
+                &self.state.model.surfels,
+                &nview.camera,
+                &settings,
+                &mut self.neighbour_state,
+            )?;
+            times.render += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            ensure_grey(&mut self.greys, view, v, c.ncc_scale)?;
+            ensure_grey(&mut self.greys, nview, j, c.ncc_scale)?;
+            let inputs = MultiViewInputs {
+                reference: camera,
+                neighbour: &nview.camera,
+                neighbour_out: &nout,
+                reference_grey: self.greys[v].as_deref().unwrap_or(&[]),
+                neighbour_grey: self.greys[j].as_deref().unwrap_or(&[]),
+            };
+            multi_view_losses(
+                &out,
+                &inputs,
+                c,
+                &mut self.state.rng,
+                &mut self.grads,
+                &mut self.multi_view,
+                &mut losses,
+            )
+            .map_err(|e| TrainError::Scene(format!("view '{}': {e}", camera.name)))?;
+            times.losses += t.elapsed().as_secs_f64();
+        }
+
+        if let Some(h) = hook.as_deref_mut() {
+            let t = Instant::now();
+            h.after_losses(
+                iteration,
+                camera,
+                &out,
+                &self.state.model,
+                &mut self.grads,
+                &mut losses,
+            )?;
+            times.losses += t.elapsed().as_secs_f64();
+        }
+
         let t = Instant::now();
         let grads_in = RenderGrads {
             d_rgb: &self.grads.d_rgb,
             d_normal: &self.grads.d_normal,
             d_depth: &self.grads.d_depth,
+            d_distance: &self.grads.d_distance,
             ..RenderGrads::default()
         };
         let mut grads = splat::render_backward(
@@ -224,6 +346,19 @@ impl<'a> Trainer<'a> {
             &self.render_state,
             &grads_in,
         )?;
+        if let Some(j) = neighbour.filter(|_| self.config.multi_view_geo_weight > 0.0) {
+            let neighbour_grads = splat::render_backward(
+                &self.state.model.surfels,
+                &self.scene.train[j].camera,
+                &settings,
+                &self.neighbour_state,
+                &RenderGrads {
+                    d_depth: &self.multi_view.d_depth,
+                    ..RenderGrads::default()
+                },
+            )?;
+            add_parameter_grads(&mut grads, &neighbour_grads);
+        }
         let visible = out.visibility();
         losses.scale = add_scale_loss(
             &self.state.model,
@@ -232,6 +367,9 @@ impl<'a> Trainer<'a> {
             &mut grads,
         );
         losses.total += self.config.scale_loss_weight * losses.scale;
+        if let Some(h) = hook {
+            h.add_surfel_grads(iteration, &self.state.model, &mut grads)?;
+        }
         times.backward = t.elapsed().as_secs_f64();
         if !losses.total.is_finite() {
             return Err(non_finite(iteration, "loss", losses.total, &camera.name));

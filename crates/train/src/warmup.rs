@@ -1,4 +1,5 @@
-//! `warmup`: the whole stage-1 run with its outputs (ARCHITECTURE.md layout): `config.json`,
+//! `warmup`: the whole run (stage 1, then stage 2 unless `--no-mesh-loop`, see [`crate::stage2`])
+//! with its outputs (ARCHITECTURE.md layout): `config.json`,
 //! `cameras.json`, `log.jsonl` (one line per logged iteration), `checkpoint.bin` and surfel PLYs
 //! at every checkpoint, `metrics.json` and `mesh/final.ply` at the end. `resume` continues from
 //! `checkpoint.bin` and reaches the same result as an uninterrupted run.
@@ -39,6 +40,7 @@ pub struct RunOptions {
 /// Final numbers of a run.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct RunSummary {
+    /// Iterations of both stages.
     pub iterations: usize,
     pub surfels: usize,
     pub train_seconds: f64,
@@ -49,6 +51,8 @@ pub struct RunSummary {
     pub mesh_vertices: usize,
     pub mesh_faces: usize,
     pub finished: bool,
+    /// Stage 2 (absent with `--no-mesh-loop` or before it ran).
+    pub stage2: Option<crate::stage2::Stage2Summary>,
 }
 
 fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), TrainError> {
@@ -136,9 +140,9 @@ pub fn checkpoint_config(out: &Path) -> Result<TrainConfig, TrainError> {
     Ok(checkpoint::load(&out.join("checkpoint.bin"))?.0)
 }
 
-fn run(
-    mut trainer: Trainer,
-    scene: &Scene,
+fn run<'a>(
+    mut trainer: Trainer<'a>,
+    scene: &'a Scene,
     out: &Path,
     options: &RunOptions,
     progress: &mut dyn Progress,
@@ -159,7 +163,7 @@ fn run(
         )?;
         write_point_cloud(out, trainer)
     };
-    while !trainer.finished() {
+    while !trainer.finished() && !trainer.config().stage2.no_warmup {
         if options.stop_after.is_some_and(|s| trainer.iteration() >= s) {
             save(&trainer)?;
             return Ok(summary(&trainer, None, false, 0.0));
@@ -182,16 +186,27 @@ fn run(
         }
     }
     save(&trainer)?;
+    let (mut final_proxy, mut stage2) = (None, None);
+    let warmup_iterations = trainer.iteration();
+    if !trainer.config().stage2.no_mesh_loop {
+        let done = crate::stage2::run(&trainer, scene, out, progress, &mut log, &log_path)?;
+        trainer = done.trainer;
+        final_proxy = done.final_proxy;
+        stage2 = Some(done.summary);
+    }
     let train_seconds = start.elapsed().as_secs_f64();
     let mut mesh_path = None;
     let (mut nv, mut nf) = (0, 0);
     if !options.no_mesh {
-        let mesh = tsdf_mesh(
-            &trainer.model().surfels,
-            scene,
-            &trainer.render_settings(),
-            &trainer.config().mesh,
-        )?;
+        let mesh = match final_proxy {
+            Some(m) => m,
+            None => tsdf_mesh(
+                &trainer.model().surfels,
+                scene,
+                &trainer.render_settings(),
+                &trainer.config().mesh,
+            )?,
+        };
         let dir = out.join("mesh");
         std::fs::create_dir_all(&dir).map_err(|e| TrainError::io(&dir, e))?;
         let path = dir.join("final.ply");
@@ -203,6 +218,8 @@ fn run(
     let mut s = summary(&trainer, mesh_path, true, train_seconds);
     s.mesh_vertices = nv;
     s.mesh_faces = nf;
+    s.iterations = warmup_iterations + stage2.as_ref().map_or(0, |x| x.iterations);
+    s.stage2 = stage2;
     if let Some((p, q)) = evaluate(&trainer, &scene.test)? {
         s.test_psnr = Some(p);
         s.test_ssim = Some(q);
@@ -232,5 +249,6 @@ fn summary(
         mesh_vertices: 0,
         mesh_faces: 0,
         finished,
+        stage2: None,
     }
 }

@@ -17,6 +17,10 @@ fn tiny_config(iterations: usize) -> TrainConfig {
         sh_degree_interval: 100,
         max_surfels: 5000,
         random_init_count: 800,
+        stage2: train::stage2::Stage2Config {
+            no_mesh_loop: true,
+            ..Default::default()
+        },
         ..TrainConfig::default()
     }
 }

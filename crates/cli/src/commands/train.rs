@@ -1,6 +1,7 @@
-//! `toposurfel train`: load a scene, run the warm-up (stage 1) and write the outputs of
-//! ARCHITECTURE.md, or continue a stopped run with `--resume OUT`. Stage 2 (the proxy-mesh loop)
-//! is not built yet, so `--no-mesh-loop` is required and says what runs.
+//! `toposurfel train`: load a scene, run the whole method (warm-up, stage transition, stage-2
+//! co-evolution with the proxy mesh; `--no-mesh-loop` stops after the warm-up) and write the
+//! outputs of ARCHITECTURE.md, or continue a stopped run with `--resume OUT` (a run stopped inside
+//! stage 2 restarts it from the transition).
 
 use anyhow::Context;
 use clap::parser::ValueSource;
@@ -25,10 +26,6 @@ pub struct Args {
     /// Starting values for the configuration (flags given explicitly override them).
     #[arg(long, value_enum)]
     preset: Option<Preset>,
-    /// Train surfels only (stage 1) and fuse the final mesh from them; required until the
-    /// proxy-mesh loop (stage 2) exists.
-    #[arg(long)]
-    no_mesh_loop: bool,
     /// Skip the final TSDF mesh.
     #[arg(long)]
     no_mesh: bool,
@@ -63,12 +60,6 @@ fn load(source: &Path, config: &TrainConfig) -> anyhow::Result<scene::Scene> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    if !args.no_mesh_loop {
-        anyhow::bail!(
-            "stage 2 (the proxy-mesh co-evolution) is not built yet: run with --no-mesh-loop to \
-             train the warm-up surfels and fuse the final mesh from them"
-        );
-    }
     let bar = if std::io::stderr().is_terminal() {
         let b = ProgressBar::new(0);
         b.set_style(

@@ -2,6 +2,7 @@
 //! finite differences in f64.
 
 pub mod depth_normal;
+pub mod multiview;
 pub mod photometric;
 pub mod scale;
 pub mod ssim;

@@ -1,0 +1,482 @@
+//! Stage 2 of TopoSurfel (ALGORITHM.md sections 4-7): the stage transition and the co-evolution
+//! of the surfels with their differentiable proxy mesh.
+//!
+//! [`run`] takes the finished warm-up trainer and
+//! 1. fuses the initial mesh (TSDF of the rendered plane depth, `mesh/initial.ply`), repairs it,
+//!    and re-initialises one surfel per face (a random subset of `max_surfels` faces when the
+//!    mesh has more), keeping far opaque warm-up surfels as background when the hybrid rule says
+//!    so (the decision is logged);
+//! 2. trains a fresh [`Trainer`] over the new surfels with the stage's schedule (iterations,
+//!    position decay and densification counted from the stage start, no opacity reset), whose
+//!    step carries the [`coevolution::CoEvolution`] hook: proxy mesh, mesh losses and their
+//!    gradients through the whole chain, rotation freeze;
+//! 3. every `geo_interval` iterations rebuilds the proxy of the current surfels, finds the
+//!    nearest faces, prunes and densifies guided by the mesh ([`geo_density`]), and refreshes
+//!    the DPSR normal orientation ([`orientation`]);
+//! 4. writes proxy snapshots and, with `--final-mesh proxy`, returns the proxy at the final
+//!    resolution (the TSDF final mesh is made by the caller from the returned trainer).
+//!
+//! Resumption: `checkpoint.bin` keeps the end of the warm-up while stage 2 runs, so `--resume`
+//! of a run stopped inside stage 2 restarts stage 2 from the transition, which is deterministic
+//! (same seed and thread count: same result).
+
+pub mod coevolution;
+pub mod config;
+pub mod geo_density;
+pub mod mesh_loss;
+pub mod orientation;
+pub mod proxy;
+pub mod reinit;
+
+pub use config::{FinalMesh, Hybrid, MeshDepthLoss, NormalFlip, Stage2Config};
+
+use crate::config::TrainConfig;
+use crate::error::TrainError;
+use crate::extract::tsdf_mesh;
+use crate::model::Model;
+use crate::rng::Rng;
+use crate::trainer::{Trainer, TrainerState};
+use crate::warmup::Progress;
+use coevolution::{CoEvolution, CoTimes};
+use mesh::points::{SampleMode, UnitCube, CUBE_PADDING};
+use mesh::Mesh;
+use orientation::{Orientation, Reference, RefreshParams};
+use proxy::ProxyChain;
+use scene::Scene;
+use serde_json::json;
+use splat::surfels::sigmoid;
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+/// Decay of the view statistics at each orientation refresh (the code's 0.5).
+const VIEW_DECAY: f32 = 0.5;
+/// Mesh-guided densification skips faces whose nearest surfel is within E / this.
+const GEO_DENSIFY_DIVISOR: f64 = 500.0;
+
+/// Mean seconds of one mesh-loss iteration of stage 2, by phase.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct IterationTimes {
+    /// Surfel render(s) of the view (and the neighbour for multi-view).
+    pub render: f64,
+    pub points_and_dpsr: f64,
+    pub marching_cubes: f64,
+    pub mesh_raster: f64,
+    pub mesh_loss: f64,
+    /// Mesh-side backward: rasteriser, marching cubes, DPSR, point sampling.
+    pub mesh_backward: f64,
+    /// Surfel renderer backward (and the scale loss).
+    pub render_backward: f64,
+    pub optimiser: f64,
+    /// Whole step, measured around it.
+    pub total: f64,
+}
+
+/// What stage 2 did.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Stage2Summary {
+    pub iterations: usize,
+    pub surfels: usize,
+    pub max_surfels_seen: usize,
+    pub initial_mesh_faces: usize,
+    pub reinit_surfels: usize,
+    pub background_surfels: usize,
+    pub hybrid: bool,
+    /// Opacity-weighted share of the opaque warm-up surfels within beta E of the initial mesh.
+    pub hybrid_coverage: f64,
+    pub transition_seconds: f64,
+    pub seconds: f64,
+    pub geo_densified: usize,
+    pub geo_pruned: usize,
+    pub proxy_faces: usize,
+    /// Mean over the iterations with the mesh losses on.
+    pub mean_times: IterationTimes,
+    pub mesh_iterations: usize,
+}
+
+/// The finished stage: its trainer (surfels for the final TSDF mesh), the final proxy mesh with
+/// `--final-mesh proxy`, and the summary.
+pub struct Stage2Outcome<'a> {
+    pub trainer: Trainer<'a>,
+    pub final_proxy: Option<Mesh>,
+    pub summary: Stage2Summary,
+}
+
+/// The warm-up configuration as seen by the stage-2 trainer: the stage's length and
+/// densification stop, no opacity reset, the depth losses on from the start.
+pub fn stage_config(config: &TrainConfig) -> TrainConfig {
+    let s = &config.stage2;
+    TrainConfig {
+        iterations: s.stage2_iterations.max(1),
+        densify_until: s.stage2_densify_until,
+        trim_until: config.trim_until.min(s.stage2_densify_until),
+        opacity_reset_interval: 0,
+        single_view_from: 0,
+        multi_view_from: 0,
+        ..config.clone()
+    }
+}
+
+fn mesh_error(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::Mesh(format!("{}: {e}", path.display()))
+}
+
+fn write_mesh(path: &Path, mesh: &Mesh) -> Result<(), TrainError> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
+    }
+    mesh::io::write_mesh_ply(path, mesh).map_err(|e| mesh_error(path, e))
+}
+
+fn refresh_params(s: &Stage2Config, decay: f32) -> RefreshParams {
+    RefreshParams {
+        mode: s.normal_flip,
+        gamma: s.orientation_gamma as f32,
+        tau_cos: s.orientation_tau_cos as f32,
+        decay,
+    }
+}
+
+fn sample_mode(s: &Stage2Config) -> SampleMode {
+    if s.points_per_surfel == 1 {
+        SampleMode::CentreOnly
+    } else {
+        SampleMode::Paper
+    }
+}
+
+/// The unit cube of the initial mesh, or of the opaque surfels without one.
+fn unit_cube(initial: Option<&Mesh>, model: &Model, min_opacity: f64) -> Option<UnitCube> {
+    if let Some((lo, hi)) = initial.and_then(Mesh::bounds) {
+        return UnitCube::from_bounds(lo.map(f64::from), hi.map(f64::from), CUBE_PADDING);
+    }
+    let s = &model.surfels;
+    let pts: Vec<[f32; 3]> = (0..s.count())
+        .filter(|&i| f64::from(sigmoid(s.opacity_logits[i])) > min_opacity)
+        .map(|i| s.means[i])
+        .collect();
+    UnitCube::around(if pts.is_empty() { &s.means } else { &pts })
+}
+
+struct Transition {
+    initial: Option<Mesh>,
+    model: Model,
+    summary: Stage2Summary,
+}
+
+fn transition(warm: &Trainer, scene: &Scene, out: &Path) -> Result<Transition, TrainError> {
+    let _span = tracing::trace_span!("stage2_transition").entered();
+    let config = warm.config();
+    let s = &config.stage2;
+    let e = scene.extent;
+    let mut summary = Stage2Summary::default();
+    let warm_surfels = &warm.model().surfels;
+    if s.no_warmup {
+        let mut model = Model::new(warm_surfels.clone());
+        model.sh_degree = warm.model().sh_degree;
+        summary.reinit_surfels = model.count();
+        return Ok(Transition {
+            initial: None,
+            model,
+            summary,
+        });
+    }
+    let raw = tsdf_mesh(warm_surfels, scene, &warm.render_settings(), &config.mesh)?;
+    let initial = if s.no_repair {
+        raw
+    } else {
+        reinit::repair(&raw, e)
+    };
+    if initial.face_count() == 0 {
+        return Err(TrainError::Mesh(
+            "the initial TSDF mesh after the warm-up is empty: nothing to re-initialise from"
+                .into(),
+        ));
+    }
+    write_mesh(&out.join("mesh").join("initial.ply"), &initial)?;
+    summary.initial_mesh_faces = initial.face_count();
+    let surfels = if s.no_hybrid_init {
+        summary.reinit_surfels = warm_surfels.count();
+        warm_surfels.clone()
+    } else {
+        let all = reinit::surfels_from_mesh(&initial, e);
+        // One surfel per face, within the surfel budget (a fine TSDF voxel gives many faces).
+        let mut rng = Rng::new(config.seed ^ 0x5245_494e_4954);
+        let keep = reinit::subsample(all.count(), config.max_surfels, &mut rng);
+        let mut mesh_surfels = reinit::select(&all, &keep);
+        summary.reinit_surfels = mesh_surfels.count();
+        let index = mesh::spatial::FaceIndex::new(&initial)
+            .ok_or_else(|| TrainError::Mesh("initial mesh without faces".into()))?;
+        let choice = reinit::choose_background(
+            warm_surfels,
+            &index,
+            s.hybrid,
+            s.hybrid_beta * e,
+            (10.0 * config.opacity_cull) as f32,
+            s.hybrid_coverage,
+        );
+        let background = reinit::select(warm_surfels, &choice.background);
+        summary.hybrid = choice.hybrid;
+        summary.hybrid_coverage = choice.coverage;
+        summary.background_surfels = background.count();
+        let m = &mut mesh_surfels;
+        m.means.extend_from_slice(&background.means);
+        m.rotations.extend_from_slice(&background.rotations);
+        m.log_scales.extend_from_slice(&background.log_scales);
+        m.opacity_logits
+            .extend_from_slice(&background.opacity_logits);
+        m.sh.extend_from_slice(&background.sh);
+        mesh_surfels
+    };
+    let mut model = Model::new(surfels);
+    model.sh_degree = warm.model().sh_degree;
+    Ok(Transition {
+        initial: Some(initial),
+        model,
+        summary,
+    })
+}
+
+/// Runs the transition and stage 2 after the finished warm-up `warm` (see the module docs),
+/// appending log lines to `log` (`log_path` names it in errors).
+pub fn run<'a>(
+    warm: &Trainer<'a>,
+    scene: &'a Scene,
+    out: &Path,
+    progress: &mut dyn Progress,
+    log: &mut dyn Write,
+    log_path: &Path,
+) -> Result<Stage2Outcome<'a>, TrainError> {
+    let start = Instant::now();
+    let config = warm.config().clone();
+    let s2 = config.stage2.clone();
+    let e = scene.extent;
+    let Transition {
+        initial,
+        model,
+        mut summary,
+    } = transition(warm, scene, out)?;
+    let line = json!({
+        "stage": 2, "event": "transition", "initial_mesh_faces": summary.initial_mesh_faces,
+        "reinit_surfels": summary.reinit_surfels, "hybrid": summary.hybrid,
+        "hybrid_mode": s2.hybrid, "hybrid_coverage": summary.hybrid_coverage,
+        "background_surfels": summary.background_surfels, "surfels": model.count(),
+    });
+    writeln!(log, "{line}").map_err(|err| TrainError::io(log_path, err))?;
+    tracing::info!(
+        hybrid = summary.hybrid,
+        coverage = summary.hybrid_coverage,
+        background = summary.background_surfels,
+        "stage 2 re-initialisation"
+    );
+    let cube = unit_cube(initial.as_ref(), &model, s2.point_min_opacity)
+        .ok_or_else(|| TrainError::Mesh("no finite bounds for the DPSR unit cube".into()))?;
+    let prior = initial
+        .as_ref()
+        .filter(|_| !s2.no_surface_prior)
+        .map(|m| m.positions.as_slice());
+    let make_chain = |res: usize| {
+        ProxyChain::<f32>::new(
+            res,
+            s2.dpsr_sigma,
+            cube,
+            sample_mode(&s2),
+            s2.point_min_opacity,
+            prior,
+        )
+        .map_err(|err| TrainError::Mesh(format!("proxy mesh at R = {res}: {err}")))
+    };
+    let reference = initial.as_ref().and_then(Reference::new);
+    let mut rng = Rng::new(config.seed ^ 0x5354_4147_4532);
+    let mut orientation = Orientation::new(model.count());
+    orientation.refresh(
+        &model.surfels,
+        reference.as_ref(),
+        &refresh_params(&s2, 1.0),
+        &mut rng,
+    );
+    let state = TrainerState {
+        model,
+        rng: Rng::new(config.seed.wrapping_add(2)),
+        iteration: 0,
+        order: Vec::new(),
+    };
+    let mut trainer = Trainer::from_state(scene, stage_config(&config), state);
+    let mut co = CoEvolution::new(s2.clone(), e, make_chain(s2.dpsr_res)?, orientation);
+    summary.transition_seconds = start.elapsed().as_secs_f64();
+    let total = trainer.config().iterations;
+    let mut old_means: Vec<[f32; 3]> = Vec::new();
+    let mut sums = IterationTimes::default();
+    let mut co_sums = CoTimes::default();
+    summary.max_surfels_seen = trainer.model().count();
+    while !trainer.finished() {
+        old_means.clear();
+        old_means.extend_from_slice(&trainer.model().surfels.means);
+        let t = Instant::now();
+        let r = trainer.step_with(Some(&mut co))?;
+        let step_seconds = t.elapsed().as_secs_f64();
+        let k = r.iteration;
+        if r.densify.is_some() || r.trimmed > 0 || old_means.len() != trainer.model().count() {
+            co.orientation
+                .remap(&old_means, &trainer.model().surfels.means);
+        }
+        if co.values.count > 0 {
+            summary.mesh_iterations += 1;
+            sums.render += r.times.render;
+            sums.render_backward += r.times.backward;
+            sums.optimiser += r.times.optimiser;
+            sums.total += step_seconds;
+            co_sums.add(&co.times);
+        }
+        let (mesh_depth, mesh_normal, mesh_pixels) =
+            (co.values.depth, co.values.normal, co.values.count);
+        if k % s2.geo_interval == 0 {
+            geo_step(
+                &mut trainer,
+                &mut co,
+                &reference,
+                scene,
+                r.view,
+                &mut rng,
+                &mut summary,
+            )?;
+        }
+        if s2.proxy_snapshot_interval > 0 && k % s2.proxy_snapshot_interval == 0 {
+            if co.built_at != k {
+                co.build(k, trainer.model())?;
+            }
+            let path = out.join("mesh").join(format!("proxy_iteration_{k}.ply"));
+            write_mesh(&path, &co.chain.mesh())?;
+        }
+        summary.max_surfels_seen = summary.max_surfels_seen.max(trainer.model().count());
+        progress.step(&r, total);
+        if k % config.log_interval == 0 || k == total || r.densify.is_some() {
+            let line = json!({
+                "stage": 2, "iteration": k, "view": r.view, "loss": r.losses.total,
+                "l1": r.losses.l1, "ssim": r.losses.ssim, "scale": r.losses.scale,
+                "single_view": r.losses.single_view, "mesh_depth": mesh_depth,
+                "mesh_normal": mesh_normal, "mesh_pixels": mesh_pixels, "psnr": r.psnr,
+                "surfels": trainer.model().count(), "proxy_faces": co.chain.triangles().len(),
+                "densify": r.densify.map(|d| json!({"cloned": d.cloned, "split": d.split, "pruned": d.pruned})),
+                "trimmed": r.trimmed, "seconds": r.times, "proxy_seconds": co.times,
+            });
+            writeln!(log, "{line}").map_err(|err| TrainError::io(log_path, err))?;
+        }
+    }
+    let n = summary.mesh_iterations.max(1) as f64;
+    summary.mean_times = IterationTimes {
+        render: sums.render / n,
+        points_and_dpsr: co_sums.points_and_dpsr / n,
+        marching_cubes: co_sums.marching_cubes / n,
+        mesh_raster: co_sums.mesh_raster / n,
+        mesh_loss: co_sums.mesh_loss / n,
+        mesh_backward: co_sums.backward / n,
+        render_backward: sums.render_backward / n,
+        optimiser: sums.optimiser / n,
+        total: sums.total / n,
+    };
+    let dir = out.join("point_cloud").join(format!(
+        "iteration_{}",
+        warm.iteration() + trainer.iteration()
+    ));
+    std::fs::create_dir_all(&dir).map_err(|err| TrainError::io(&dir, err))?;
+    let path = dir.join("point_cloud.ply");
+    splat::ply::write_surfels(&path, &trainer.model().surfels)
+        .map_err(|err| mesh_error(&path, err))?;
+    let final_proxy = if s2.final_mesh == FinalMesh::Proxy {
+        let res = if s2.final_proxy_res > 0 {
+            s2.final_proxy_res
+        } else {
+            s2.dpsr_res
+        };
+        let mut fin = CoEvolution::new(s2.clone(), e, make_chain(res)?, co.orientation.clone());
+        if !fin.build(trainer.iteration(), trainer.model())? {
+            return Err(TrainError::Mesh("the final proxy mesh is empty".into()));
+        }
+        Some(mesh::cleanup::clean_extracted(
+            &fin.chain.mesh(),
+            config.mesh.clusters,
+        ))
+    } else {
+        None
+    };
+    summary.iterations = trainer.iteration();
+    summary.surfels = trainer.model().count();
+    summary.proxy_faces = co.chain.triangles().len();
+    summary.seconds = start.elapsed().as_secs_f64();
+    Ok(Stage2Outcome {
+        trainer,
+        final_proxy,
+        summary,
+    })
+}
+
+/// One round of mesh-guided evolution on the current surfels: proxy, nearest faces, prune and
+/// densify (unless `--no-geo-density`), orientation refresh.
+fn geo_step(
+    trainer: &mut Trainer,
+    co: &mut CoEvolution,
+    reference: &Option<Reference>,
+    scene: &Scene,
+    view: usize,
+    rng: &mut Rng,
+    summary: &mut Stage2Summary,
+) -> Result<(), TrainError> {
+    let _span = tracing::trace_span!("stage2_geo_step").entered();
+    let k = trainer.iteration();
+    let s2 = co.config.clone();
+    let e = scene.extent;
+    let max_surfels = trainer.config().max_surfels;
+    if !s2.no_geo_density && co.build(k, trainer.model())? {
+        co.rasterize(k, &scene.train[view].camera)?;
+        let proxy = co.chain.mesh();
+        let model = &mut trainer.state.model;
+        if let Some(nearest) = geo_density::correspondences(model, &proxy, s2.exact_nearest) {
+            let keep = geo_density::prune_mask(
+                model,
+                &nearest,
+                s2.geo_prune_distance * e,
+                s2.geo_prune_opacity as f32,
+            );
+            let pruned = keep.iter().filter(|&&k| !k).count();
+            if pruned > 0 && pruned < model.count() {
+                model.retain(&keep);
+                co.orientation.retain(&keep);
+                summary.geo_pruned += pruned;
+            }
+            let kept: Vec<_> = if pruned > 0 && pruned < keep.len() {
+                nearest
+                    .iter()
+                    .zip(&keep)
+                    .filter(|(_, &k)| k)
+                    .map(|(n, _)| *n)
+                    .collect()
+            } else {
+                nearest
+            };
+            let visible = co
+                .raster
+                .as_ref()
+                .map(|r| r.face_visible.clone())
+                .unwrap_or_default();
+            let new = geo_density::densify_surfels(
+                model,
+                &proxy,
+                &kept,
+                &visible,
+                e / GEO_DENSIFY_DIVISOR,
+                max_surfels.saturating_sub(model.count()),
+            );
+            model.append(&new);
+            co.orientation.extend(new.count());
+            summary.geo_densified += new.count();
+        }
+    }
+    co.orientation.refresh(
+        &trainer.model().surfels,
+        reference.as_ref(),
+        &refresh_params(&s2, VIEW_DECAY),
+        rng,
+    );
+    Ok(())
+}
