@@ -11,9 +11,9 @@ pub struct Args {
     /// Output folder of a `train` run (holds checkpoint.bin).
     #[arg(short = 'm', long)]
     model: PathBuf,
-    /// Scene folder the run was trained on.
+    /// Scene folder the run was trained on (default: the folder the run recorded).
     #[arg(short = 's', long)]
-    source: PathBuf,
+    source: Option<PathBuf>,
     /// Mesh file to write (default MODEL/mesh/final.ply).
     #[arg(short = 'o', long)]
     output: Option<PathBuf>,
@@ -34,8 +34,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         ..scene::LoadOptions::default()
     };
-    let scene = scene::load_scene(&args.source, &options)
-        .with_context(|| format!("loading {}", args.source.display()))?;
+    let source = super::run_source::resolve(&args.model, args.source.as_deref())?;
+    let scene = scene::load_scene(&source, &options)
+        .with_context(|| format!("loading {}", source.display()))?;
     let trainer = train::Trainer::from_state(&scene, config, state);
     let mesh = train::extract::tsdf_mesh(
         &trainer.model().surfels,

@@ -7,5 +7,6 @@ pub mod info;
 pub mod metrics;
 pub mod poisson;
 pub mod render;
+mod run_source;
 pub mod synth;
 pub mod train;

@@ -30,9 +30,10 @@ pub struct Args {
     /// A `train` output folder: render its latest surfels with its settings and score them.
     #[arg(short = 'm', long)]
     pub model: Option<PathBuf>,
-    /// Scene folder (COLMAP, DTU, Blender or instant-ngp layout; detected).
-    #[arg(short = 's', long = "source")]
-    pub source: PathBuf,
+    /// Scene folder (COLMAP, DTU, Blender or instant-ngp layout; detected); with -m, default:
+    /// the folder the run recorded.
+    #[arg(short = 's', long = "source", required_unless_present = "model")]
+    pub source: Option<PathBuf>,
     /// Split to render.
     #[arg(long, value_enum, default_value = "test")]
     pub split: Split,
@@ -170,8 +171,9 @@ fn run_model(args: &Args, model: &Path) -> anyhow::Result<()> {
         background,
         ..LoadOptions::default()
     };
-    let mut cams = scene::load_cameras(&args.source, &options)
-        .with_context(|| format!("loading scene {}", args.source.display()))?;
+    let source = super::run_source::resolve(model, args.source.as_deref())?;
+    let mut cams = scene::load_cameras(&source, &options)
+        .with_context(|| format!("loading scene {}", source.display()))?;
     let split_name = match args.split {
         Split::Train => "train",
         Split::Test => "test",
@@ -182,7 +184,7 @@ fn run_model(args: &Args, model: &Path) -> anyhow::Result<()> {
     }
     let scene = cams
         .decode()
-        .with_context(|| format!("decoding images of {}", args.source.display()))?;
+        .with_context(|| format!("decoding images of {}", source.display()))?;
     let views = match args.split {
         Split::Train => &scene.train,
         Split::Test => &scene.test,
@@ -190,7 +192,7 @@ fn run_model(args: &Args, model: &Path) -> anyhow::Result<()> {
     if views.is_empty() {
         anyhow::bail!(
             "{}: the {split_name} split has no views (train with --eval to hold some out)",
-            args.source.display()
+            source.display()
         );
     }
     let output = args
@@ -259,8 +261,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(model) = &args.model {
         return run_model(&args, model);
     }
-    let (Some(ply), Some(output)) = (&args.ply, &args.output) else {
-        anyhow::bail!("give --ply and -o, or -m with a train output folder");
+    let (Some(ply), Some(output), Some(source)) = (&args.ply, &args.output, &args.source) else {
+        anyhow::bail!("give --ply, -s and -o, or -m with a train output folder");
     };
     let surfels = splat::ply::read_surfels(ply)
         .with_context(|| format!("reading surfels {}", ply.display()))?;
@@ -269,8 +271,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         eval: args.eval,
         ..LoadOptions::default()
     };
-    let cams = scene::load_cameras(&args.source, &options)
-        .with_context(|| format!("loading scene {}", args.source.display()))?;
+    let cams = scene::load_cameras(source, &options)
+        .with_context(|| format!("loading scene {}", source.display()))?;
     let views = match args.split {
         Split::Train => &cams.train,
         Split::Test => &cams.test,
@@ -278,7 +280,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if views.is_empty() {
         anyhow::bail!(
             "{}: the {:?} split has no cameras",
-            args.source.display(),
+            source.display(),
             args.split
         );
     }

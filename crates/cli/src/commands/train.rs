@@ -14,9 +14,10 @@ use train::{Preset, RunOptions, StepReport, TrainConfig};
 /// Flags of `toposurfel train`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Scene folder (COLMAP, Blender, instant-ngp or DTU layout).
-    #[arg(short = 's', long)]
-    source: PathBuf,
+    /// Scene folder (COLMAP, Blender, instant-ngp or DTU layout); with --resume, default: the
+    /// folder the run recorded.
+    #[arg(short = 's', long, required_unless_present = "resume")]
+    source: Option<PathBuf>,
     /// Output folder.
     #[arg(short = 'o', long, required_unless_present = "resume")]
     output: Option<PathBuf>,
@@ -90,13 +91,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let summary = if let Some(out) = &args.resume {
         let config = train::warmup::checkpoint_config(out)?;
-        let scene = load(&args.source, &config)?;
+        let source = super::run_source::resolve(out, args.source.as_deref())?;
+        let scene = load(&source, &config)?;
         train::resume(&scene, out, &options, &mut progress)?
     } else {
         let out = args.output.as_deref().context("--output is required")?;
         let config = TrainConfig::resolve(args.preset, &args.config, &explicit_flags());
         config.validate()?;
-        let scene = load(&args.source, &config)?;
+        let source = args.source.as_deref().context("-s SCENE is required")?;
+        let scene = load(source, &config)?;
+        super::run_source::record(out, source)?;
         train::warmup(&scene, config, out, &options, &mut progress)?
     };
     if let Some(b) = &bar {
