@@ -3,10 +3,10 @@
 //! differentiable mesh rasteriser, spatial queries and mesh cleanup. Training calls into this
 //! crate; it never imports training.
 
-pub mod dpsr;
-pub mod isosurface;
 pub mod cleanup;
+pub mod dpsr;
 pub mod io;
+pub mod isosurface;
 pub mod mesh;
 pub mod points;
 pub mod raster;

@@ -2,8 +2,8 @@
 //! area-downscaled) at `-r 2`, full load and cameras only. Registered only when the shared data is
 //! present.
 
-use eval::bench::Benchmark;
 use ::scene::{load_cameras, load_scene, LoadOptions};
+use eval::bench::Benchmark;
 
 pub fn register(list: &mut Vec<Benchmark>) {
     let Some(root) = ::scene::test_data::data_dir().map(|d| d.join("colmap_beer")) else {
