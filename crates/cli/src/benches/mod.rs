@@ -5,8 +5,10 @@ use eval::bench::Benchmark;
 
 mod evaluation;
 mod proxy;
+mod raster;
 mod scene;
 mod splat;
+mod train;
 mod tsdf;
 
 /// Every benchmark, in a stable order.
@@ -15,7 +17,9 @@ pub fn all() -> Vec<Benchmark> {
     splat::register(&mut list);
     scene::register(&mut list);
     proxy::register(&mut list);
+    raster::register(&mut list);
     tsdf::register(&mut list);
     evaluation::register(&mut list);
+    train::register(&mut list);
     list
 }
