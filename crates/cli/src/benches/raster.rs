@@ -1,4 +1,4 @@
-//! Mesh rasteriser benchmarks: a marching-cubes sphere (128^3 grid, ~130k faces, radius 1) seen
+//! Mesh rasteriser benchmarks: a marching-cubes sphere (128^3 grid, radius 1) seen
 //! from distance 3 at 400x400, forward (face id, depth, normal, visibility) and forward + backward
 //! with unit gradients on depth and normal.
 
