@@ -24,19 +24,8 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let config = train::warmup::checkpoint_config(&args.model)?;
     let (_, state) = train::checkpoint::load(&args.model.join("checkpoint.bin"))?;
-    let options = scene::LoadOptions {
-        resolution: config.resolution,
-        eval: config.eval,
-        background: if config.white_background {
-            [1.0; 3]
-        } else {
-            [0.0; 3]
-        },
-        ..scene::LoadOptions::default()
-    };
     let source = super::run_source::resolve(&args.model, args.source.as_deref())?;
-    let scene = scene::load_scene(&source, &options)
-        .with_context(|| format!("loading {}", source.display()))?;
+    let scene = super::train::load(&source, &config)?;
     let trainer = train::Trainer::from_state(&scene, config, state);
     let mesh = train::extract::tsdf_mesh(
         &trainer.model().surfels,

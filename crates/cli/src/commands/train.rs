@@ -46,7 +46,8 @@ fn explicit_flags() -> Vec<String> {
         .collect()
 }
 
-fn load(source: &Path, config: &TrainConfig) -> anyhow::Result<scene::Scene> {
+/// Loads `source` the way a run with `config` sees it (resolution, split, background).
+pub(crate) fn load(source: &Path, config: &TrainConfig) -> anyhow::Result<scene::Scene> {
     let options = scene::LoadOptions {
         resolution: config.resolution,
         eval: config.eval,
