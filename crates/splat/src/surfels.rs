@@ -28,11 +28,7 @@ impl Surfels {
 
     /// Whether all buffers agree on the count.
     pub fn is_consistent(&self) -> bool {
-        let n = self.means.len();
-        self.rotations.len() == n
-            && self.log_scales.len() == n
-            && self.opacity_logits.len() == n
-            && self.sh.len() == n * SH_COEFFS
+        self.params().is_consistent()
     }
 
     /// Appends one surfel.
