@@ -1,0 +1,194 @@
+//! `GpuContext`: the adapter, device and queue every kernel runs on, plus a cache of compiled
+//! kernels so that a plain function like `adam_step(ctx, ..)` compiles its shader only on first
+//! use (30-70 ms on lavapipe) and reuses the pipeline afterwards.
+//!
+//! The device is requested with the adapter's own limits rather than wgpu's defaults, because
+//! training buffers (SH coefficients of millions of surfels) exceed the default 128 MiB storage
+//! binding.
+
+use crate::error::GpuError;
+use crate::pipeline::{ComputeKernel, KernelSpec};
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+/// An opened wgpu device with its queue and a kernel cache.
+pub struct GpuContext {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    pub limits: wgpu::Limits,
+    kernels: Mutex<HashMap<&'static str, Arc<ComputeKernel>>>,
+}
+
+impl std::fmt::Debug for GpuContext {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GpuContext")
+            .field("adapter", &self.describe())
+            .finish_non_exhaustive()
+    }
+}
+
+impl GpuContext {
+    /// Opens the default adapter (high performance preference; a software adapter such as
+    /// lavapipe is accepted when it is the only one) and a device with the adapter's limits.
+    /// Vulkan, Metal and DX12 are tried first and GL only when they find nothing, because the GL
+    /// backend's results differ from the CPU by a few units more and probing it logs EGL noise;
+    /// `WGPU_BACKEND` (e.g. `WGPU_BACKEND=gl`) overrides the choice.
+    pub fn new() -> Result<Self, GpuError> {
+        let _span = tracing::trace_span!("gpu_context_new").entered();
+        pollster::block_on(Self::new_async())
+    }
+
+    /// Async twin of [`GpuContext::new`].
+    pub async fn new_async() -> Result<Self, GpuError> {
+        let from_env = wgpu::Backends::from_env().is_some();
+        let adapter = match request_adapter(wgpu::Backends::PRIMARY).await {
+            Err(_) if !from_env => request_adapter(wgpu::Backends::all()).await?,
+            other => other?,
+        };
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("toposurfel"),
+                required_features: wgpu::Features::empty(),
+                required_limits: limits.clone(),
+                ..Default::default()
+            })
+            .await?;
+        Ok(Self {
+            device,
+            queue,
+            info,
+            limits,
+            kernels: Mutex::new(HashMap::new()),
+        })
+    }
+
+    /// Whether the adapter runs on the CPU (lavapipe / llvmpipe, WARP, SwiftShader).
+    pub fn is_software(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
+    /// One line for logs and test output: adapter name, backend, device type, driver.
+    pub fn describe(&self) -> String {
+        let kind = if self.is_software() {
+            "software (CPU) adapter"
+        } else {
+            "hardware adapter"
+        };
+        format!(
+            "{} ({:?}, {:?}, {kind}; driver {} {})",
+            self.info.name,
+            self.info.backend,
+            self.info.device_type,
+            self.info.driver,
+            self.info.driver_info
+        )
+    }
+
+    /// The compiled kernel for `spec`, compiling it on first use. Keyed by `spec.label`, which
+    /// therefore must be unique per shader.
+    pub fn kernel(&self, spec: &'static KernelSpec) -> Result<Arc<ComputeKernel>, GpuError> {
+        // A poisoned lock only means another thread panicked mid-insert; the map is still valid.
+        let mut cache = self
+            .kernels
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(k) = cache.get(spec.label) {
+            return Ok(Arc::clone(k));
+        }
+        let k = Arc::new(ComputeKernel::new(self, spec)?);
+        cache.insert(spec.label, Arc::clone(&k));
+        Ok(k)
+    }
+
+    /// Submits `encoder` inside a validation error scope and waits for the device to finish, so
+    /// an invalid dispatch becomes a [`GpuError::Validation`] naming `what` instead of a panic
+    /// in wgpu's default error handler.
+    pub fn submit_and_wait(
+        &self,
+        what: &'static str,
+        encoder: wgpu::CommandEncoder,
+    ) -> Result<(), GpuError> {
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        self.queue.submit(Some(encoder.finish()));
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(GpuError::Validation {
+                what,
+                message: e.to_string(),
+            });
+        }
+        self.device.poll(wgpu::PollType::wait_indefinitely())?;
+        Ok(())
+    }
+
+    /// A command encoder labelled `what`.
+    pub fn encoder(&self, what: &str) -> wgpu::CommandEncoder {
+        self.device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(what) })
+    }
+}
+
+/// The default adapter among `backends` (`WGPU_BACKEND` overriding them).
+async fn request_adapter(backends: wgpu::Backends) -> Result<wgpu::Adapter, GpuError> {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = backends;
+    let instance = wgpu::Instance::new(desc.with_env());
+    Ok(instance
+        .request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
+            ..Default::default()
+        })
+        .await?)
+}
+
+/// Helpers for tests of GPU kernels (used by this crate's tests and by anyone comparing a GPU
+/// kernel against its CPU twin).
+#[doc(hidden)]
+pub mod testing {
+    use super::GpuContext;
+
+    /// A context on whatever adapter exists (lavapipe on machines without a GPU), or `None`
+    /// after printing why the test skips. Only a missing adapter skips: any other failure
+    /// (a device request the adapter refuses) is a real error and panics.
+    pub fn test_context() -> Option<GpuContext> {
+        match GpuContext::new() {
+            Ok(ctx) => {
+                eprintln!("gpu tests on {}", ctx.describe());
+                Some(ctx)
+            }
+            Err(crate::GpuError::NoAdapter(e)) => {
+                eprintln!("skipping: no wgpu adapter ({e})");
+                None
+            }
+            Err(e) => panic!("a wgpu adapter exists but the device failed: {e}"),
+        }
+    }
+
+    /// A small deterministic generator (SplitMix64) so the tests need no RNG crate.
+    #[derive(Clone, Debug)]
+    pub struct Rng(pub u64);
+
+    impl Rng {
+        /// Next 64 random bits.
+        pub fn next_u64(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        }
+
+        /// Next 32 random bits.
+        pub fn next_u32(&mut self) -> u32 {
+            (self.next_u64() >> 32) as u32
+        }
+
+        /// Uniform in `[lo, hi)`.
+        pub fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
+            let u = (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
+            lo + (hi - lo) * u
+        }
+    }
+}
