@@ -142,9 +142,13 @@ pub struct Stage2Config {
     /// Keep the warm-up surfels as they are: no re-initialisation from the initial mesh.
     #[arg(long, help_heading = "Re-initialisation")]
     pub no_hybrid_init: bool,
-    /// Do not repair the initial mesh (merge near-duplicate vertices, drop degenerate faces).
+    /// Do not repair the initial mesh (merge near-duplicate vertices, drop degenerate faces,
+    /// close small holes).
     #[arg(long, help_heading = "Re-initialisation")]
     pub no_repair: bool,
+    /// The repair closes holes bounded by at most this many edges (0 = none).
+    #[arg(long, default_value_t = 32, help_heading = "Re-initialisation")]
+    pub repair_max_hole_edges: usize,
 
     /// Which mesh is the result.
     #[arg(long, value_enum, default_value_t = FinalMesh::Tsdf, help_heading = "Stage 2")]
@@ -186,6 +190,7 @@ impl Default for Stage2Config {
             hybrid_coverage: 0.5,
             no_hybrid_init: false,
             no_repair: false,
+            repair_max_hole_edges: 32,
             final_mesh: FinalMesh::Tsdf,
             final_proxy_res: 0,
         }

@@ -79,6 +79,9 @@ pub struct Stage2Summary {
     pub surfels: usize,
     pub max_surfels_seen: usize,
     pub initial_mesh_faces: usize,
+    /// Holes of the initial mesh closed by the repair, and boundary edges it left open.
+    pub initial_holes_closed: usize,
+    pub initial_holes_open_edges: usize,
     pub reinit_surfels: usize,
     pub background_surfels: usize,
     pub hybrid: bool,
@@ -185,7 +188,10 @@ fn transition(warm: &Trainer, scene: &Scene, out: &Path) -> Result<Transition, T
     let initial = if s.no_repair {
         raw
     } else {
-        reinit::repair(&raw, e)
+        let (mesh, holes) = reinit::repair(&raw, e, s.repair_max_hole_edges);
+        summary.initial_holes_closed = holes.closed;
+        summary.initial_holes_open_edges = holes.open_edges;
+        mesh
     };
     if initial.face_count() == 0 {
         return Err(TrainError::Mesh(
@@ -258,6 +264,8 @@ pub fn run<'a>(
     } = transition(warm, scene, out)?;
     let line = json!({
         "stage": 2, "event": "transition", "initial_mesh_faces": summary.initial_mesh_faces,
+        "holes_closed": summary.initial_holes_closed,
+        "open_boundary_edges": summary.initial_holes_open_edges,
         "reinit_surfels": summary.reinit_surfels, "hybrid": summary.hybrid,
         "hybrid_mode": s2.hybrid, "hybrid_coverage": summary.hybrid_coverage,
         "background_surfels": summary.background_surfels, "surfels": model.count(),
@@ -300,6 +308,7 @@ pub fn run<'a>(
         rng: Rng::new(config.seed.wrapping_add(2)),
         iteration: 0,
         order: Vec::new(),
+        exposure: warm.state.exposure.clone(),
     };
     let mut trainer = Trainer::from_state(scene, stage_config(&config), state);
     let mut co = CoEvolution::new(s2.clone(), e, make_chain(s2.dpsr_res)?, orientation);

@@ -17,6 +17,7 @@
 
 use super::config::Hybrid;
 use glam::{DVec3, Mat3, Quat, Vec3};
+use mesh::holes::HoleReport;
 use mesh::spatial::FaceIndex;
 use mesh::Mesh;
 use splat::surfels::{inverse_sigmoid, sigmoid, SH_C0};
@@ -104,11 +105,15 @@ pub fn surfels_from_mesh(mesh: &Mesh, extent: f64) -> Surfels {
 }
 
 /// The optional repair of the initial mesh: merge vertices closer than `1e-5 E`, drop
-/// degenerate faces and unused vertices. (Holes are not closed.)
-pub fn repair(mesh: &Mesh, extent: f64) -> Mesh {
+/// degenerate faces and unused vertices, close holes of at most `max_hole_edges` edges.
+pub fn repair(mesh: &Mesh, extent: f64, max_hole_edges: usize) -> (Mesh, HoleReport) {
     let merged = mesh::cleanup::merge_close_vertices(mesh, (1e-5 * extent) as f32);
     let m = mesh::cleanup::remove_degenerate_faces(&merged, 0.0);
-    mesh::cleanup::remove_unreferenced_vertices(&m)
+    let m = mesh::cleanup::remove_unreferenced_vertices(&m);
+    if max_hole_edges < 3 {
+        return (m, HoleReport::default());
+    }
+    mesh::holes::close_small_holes(&m, max_hole_edges)
 }
 
 /// The hybrid decision and the background surfels it keeps.
