@@ -13,11 +13,11 @@ pub mod depth_normal;
 pub mod params;
 pub mod plane_depth;
 pub mod ply;
-mod project;
+pub mod project;
 pub mod render;
 pub mod sh;
 pub mod surfels;
-mod tiles;
+pub mod tiles;
 
 pub use camera_f::CameraF;
 pub use depth_normal::{depth_normal, depth_normal_backward};

@@ -173,6 +173,17 @@ impl<F> RenderState<F> {
     pub fn intersections(&self) -> usize {
         self.bins.surfel_from_isect.len()
     }
+
+    /// The projected splats of the last render, one per surfel (radius 0 = culled); another
+    /// backend's projection is checked against these.
+    pub fn splats(&self) -> &[Splat<F>] {
+        &self.splats
+    }
+
+    /// The sorted tile intersection list of the last render.
+    pub fn bins(&self) -> &TileBins {
+        &self.bins
+    }
 }
 
 impl<F: Real> RenderState<F> {
