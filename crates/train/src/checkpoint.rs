@@ -1,13 +1,18 @@
 //! `checkpoint.bin`: everything needed to continue a run bit for bit (`train --resume OUT`):
 //! the resolved configuration, the iteration, the random generator, the remaining view order and
 //! the whole model (parameters, Adam moments, step counter, SH degree, densification
-//! accumulators). Little-endian; layout: magic `TSCKPT\0\0`, version u32, then length-prefixed
-//! sections (u64 count + values). Written to a temporary file and renamed, so a run killed while
-//! saving keeps the previous checkpoint.
+//! accumulators) and the per-image exposure with its Adam state. Little-endian; layout: magic
+//! `TSCKPT\0\0`, version u32, then length-prefixed sections (u64 count + values). Written to a
+//! temporary file and renamed, so a run killed while saving keeps the previous checkpoint.
+//!
+//! Versions: 2 appends the exposure (Adam step u64, then `[a, b]` per image, first and second
+//! moments, each length-prefixed; empty with `--exposure` off). Version 1 files (no exposure)
+//! are still read, with an empty exposure.
 
 use crate::adam::Moments;
 use crate::config::TrainConfig;
 use crate::error::TrainError;
+use crate::exposure::Exposure;
 use crate::model::Model;
 use crate::rng::Rng;
 use crate::trainer::TrainerState;
@@ -15,7 +20,9 @@ use splat::{Surfels, SH_COEFFS};
 use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"TSCKPT\0\0";
-const VERSION: u32 = 1;
+const VERSION: u32 = 2;
+/// The oldest version this program reads.
+const OLDEST_VERSION: u32 = 1;
 
 struct Writer(Vec<u8>);
 
@@ -140,6 +147,11 @@ pub fn encode(config: &TrainConfig, state: &TrainerState) -> Vec<u8> {
     w.f32s(&m.abs_grad_accum);
     w.u32s(&m.denom);
     w.f32s(&m.max_radii);
+    let e = &state.exposure;
+    w.u64(e.step);
+    w.f32s(&e.ab);
+    w.f32s(&e.moments.m);
+    w.f32s(&e.moments.v);
     w.0
 }
 
@@ -150,8 +162,10 @@ pub fn decode(data: &[u8], path: &Path) -> Result<(TrainConfig, TrainerState), T
         return Err(r.fail("wrong magic: not a toposurfel checkpoint"));
     }
     let version = u32::from_le_bytes(r.take(4, "version")?.try_into().unwrap_or([0; 4]));
-    if version != VERSION {
-        return Err(r.fail(&format!("version {version}, this program reads {VERSION}")));
+    if !(OLDEST_VERSION..=VERSION).contains(&version) {
+        return Err(r.fail(&format!(
+            "version {version}, this program reads versions {OLDEST_VERSION} to {VERSION}"
+        )));
     }
     let json = r.bytes("configuration")?;
     let config: TrainConfig =
@@ -200,6 +214,18 @@ pub fn decode(data: &[u8], path: &Path) -> Result<(TrainConfig, TrainerState), T
     if !model.is_consistent() || model.surfels.sh.len() != SH_COEFFS * model.count() {
         return Err(r.fail("buffers disagree on the surfel count"));
     }
+    let mut exposure = Exposure::default();
+    if version >= 2 {
+        exposure.step = r.u64("exposure Adam step")?;
+        exposure.ab = r.f32s("exposure")?;
+        exposure.moments = Moments {
+            m: r.f32s("exposure moments")?,
+            v: r.f32s("exposure moments")?,
+        };
+        if !exposure.is_consistent() {
+            return Err(r.fail("exposure buffers disagree on the image count"));
+        }
+    }
     if r.at != data.len() {
         return Err(r.fail("trailing bytes"));
     }
@@ -210,6 +236,7 @@ pub fn decode(data: &[u8], path: &Path) -> Result<(TrainConfig, TrainerState), T
             rng,
             iteration,
             order,
+            exposure,
         },
     ))
 }
@@ -239,11 +266,14 @@ mod tests {
         model.sh_degree = 2;
         model.sh_moments.v[5] = 0.25;
         model.denom[3] = 4;
+        let mut exposure = Exposure::zeros(3);
+        exposure.optimiser_step(1, [0.5, -0.25], 1e-3);
         let state = TrainerState {
             model,
             rng: Rng::new(9),
             iteration: 17,
             order: vec![3, 1, 2],
+            exposure,
         };
         let config = TrainConfig {
             iterations: 99,
@@ -267,5 +297,34 @@ mod tests {
             .expect_err("magic")
             .to_string()
             .contains("magic"));
+        let mut future = bytes.clone();
+        future[8..12].copy_from_slice(&3u32.to_le_bytes());
+        let e = decode(&future, p).expect_err("version").to_string();
+        assert!(e.contains("version 3") && e.contains("1 to 2"), "{e}");
+    }
+
+    #[test]
+    fn version_1_checkpoints_load_without_exposure() {
+        let state = TrainerState {
+            model: Model::new(crate::synthetic::sphere_surfels(4)),
+            rng: Rng::new(3),
+            iteration: 5,
+            order: vec![0],
+            exposure: Exposure::default(),
+        };
+        let config = TrainConfig::default();
+        // A version-1 file is a version-2 file without the exposure section (step + 3 empty
+        // length-prefixed buffers = 32 bytes).
+        let mut v1 = encode(&config, &state);
+        v1.truncate(v1.len() - 32);
+        v1[8..12].copy_from_slice(&1u32.to_le_bytes());
+        let p = Path::new("checkpoint.bin");
+        let (_, s) = decode(&v1, p).expect("version 1");
+        assert_eq!(s, state);
+        v1[8..12].copy_from_slice(&2u32.to_le_bytes());
+        assert!(
+            decode(&v1, p).is_err(),
+            "version 2 needs the exposure section"
+        );
     }
 }

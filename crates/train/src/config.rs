@@ -109,6 +109,14 @@ pub struct TrainConfig {
     /// The active SH degree rises by one every this many iterations.
     #[arg(long, default_value_t = 1000, help_heading = "Optimiser")]
     pub sh_degree_interval: usize,
+    /// Learn a per-image exposure `exp(a) render + b` that the L1 term compares with the image
+    /// (PGSR; for real captures, on in the tnt preset). Test views are rendered without it.
+    /// Written to `OUT/exposure.json`.
+    #[arg(long, help_heading = "Optimiser")]
+    pub exposure: bool,
+    /// Learning rate of the per-image exposure `a`, `b`.
+    #[arg(long, default_value_t = 1e-3, help_heading = "Optimiser")]
+    pub exposure_lr: f64,
 
     /// Weight of D-SSIM in the photometric loss (1 - w) L1 + w (1 - SSIM).
     #[arg(long, default_value_t = 0.2, help_heading = "Losses")]
@@ -225,6 +233,8 @@ impl Default for TrainConfig {
             rotation_lr: 1e-3,
             sh_degree: 3,
             sh_degree_interval: 1000,
+            exposure: false,
+            exposure_lr: 1e-3,
             lambda_dssim: 0.2,
             scale_loss_weight: 100.0,
             single_view_weight: 0.015,
@@ -270,7 +280,7 @@ pub enum Preset {
     NerfSynthetic,
     /// DTU: 2x downscale, TSDF voxel 0.002, depth truncation 3, one component.
     Dtu,
-    /// Tanks and Temples: 2x downscale, TSDF voxel E/2048.
+    /// Tanks and Temples: 2x downscale, TSDF voxel E/2048, per-image exposure compensation.
     Tnt,
     /// Mip-NeRF 360: 4x downscale (outdoor), TSDF voxel E/2048.
     Mip360,
@@ -331,6 +341,7 @@ impl Preset {
             },
             Preset::Tnt => TrainConfig {
                 resolution: 2,
+                exposure: true,
                 ncc_scale: 0.5,
                 eval: false,
                 mesh: MeshConfig {
@@ -401,6 +412,7 @@ impl TrainConfig {
             ("opacity-lr", self.opacity_lr),
             ("scaling-lr", self.scaling_lr),
             ("rotation-lr", self.rotation_lr),
+            ("exposure-lr", self.exposure_lr),
             ("lambda-dssim", self.lambda_dssim),
             ("scale-loss-weight", self.scale_loss_weight),
             ("single-view-weight", self.single_view_weight),

@@ -11,6 +11,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod density;
 pub mod error;
+pub mod exposure;
 pub mod extract;
 pub mod init;
 pub mod model;

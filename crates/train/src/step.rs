@@ -1,6 +1,7 @@
 //! The pieces of one training iteration as plain functions, so the trainer, the benchmarks and
 //! a future GPU backend compose the same steps: losses of a rendered view with their gradients
-//! with respect to the render's outputs, and the Adam update of every parameter group.
+//! with respect to the render's outputs (and the view's exposure, when compensated), and the
+//! Adam update of every parameter group.
 
 use crate::adam::{adam_step, log_linear_lr, AdamSettings};
 use crate::config::TrainConfig;
@@ -8,6 +9,7 @@ use crate::losses::multiview::{
     geometric_loss, grey_size, ncc_loss, sample_pixels, MultiViewError, MultiViewScratch,
     NccInputs, ViewPair,
 };
+use crate::losses::photometric::rgb_loss_exposed;
 use crate::losses::{depth_normal_loss, rgb_loss, scale_loss};
 use crate::model::Model;
 use crate::rng::Rng;
@@ -34,8 +36,12 @@ pub struct OutputGrads {
     pub d_normal: Vec<f32>,
     pub d_depth: Vec<f32>,
     pub d_distance: Vec<f32>,
+    /// Gradient of the view's exposure `[a, b]` (zero without exposure compensation).
+    pub d_exposure: [f32; 2],
     scratch: Vec<f32>,
     d_depth_normal: Vec<f32>,
+    /// The exposure-compensated render (empty without compensation).
+    compensated: Vec<f32>,
 }
 
 /// Pixels with less accumulated opacity than this get no plane-depth gradient: the plane depth
@@ -44,7 +50,10 @@ const DEPTH_GRADIENT_MIN_ALPHA: f32 = 0.1;
 
 /// Photometric and single-view losses of `out` against the ground truth `gt` (HWC RGB), with
 /// `edge_weight` the single-view weight map of the view (see `losses::edge_weight`).
-/// `single_view` switches the depth-normal term on.
+/// `single_view` switches the depth-normal term on. With `exposure` (the view's `[a, b]`) the L1
+/// term compares `exp(a) rgb + b` with `gt` (SSIM keeps the raw render, PGSR) and
+/// `grads.d_exposure` receives its gradient; `LossValues::l1` is then the compensated L1.
+#[allow(clippy::too_many_arguments)]
 pub fn image_losses(
     out: &RenderOutput,
     gt: &[f32],
@@ -52,22 +61,47 @@ pub fn image_losses(
     edge_weight: &[f32],
     config: &TrainConfig,
     single_view: bool,
+    exposure: Option<[f32; 2]>,
     grads: &mut OutputGrads,
 ) -> Result<LossValues, splat::RenderError> {
     let (w, h) = (out.width, out.height);
     let n = w * h;
     grads.d_rgb.resize(3 * n, 0.0);
     grads.scratch.resize(3 * n, 0.0);
-    let rgb = rgb_loss(
-        &out.rgb,
-        gt,
-        w,
-        h,
-        3,
-        config.lambda_dssim as f32,
-        &mut grads.d_rgb,
-        &mut grads.scratch,
-    );
+    grads.d_exposure = [0.0; 2];
+    let lambda = config.lambda_dssim as f32;
+    let rgb = match exposure {
+        None => {
+            grads.compensated.clear();
+            rgb_loss(
+                &out.rgb,
+                gt,
+                w,
+                h,
+                3,
+                lambda,
+                &mut grads.d_rgb,
+                &mut grads.scratch,
+            )
+        }
+        Some(ab) => {
+            grads.compensated.resize(3 * n, 0.0);
+            let (rgb, d_ab) = rgb_loss_exposed(
+                &out.rgb,
+                gt,
+                w,
+                h,
+                3,
+                lambda,
+                ab,
+                &mut grads.d_rgb,
+                &mut grads.scratch,
+                &mut grads.compensated,
+            );
+            grads.d_exposure = d_ab;
+            rgb
+        }
+    };
     let mut values = LossValues {
         total: f64::from(rgb.total),
         l1: f64::from(rgb.l1),
@@ -279,6 +313,8 @@ pub struct LearningRates {
     pub opacity: f32,
     pub scaling: f32,
     pub rotation: f32,
+    /// Per-image exposure `a`, `b`.
+    pub exposure: f32,
 }
 
 impl LearningRates {
@@ -297,6 +333,7 @@ impl LearningRates {
             opacity: config.opacity_lr as f32,
             scaling: config.scaling_lr as f32,
             rotation: config.rotation_lr as f32,
+            exposure: config.exposure_lr as f32,
         }
     }
 }

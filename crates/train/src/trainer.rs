@@ -3,11 +3,13 @@
 //! One `step` = pick the next view (shuffled, without replacement), render, losses, backward,
 //! Adam, then the density control that is due at this iteration. With the multi-view losses on,
 //! a neighbour view (drawn with the trainer's generator from PGSR's neighbour list) is rendered
-//! too, and its backward adds into the surfel gradients.
+//! too, and its backward adds into the surfel gradients. With `--exposure` the view's learnt
+//! exposure (see [`crate::exposure`]) enters the L1 term and is stepped by its own Adam group.
 
 use crate::config::TrainConfig;
 use crate::density::{densify_and_prune, reset_opacity, trim_by_views, DensifyStats};
 use crate::error::TrainError;
+use crate::exposure::Exposure;
 use crate::init;
 use crate::losses::multiview::{grey_image, grey_size};
 use crate::losses::{edge_weight, psnr};
@@ -62,7 +64,7 @@ pub struct StepReport {
     pub iteration: usize,
     pub view: usize,
     pub losses: LossValues,
-    /// PSNR of this view's render against its image.
+    /// PSNR of this view's render (without exposure compensation) against its image.
     pub psnr: f64,
     pub surfels: usize,
     pub densify: Option<DensifyStats>,
@@ -79,6 +81,9 @@ pub struct TrainerState {
     pub iteration: usize,
     /// Views still to visit in the current pass, visited from the back.
     pub order: Vec<usize>,
+    /// Per training view exposure `[a, b]` with its Adam state (empty with `--exposure` off).
+    /// Per image, not per surfel: a later stage carries it over.
+    pub exposure: Exposure,
 }
 
 /// The warm-up trainer over a loaded scene.
@@ -164,12 +169,17 @@ impl<'a> Trainer<'a> {
             rng,
             iteration: 0,
             order: Vec::new(),
+            exposure: Exposure::default(),
         };
         Ok(Self::from_state(scene, config, state))
     }
 
-    /// A trainer continuing from a saved state.
-    pub fn from_state(scene: &'a Scene, config: TrainConfig, state: TrainerState) -> Self {
+    /// A trainer continuing from a saved state. With `--exposure` on and no exposure in `state`
+    /// (a new run, or a checkpoint written without it) every image starts at `a = b = 0`.
+    pub fn from_state(scene: &'a Scene, config: TrainConfig, mut state: TrainerState) -> Self {
+        if config.exposure && state.exposure.is_empty() {
+            state.exposure = Exposure::zeros(scene.train.len());
+        }
         let cameras = scene.train.iter().map(|v| &v.camera);
         Self {
             neighbours: scene::neighbours(cameras, &scene::NeighbourParams::default()),
@@ -263,6 +273,19 @@ impl<'a> Trainer<'a> {
         }
         let weight = self.weights[v].as_deref().unwrap_or(&[]);
         let camf = CameraF::new(camera);
+        let exposure = if self.config.exposure {
+            let e = &self.state.exposure;
+            if e.len() != self.scene.train.len() || !e.is_consistent() {
+                return Err(TrainError::Scene(format!(
+                    "the exposure state has {} images, the scene {} training views",
+                    e.len(),
+                    self.scene.train.len()
+                )));
+            }
+            Some(e.get(v))
+        } else {
+            None
+        };
         let mut losses = image_losses(
             &out,
             &view.image.data,
@@ -270,6 +293,7 @@ impl<'a> Trainer<'a> {
             weight,
             &self.config,
             single_view,
+            exposure,
             &mut self.grads,
         )?;
         let psnr = psnr(&out.rgb, &view.image.data);
@@ -385,10 +409,22 @@ impl<'a> Trainer<'a> {
                 return Err(non_finite(iteration, name, f64::from(*x), &camera.name));
             }
         }
+        if let Some(x) = self.grads.d_exposure.iter().find(|x| !x.is_finite()) {
+            let name = "gradient of exposure";
+            return Err(non_finite(iteration, name, f64::from(*x), &camera.name));
+        }
 
         let t = Instant::now();
         let lr = LearningRates::at(&self.config, iteration, extent);
         optimiser_step(&mut self.state.model, &grads, &lr);
+        if exposure.is_some() {
+            let e = &mut self.state.exposure;
+            e.optimiser_step(v, self.grads.d_exposure, lr.exposure);
+            if let Some((i, x)) = e.first_non_finite() {
+                let name = &self.scene.train[i].camera.name;
+                return Err(non_finite(iteration, "exposure", f64::from(x), name));
+            }
+        }
         times.optimiser = t.elapsed().as_secs_f64();
 
         let t = Instant::now();

@@ -1,8 +1,10 @@
 //! `warmup`: the whole run (stage 1, then stage 2 unless `--no-mesh-loop`, see [`crate::stage2`])
 //! with its outputs (ARCHITECTURE.md layout): `config.json`,
 //! `cameras.json`, `log.jsonl` (one line per logged iteration), `checkpoint.bin` and surfel PLYs
-//! at every checkpoint, `metrics.json` and `mesh/final.ply` at the end. `resume` continues from
-//! `checkpoint.bin` and reaches the same result as an uninterrupted run.
+//! at every checkpoint, `metrics.json` and `mesh/final.ply` at the end (and `exposure.json`,
+//! image name -> `[a, b]`, with `--exposure`). `resume` continues from `checkpoint.bin` and
+//! reaches the same result as an uninterrupted run. The metrics render every view without
+//! exposure compensation.
 
 use crate::checkpoint;
 use crate::config::TrainConfig;
@@ -229,6 +231,13 @@ fn run<'a>(
         &out.join("metrics.json"),
         &serde_json::to_value(&s).unwrap_or_default(),
     )?;
+    if trainer.config().exposure {
+        let names = scene.train.iter().map(|v| v.camera.name.as_str());
+        write_json(
+            &out.join("exposure.json"),
+            &trainer.state.exposure.to_json(names),
+        )?;
+    }
     Ok(s)
 }
 

@@ -1,5 +1,7 @@
 //! The photometric loss `L_rgb = (1 - lambda) L1 + lambda (1 - SSIM)` (lambda = 0.2 in 3DGS and
-//! PGSR) and its gradient with respect to the rendered image.
+//! PGSR) and its gradient with respect to the rendered image; with per-image exposure
+//! compensation ([`rgb_loss_exposed`]) the L1 term sees `exp(a) render + b` and SSIM the raw
+//! render, as PGSR.
 
 use super::ssim::ssim_backward;
 use num_traits::Float;
@@ -81,6 +83,58 @@ pub fn rgb_loss<T: Float + Send + Sync>(
     }
 }
 
+/// [`rgb_loss`] with exposure compensation (PGSR): `(1 - lambda) L1(exp(a) render + b, gt) +
+/// lambda (1 - SSIM(render, gt))`; `l1` of the result is that of the compensated image. Writes
+/// `d L_rgb / d render` into `grad` and returns the loss with `[dL/da, dL/db]`. `scratch` and
+/// `compensated` are buffers of the render's length (`compensated` holds the compensated image
+/// afterwards). Sizes must agree; otherwise every value is NaN.
+#[allow(clippy::too_many_arguments)]
+pub fn rgb_loss_exposed<T: Float + Send + Sync>(
+    render: &[T],
+    gt: &[T],
+    width: usize,
+    height: usize,
+    channels: usize,
+    lambda_dssim: T,
+    exposure: [T; 2],
+    grad: &mut [T],
+    scratch: &mut [T],
+    compensated: &mut [T],
+) -> (RgbLoss<T>, [T; 2]) {
+    let nan = RgbLoss {
+        l1: T::nan(),
+        ssim: T::nan(),
+        total: T::nan(),
+    };
+    let n = render.len();
+    if grad.len() != n || scratch.len() != n || gt.len() != n || compensated.len() != n {
+        return (nan, [T::nan(); 2]);
+    }
+    let ssim = ssim_backward(render, gt, width, height, channels, scratch);
+    if ssim.is_nan() {
+        return (nan, [T::nan(); 2]);
+    }
+    let [a, b] = exposure;
+    crate::exposure::apply(render, a, b, compensated);
+    let l1v = l1(compensated, gt);
+    let one = T::one();
+    grad.par_iter_mut()
+        .zip(scratch.par_iter())
+        .for_each(|(g, s)| *g = -lambda_dssim * *s);
+    // scratch now holds d L_rgb / d compensated (the L1 part only).
+    scratch.fill(T::zero());
+    l1_backward(compensated, gt, one - lambda_dssim, scratch);
+    let d_ab = crate::exposure::backward(render, a, scratch, grad);
+    (
+        RgbLoss {
+            l1: l1v,
+            ssim,
+            total: (one - lambda_dssim) * l1v + lambda_dssim * (one - ssim),
+        },
+        d_ab,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -110,6 +164,68 @@ mod tests {
             let fd = (value(&p) - value(&m)) / (2.0 * eps);
             let err = (fd - grad[i]).abs() / fd.abs().max(1e-5);
             assert!(err < 1e-4, "element {i}: fd {fd} vs analytic {}", grad[i]);
+        }
+    }
+
+    #[test]
+    fn exposed_rgb_loss_gradient_matches_finite_differences() {
+        let (w, h, c) = (10, 8, 3);
+        let mut rng = Rng::new(6);
+        let gt: Vec<f64> = (0..w * h * c).map(|_| rng.uniform()).collect();
+        let render: Vec<f64> = gt.iter().map(|v| v + 0.2 * (rng.uniform() - 0.5)).collect();
+        let n = render.len();
+        let value = |r: &[f64], ab: [f64; 2]| {
+            let (mut g, mut s, mut k) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            rgb_loss_exposed(r, &gt, w, h, c, 0.2, ab, &mut g, &mut s, &mut k)
+                .0
+                .total
+        };
+        let ab = [0.15, -0.04];
+        let (mut grad, mut scratch, mut comp) =
+            (vec![f64::NAN; n], vec![f64::NAN; n], vec![f64::NAN; n]);
+        let (loss, d_ab) = rgb_loss_exposed(
+            &render,
+            &gt,
+            w,
+            h,
+            c,
+            0.2,
+            ab,
+            &mut grad,
+            &mut scratch,
+            &mut comp,
+        );
+        assert!((loss.l1 - l1(&comp, &gt)).abs() < 1e-15);
+        let mut g0 = vec![0.0; n];
+        let mut s0 = vec![0.0; n];
+        let raw = rgb_loss(&render, &gt, w, h, c, 0.2, &mut g0, &mut s0);
+        assert!(
+            (loss.ssim - raw.ssim).abs() < 1e-15,
+            "SSIM uses the raw render"
+        );
+        let eps = 1e-7;
+        let err = |fd: f64, an: f64| (fd - an).abs() / fd.abs().max(1e-5);
+        for k in 0..2 {
+            let (mut p, mut m) = (ab, ab);
+            p[k] += eps;
+            m[k] -= eps;
+            let fd = (value(&render, p) - value(&render, m)) / (2.0 * eps);
+            assert!(
+                err(fd, d_ab[k]) < 1e-4,
+                "exposure {k}: fd {fd} vs {}",
+                d_ab[k]
+            );
+        }
+        for i in (0..n).step_by(7) {
+            let (mut p, mut m) = (render.clone(), render.clone());
+            p[i] += eps;
+            m[i] -= eps;
+            let fd = (value(&p, ab) - value(&m, ab)) / (2.0 * eps);
+            assert!(
+                err(fd, grad[i]) < 1e-4,
+                "element {i}: fd {fd} vs {}",
+                grad[i]
+            );
         }
     }
 
