@@ -24,44 +24,46 @@ const VERSION: u32 = 2;
 /// The oldest version this program reads.
 const OLDEST_VERSION: u32 = 1;
 
-struct Writer(Vec<u8>);
+/// Little-endian writer of length-prefixed sections (shared with the stage-2 checkpoint).
+pub(crate) struct Writer(pub(crate) Vec<u8>);
 
 impl Writer {
-    fn u64(&mut self, v: u64) {
+    pub(crate) fn u64(&mut self, v: u64) {
         self.0.extend_from_slice(&v.to_le_bytes());
     }
-    fn f32s(&mut self, v: &[f32]) {
+    pub(crate) fn f32s(&mut self, v: &[f32]) {
         self.u64(v.len() as u64);
         for x in v {
             self.0.extend_from_slice(&x.to_le_bytes());
         }
     }
-    fn u32s(&mut self, v: &[u32]) {
+    pub(crate) fn u32s(&mut self, v: &[u32]) {
         self.u64(v.len() as u64);
         for x in v {
             self.0.extend_from_slice(&x.to_le_bytes());
         }
     }
-    fn bytes(&mut self, v: &[u8]) {
+    pub(crate) fn bytes(&mut self, v: &[u8]) {
         self.u64(v.len() as u64);
         self.0.extend_from_slice(v);
     }
 }
 
-struct Reader<'a> {
-    data: &'a [u8],
-    at: usize,
-    path: &'a Path,
+/// Reader of what [`Writer`] writes; every failure names the file and the byte offset.
+pub(crate) struct Reader<'a> {
+    pub(crate) data: &'a [u8],
+    pub(crate) at: usize,
+    pub(crate) path: &'a Path,
 }
 
 impl Reader<'_> {
-    fn fail(&self, what: &str) -> TrainError {
+    pub(crate) fn fail(&self, what: &str) -> TrainError {
         TrainError::Checkpoint {
             path: self.path.to_path_buf(),
             what: format!("{what} (at byte {} of {})", self.at, self.data.len()),
         }
     }
-    fn take(&mut self, n: usize, what: &str) -> Result<&[u8], TrainError> {
+    pub(crate) fn take(&mut self, n: usize, what: &str) -> Result<&[u8], TrainError> {
         if self.data.len() - self.at < n {
             return Err(self.fail(&format!("truncated while reading {what}")));
         }
@@ -69,11 +71,11 @@ impl Reader<'_> {
         self.at += n;
         Ok(s)
     }
-    fn u64(&mut self, what: &str) -> Result<u64, TrainError> {
+    pub(crate) fn u64(&mut self, what: &str) -> Result<u64, TrainError> {
         let b = self.take(8, what)?;
         Ok(u64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
     }
-    fn len(&mut self, elem: usize, what: &str) -> Result<usize, TrainError> {
+    pub(crate) fn len(&mut self, elem: usize, what: &str) -> Result<usize, TrainError> {
         let n = self.u64(what)? as usize;
         if n.checked_mul(elem)
             .is_none_or(|b| b > self.data.len() - self.at)
@@ -84,21 +86,21 @@ impl Reader<'_> {
         }
         Ok(n)
     }
-    fn f32s(&mut self, what: &str) -> Result<Vec<f32>, TrainError> {
+    pub(crate) fn f32s(&mut self, what: &str) -> Result<Vec<f32>, TrainError> {
         let n = self.len(4, what)?;
         let b = self.take(4 * n, what)?;
         Ok(b.chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect())
     }
-    fn u32s(&mut self, what: &str) -> Result<Vec<u32>, TrainError> {
+    pub(crate) fn u32s(&mut self, what: &str) -> Result<Vec<u32>, TrainError> {
         let n = self.len(4, what)?;
         let b = self.take(4 * n, what)?;
         Ok(b.chunks_exact(4)
             .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect())
     }
-    fn bytes(&mut self, what: &str) -> Result<Vec<u8>, TrainError> {
+    pub(crate) fn bytes(&mut self, what: &str) -> Result<Vec<u8>, TrainError> {
         let n = self.len(1, what)?;
         Ok(self.take(n, what)?.to_vec())
     }

@@ -25,4 +25,4 @@ pub use config::{MeshConfig, Preset, TrainConfig};
 pub use error::TrainError;
 pub use model::Model;
 pub use trainer::{StepHook, StepReport, Trainer, TrainerState};
-pub use warmup::{resume, warmup, RunOptions, RunSummary};
+pub use warmup::{from_warmup, resume, warmup, RunOptions, RunSummary};

@@ -101,8 +101,71 @@ pub fn warmup(
     options: &RunOptions,
     progress: &mut dyn Progress,
 ) -> Result<RunSummary, TrainError> {
+    start_outputs(scene, &config, out)?;
+    let trainer = Trainer::new(scene, config)?;
+    run(trainer, scene, out, options, progress)
+}
+
+/// Starts a run in `out` from the finished warm-up of another run (`warm_run/checkpoint.bin`),
+/// so that ablations of stage 2 share one warm-up. `config` must agree with the warm-up's own
+/// configuration in everything but the stage-2 settings (the error names the first difference);
+/// the result is then the same as a run of `config` from scratch.
+pub fn from_warmup(
+    scene: &Scene,
+    config: TrainConfig,
+    warm_run: &Path,
+    out: &Path,
+    options: &RunOptions,
+    progress: &mut dyn Progress,
+) -> Result<RunSummary, TrainError> {
+    let path = warm_run.join("checkpoint.bin");
+    let (warm_config, state) = checkpoint::load(&path)?;
+    if let Some(field) = warmup_difference(&warm_config, &config) {
+        return Err(TrainError::Config(format!(
+            "{}: the warm-up was trained with a different `{field}` than this run asks for",
+            path.display()
+        )));
+    }
+    if state.iteration < warm_config.iterations || warm_config.stage2.no_warmup {
+        return Err(TrainError::Config(format!(
+            "{}: the warm-up stopped at iteration {} of {}; finish it first (train --resume)",
+            path.display(),
+            state.iteration,
+            warm_config.iterations
+        )));
+    }
+    start_outputs(scene, &config, out)?;
+    let trainer = Trainer::from_state(scene, config, state);
+    run(trainer, scene, out, options, progress)
+}
+
+/// The first warm-up setting in which `a` and `b` differ (`None`: same warm-up). Stage-2
+/// settings, the checkpoint and log intervals do not change the warm-up's result.
+fn warmup_difference(a: &TrainConfig, b: &TrainConfig) -> Option<String> {
+    let strip = |c: &TrainConfig| {
+        let mut v = serde_json::to_value(c).unwrap_or_default();
+        if let Some(o) = v.as_object_mut() {
+            for key in ["stage2", "checkpoint_interval", "log_interval", "mesh"] {
+                o.remove(key);
+            }
+        }
+        v
+    };
+    let (va, vb) = (strip(a), strip(b));
+    let (Some(oa), Some(ob)) = (va.as_object(), vb.as_object()) else {
+        return Some("configuration".into());
+    };
+    oa.keys()
+        .chain(ob.keys())
+        .find(|k| oa.get(*k) != ob.get(*k))
+        .cloned()
+}
+
+/// Creates `out` with `config.json`, `cameras.json` and an empty `log.jsonl`.
+fn start_outputs(scene: &Scene, config: &TrainConfig, out: &Path) -> Result<(), TrainError> {
     std::fs::create_dir_all(out).map_err(|e| TrainError::io(out, e))?;
-    let config_json = serde_json::to_value(&config).unwrap_or_default();
+    crate::stage2::checkpoint::remove(out)?;
+    let config_json = serde_json::to_value(config).unwrap_or_default();
     write_json(&out.join("config.json"), &config_json)?;
     let cameras: Vec<serde_json::Value> = scene
         .train
@@ -121,8 +184,7 @@ pub fn warmup(
     )?;
     let log = out.join("log.jsonl");
     std::fs::write(&log, "").map_err(|e| TrainError::io(&log, e))?;
-    let trainer = Trainer::new(scene, config)?;
-    run(trainer, scene, out, options, progress)
+    Ok(())
 }
 
 /// Continues the run saved in `out/checkpoint.bin` (its configuration included).
@@ -191,7 +253,15 @@ fn run<'a>(
     let (mut final_proxy, mut stage2) = (None, None);
     let warmup_iterations = trainer.iteration();
     if !trainer.config().stage2.no_mesh_loop {
-        let done = crate::stage2::run(&trainer, scene, out, progress, &mut log, &log_path)?;
+        let stop = options
+            .stop_after
+            .map(|s| s.saturating_sub(warmup_iterations));
+        let done = crate::stage2::run(&trainer, scene, out, progress, &mut log, &log_path, stop)?;
+        if done.stopped {
+            let mut s = summary(&done.trainer, None, false, 0.0);
+            s.iterations = warmup_iterations + done.trainer.iteration();
+            return Ok(s);
+        }
         trainer = done.trainer;
         final_proxy = done.final_proxy;
         stage2 = Some(done.summary);

@@ -1,7 +1,7 @@
 //! `toposurfel train`: load a scene, run the whole method (warm-up, stage transition, stage-2
 //! co-evolution with the proxy mesh; `--no-mesh-loop` stops after the warm-up) and write the
-//! outputs of ARCHITECTURE.md, or continue a stopped run with `--resume OUT` (a run stopped inside
-//! stage 2 restarts it from the transition).
+//! outputs of ARCHITECTURE.md, continue a stopped run with `--resume OUT` (from its last
+//! checkpoint, in either stage), or start stage 2 from another run's warm-up (`--warmup-from`).
 
 use anyhow::Context;
 use clap::parser::ValueSource;
@@ -24,6 +24,10 @@ pub struct Args {
     /// Continue the run in this output folder from its checkpoint.bin.
     #[arg(long, conflicts_with = "output")]
     resume: Option<PathBuf>,
+    /// Start stage 2 from the finished warm-up of this earlier run (same warm-up settings; the
+    /// stage-2 flags may differ), e.g. for ablations that share one warm-up.
+    #[arg(long, conflicts_with = "resume")]
+    warmup_from: Option<PathBuf>,
     /// Starting values for the configuration (flags given explicitly override them).
     #[arg(long, value_enum)]
     preset: Option<Preset>,
@@ -102,7 +106,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let source = args.source.as_deref().context("-s SCENE is required")?;
         let scene = load(source, &config)?;
         super::run_source::record(out, source)?;
-        train::warmup(&scene, config, out, &options, &mut progress)?
+        match &args.warmup_from {
+            Some(warm) => train::from_warmup(&scene, config, warm, out, &options, &mut progress)?,
+            None => train::warmup(&scene, config, out, &options, &mut progress)?,
+        }
     };
     if let Some(b) = &bar {
         b.finish_and_clear();

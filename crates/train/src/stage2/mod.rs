@@ -16,10 +16,12 @@
 //! 4. writes proxy snapshots and, with `--final-mesh proxy`, returns the proxy at the final
 //!    resolution (the TSDF final mesh is made by the caller from the returned trainer).
 //!
-//! Resumption: `checkpoint.bin` keeps the end of the warm-up while stage 2 runs, so `--resume`
-//! of a run stopped inside stage 2 restarts stage 2 from the transition, which is deterministic
-//! (same seed and thread count: same result).
+//! Resumption: `checkpoint.bin` keeps the end of the warm-up while stage 2 runs, and every
+//! `checkpoint_interval` stage-2 iterations (and at its end) [`checkpoint`] saves the stage's
+//! state beside it, so `--resume` continues from there with the same result as an uninterrupted
+//! run (same seed and thread count).
 
+pub mod checkpoint;
 pub mod coevolution;
 pub mod config;
 pub mod geo_density;
@@ -55,7 +57,8 @@ const VIEW_DECAY: f32 = 0.5;
 const GEO_DENSIFY_DIVISOR: f64 = 500.0;
 
 /// Mean seconds of one mesh-loss iteration of stage 2, by phase.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct IterationTimes {
     /// Surfel render(s) of the view (and the neighbour for multi-view).
     pub render: f64,
@@ -73,7 +76,8 @@ pub struct IterationTimes {
 }
 
 /// What stage 2 did.
-#[derive(Clone, Debug, Default, serde::Serialize)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct Stage2Summary {
     pub iterations: usize,
     pub surfels: usize,
@@ -92,17 +96,18 @@ pub struct Stage2Summary {
     pub geo_densified: usize,
     pub geo_pruned: usize,
     pub proxy_faces: usize,
-    /// Mean over the iterations with the mesh losses on.
+    /// Mean over the iterations with the mesh losses on (since the last resume).
     pub mean_times: IterationTimes,
     pub mesh_iterations: usize,
 }
 
 /// The finished stage: its trainer (surfels for the final TSDF mesh), the final proxy mesh with
-/// `--final-mesh proxy`, and the summary.
+/// `--final-mesh proxy`, and the summary; `stopped` when it stopped early (`stop_after`).
 pub struct Stage2Outcome<'a> {
     pub trainer: Trainer<'a>,
     pub final_proxy: Option<Mesh>,
     pub summary: Stage2Summary,
+    pub stopped: bool,
 }
 
 /// The warm-up configuration as seen by the stage-2 trainer: the stage's length and
@@ -243,24 +248,49 @@ fn transition(warm: &Trainer, scene: &Scene, out: &Path) -> Result<Transition, T
     })
 }
 
-/// Runs the transition and stage 2 after the finished warm-up `warm` (see the module docs),
-/// appending log lines to `log` (`log_path` names it in errors).
-pub fn run<'a>(
-    warm: &Trainer<'a>,
-    scene: &'a Scene,
+/// Where stage 2 starts: fresh from the transition, or from its checkpoint.
+struct Start {
+    initial: Option<Mesh>,
+    cube: UnitCube,
+    rng: Rng,
+    orientation: Option<Orientation>,
+    state: TrainerState,
+    summary: Stage2Summary,
+}
+
+/// The transition (logged), or the stage-2 checkpoint in `out` when there is one.
+fn start(
+    warm: &Trainer,
+    scene: &Scene,
     out: &Path,
-    progress: &mut dyn Progress,
     log: &mut dyn Write,
     log_path: &Path,
-) -> Result<Stage2Outcome<'a>, TrainError> {
-    let start = Instant::now();
-    let config = warm.config().clone();
-    let s2 = config.stage2.clone();
-    let e = scene.extent;
+) -> Result<Start, TrainError> {
+    let config = warm.config();
+    let s2 = &config.stage2;
+    if let Some(c) = checkpoint::load(out)? {
+        let expected = serde_json::to_value(stage_config(config)).ok();
+        if serde_json::to_value(&c.config).ok() != expected {
+            return Err(TrainError::Config(format!(
+                "{}: saved by a run with other settings than {}; remove it to restart stage 2",
+                checkpoint::path(out).display(),
+                out.join("checkpoint.bin").display()
+            )));
+        }
+        tracing::info!(iteration = c.state.iteration, "stage 2 resumed");
+        return Ok(Start {
+            initial: c.initial,
+            cube: c.cube,
+            rng: c.rng,
+            orientation: Some(c.orientation),
+            state: c.state,
+            summary: c.summary,
+        });
+    }
     let Transition {
         initial,
         model,
-        mut summary,
+        summary,
     } = transition(warm, scene, out)?;
     let line = json!({
         "stage": 2, "event": "transition", "initial_mesh_faces": summary.initial_mesh_faces,
@@ -279,6 +309,46 @@ pub fn run<'a>(
     );
     let cube = unit_cube(initial.as_ref(), &model, s2.point_min_opacity)
         .ok_or_else(|| TrainError::Mesh("no finite bounds for the DPSR unit cube".into()))?;
+    Ok(Start {
+        initial,
+        cube,
+        rng: Rng::new(config.seed ^ 0x5354_4147_4532),
+        orientation: None,
+        state: TrainerState {
+            model,
+            rng: Rng::new(config.seed.wrapping_add(2)),
+            iteration: 0,
+            order: Vec::new(),
+            exposure: warm.state.exposure.clone(),
+        },
+        summary,
+    })
+}
+
+/// Runs the transition and stage 2 after the finished warm-up `warm` (see the module docs),
+/// appending log lines to `log` (`log_path` names it in errors); stops after `stop_after`
+/// stage-2 iterations when given, leaving its checkpoint.
+pub fn run<'a>(
+    warm: &Trainer<'a>,
+    scene: &'a Scene,
+    out: &Path,
+    progress: &mut dyn Progress,
+    log: &mut dyn Write,
+    log_path: &Path,
+    stop_after: Option<usize>,
+) -> Result<Stage2Outcome<'a>, TrainError> {
+    let begin = Instant::now();
+    let config = warm.config().clone();
+    let s2 = config.stage2.clone();
+    let e = scene.extent;
+    let Start {
+        initial,
+        cube,
+        mut rng,
+        orientation,
+        state,
+        mut summary,
+    } = start(warm, scene, out, log, log_path)?;
     let prior = initial
         .as_ref()
         .filter(|_| !s2.no_surface_prior)
@@ -295,30 +365,59 @@ pub fn run<'a>(
         .map_err(|err| TrainError::Mesh(format!("proxy mesh at R = {res}: {err}")))
     };
     let reference = initial.as_ref().and_then(Reference::new);
-    let mut rng = Rng::new(config.seed ^ 0x5354_4147_4532);
-    let mut orientation = Orientation::new(model.count());
-    orientation.refresh(
-        &model.surfels,
-        reference.as_ref(),
-        &refresh_params(&s2, 1.0),
-        &mut rng,
-    );
-    let state = TrainerState {
-        model,
-        rng: Rng::new(config.seed.wrapping_add(2)),
-        iteration: 0,
-        order: Vec::new(),
-        exposure: warm.state.exposure.clone(),
+    let orientation = match orientation {
+        Some(o) => o,
+        None => {
+            let mut o = Orientation::new(state.model.count());
+            o.refresh(
+                &state.model.surfels,
+                reference.as_ref(),
+                &refresh_params(&s2, 1.0),
+                &mut rng,
+            );
+            summary.max_surfels_seen = state.model.count();
+            summary.transition_seconds = begin.elapsed().as_secs_f64();
+            o
+        }
     };
     let mut trainer = Trainer::from_state(scene, stage_config(&config), state);
     let mut co = CoEvolution::new(s2.clone(), e, make_chain(s2.dpsr_res)?, orientation);
-    summary.transition_seconds = start.elapsed().as_secs_f64();
     let total = trainer.config().iterations;
     let mut old_means: Vec<[f32; 3]> = Vec::new();
     let mut sums = IterationTimes::default();
     let mut co_sums = CoTimes::default();
-    summary.max_surfels_seen = trainer.model().count();
+    let mut timed = 0usize;
+    let seconds_before = summary.seconds;
+    let save = |trainer: &Trainer, co: &CoEvolution, rng: &Rng, summary: &Stage2Summary| {
+        let mut summary = summary.clone();
+        summary.seconds = seconds_before + begin.elapsed().as_secs_f64();
+        checkpoint::save(
+            out,
+            &checkpoint::Stage2Checkpoint {
+                config: trainer.config().clone(),
+                state: trainer.state.clone(),
+                initial: initial.as_ref().map(|m| Mesh {
+                    positions: m.positions.clone(),
+                    triangles: m.triangles.clone(),
+                    ..Mesh::default()
+                }),
+                cube,
+                rng: rng.clone(),
+                orientation: co.orientation.clone(),
+                summary,
+            },
+        )
+    };
     while !trainer.finished() {
+        if stop_after.is_some_and(|s| trainer.iteration() >= s) {
+            save(&trainer, &co, &rng, &summary)?;
+            return Ok(Stage2Outcome {
+                trainer,
+                final_proxy: None,
+                summary,
+                stopped: true,
+            });
+        }
         old_means.clear();
         old_means.extend_from_slice(&trainer.model().surfels.means);
         let t = Instant::now();
@@ -331,6 +430,7 @@ pub fn run<'a>(
         }
         if co.values.count > 0 {
             summary.mesh_iterations += 1;
+            timed += 1;
             sums.render += r.times.render;
             sums.render_backward += r.times.backward;
             sums.optimiser += r.times.optimiser;
@@ -371,8 +471,11 @@ pub fn run<'a>(
             });
             writeln!(log, "{line}").map_err(|err| TrainError::io(log_path, err))?;
         }
+        if (config.checkpoint_interval > 0 && k % config.checkpoint_interval == 0) || k == total {
+            save(&trainer, &co, &rng, &summary)?;
+        }
     }
-    let n = summary.mesh_iterations.max(1) as f64;
+    let n = timed.max(1) as f64;
     summary.mean_times = IterationTimes {
         render: sums.render / n,
         points_and_dpsr: co_sums.points_and_dpsr / n,
@@ -412,11 +515,12 @@ pub fn run<'a>(
     summary.iterations = trainer.iteration();
     summary.surfels = trainer.model().count();
     summary.proxy_faces = co.chain.triangles().len();
-    summary.seconds = start.elapsed().as_secs_f64();
+    summary.seconds = seconds_before + begin.elapsed().as_secs_f64();
     Ok(Stage2Outcome {
         trainer,
         final_proxy,
         summary,
+        stopped: false,
     })
 }
 
