@@ -1,8 +1,7 @@
 //! SH colour on the GPU: the view-dependent colour part of `splat`'s per-surfel projection
 //! (`dir = normalise(mean - camera centre)`, `max(sh::eval(degree, dir, coeffs) + 0.5, 0)`),
-//! for every surfel at once. The rest of the projection (2D mean, conic, radius, box, normal) is
-//! not ported yet: `splat` does not expose its per-surfel projection outputs, so there is no CPU
-//! kernel to test it against from outside that crate.
+//! for every surfel at once. The evaluation itself (`shaders/sh_eval.wgsl`) is shared with the
+//! full projection in [`crate::project`].
 
 use crate::buffers::uniform_from;
 use crate::context::GpuContext;
@@ -17,7 +16,10 @@ pub const SH_COEFFS: usize = 16;
 
 static SH: KernelSpec = KernelSpec {
     label: "sh_colors",
-    source: include_str!("shaders/sh.wgsl"),
+    source: concat!(
+        include_str!("shaders/sh_eval.wgsl"),
+        include_str!("shaders/sh.wgsl")
+    ),
     entry_points: &["sh_colors"],
     bindings: &[
         Binding::Uniform,

@@ -184,6 +184,16 @@ impl<F> RenderState<F> {
     pub fn bins(&self) -> &TileBins {
         &self.bins
     }
+
+    /// Tile-major per pixel: final transmittance of the last render.
+    pub fn t_final(&self) -> &[F] {
+        &self.t_final
+    }
+
+    /// Tile-major per pixel: 1 + index in the tile's list of the last splat composited.
+    pub fn last(&self) -> &[u32] {
+        &self.last
+    }
 }
 
 impl<F: Real> RenderState<F> {
