@@ -266,3 +266,43 @@ fn bad_options() {
         Err(SceneError::Option(_))
     ));
 }
+
+#[test]
+fn unreadable_images_name_the_file() {
+    // A truncated PNG, a text file with a .png name, and an unreadable (permission-less) file
+    // all fail when the images are decoded, naming the file.
+    let cases: [(&str, &dyn Fn(&Path)); 2] = [
+        ("truncated", &|p: &Path| {
+            let bytes = std::fs::read(p).expect("png");
+            std::fs::write(p, &bytes[..bytes.len() / 2]).expect("write");
+        }),
+        ("not an image", &|p: &Path| {
+            std::fs::write(p, b"this is not a PNG").expect("write");
+        }),
+    ];
+    for (what, damage) in cases {
+        let dir = scene_dir();
+        let img = dir.path().join("images").join("000001.png");
+        damage(&img);
+        let e = match load(dir.path()) {
+            Err(e) => e,
+            Ok(cams) => cams.decode().expect_err(what),
+        };
+        assert!(e.to_string().contains("000001.png"), "{what}: {e}");
+    }
+    // No read permission (root ignores permissions, so only checked when it bites).
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = scene_dir();
+        let img = dir.path().join("images").join("000001.png");
+        std::fs::set_permissions(&img, std::fs::Permissions::from_mode(0o000)).expect("chmod");
+        if std::fs::read(&img).is_err() {
+            let e = match load(dir.path()) {
+                Err(e) => e,
+                Ok(cams) => cams.decode().expect_err("unreadable"),
+            };
+            assert!(e.to_string().contains("000001.png"), "unreadable: {e}");
+        }
+    }
+}
