@@ -17,16 +17,27 @@
 //!   splats), [`composite::composite`] (`splat`'s tile compositing, background and plane depth,
 //!   with `RenderOutput`'s layout and `observe` counts). State stays on the device in a
 //!   [`GpuFrame`]; measured differences from `splat::render` are in each module's tests.
+//! - [`losses::GpuRgbLoss`]: the photometric loss `train::losses::rgb_loss` (L1 + 3DGS SSIM) and
+//!   `rgb_loss_exposed`, value and gradient w.r.t. the render, left on the device.
+//! - The renderer's backward pass, [`render_backward()`] (`splat::render_backward`): compositing
+//!   backward per tile, back to front from the forward's final transmittance and last
+//!   contributor, reduced over the tile's pixels in workgroup memory; a per-surfel sum of the
+//!   intersection records in list order (stable radix sort by surfel); the projection backward
+//!   per surfel with the mean2D / AbsGS accumulators ([`backward`]). Deterministic (no float
+//!   atomics); read back as a `splat::SurfelGrads` with [`GpuSurfelGrads::read`].
 //!
-//! Not yet ported: the renderer's backward (compositing and projection), depth-normal, losses,
-//! densification. The trainer does not call this crate yet.
+//! Not yet ported: depth-normal and the multi-view and mesh losses, densification, DPSR,
+//! marching cubes, the mesh rasteriser and TSDF. The trainer does not call this crate yet, so
+//! there is no `--backend` flag: training runs on the CPU.
 
 pub mod adam;
+pub mod backward;
 pub mod bins;
 pub mod buffers;
 pub mod composite;
 pub mod context;
 pub mod error;
+pub mod losses;
 pub mod pipeline;
 pub mod project;
 pub mod render;
@@ -36,6 +47,7 @@ pub mod sort;
 #[cfg(test)]
 mod test_scenes;
 
+pub use backward::{render_backward, GpuSurfelGrads};
 pub use context::{testing, GpuContext};
 pub use error::GpuError;
 pub use render::{render, GpuFrame};

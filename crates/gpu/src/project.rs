@@ -155,9 +155,10 @@ impl GpuSplats {
     }
 }
 
+/// The WGSL `Camera` uniform of the projection shaders (forward and backward).
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct CameraParams {
+pub(crate) struct CameraParams {
     rot: [[f32; 4]; 3],
     trans: [f32; 4],
     centre: [f32; 4],
@@ -176,6 +177,36 @@ struct CameraParams {
     count: u32,
     degree: u32,
     _pad1: [u32; 2],
+}
+
+/// The camera uniform for `count` surfels projected with `settings`.
+pub(crate) fn camera_params(
+    cam: &CameraF<f32>,
+    settings: &RenderSettings,
+    count: u32,
+) -> Result<CameraParams, GpuError> {
+    let [width, height, tiles_x, tiles_y] = image_dims(cam)?;
+    let r = &cam.rot;
+    Ok(CameraParams {
+        rot: [0, 1, 2].map(|i| [r[i][0], r[i][1], r[i][2], 0.0]),
+        trans: [cam.trans[0], cam.trans[1], cam.trans[2], 0.0],
+        centre: [cam.centre[0], cam.centre[1], cam.centre[2], 0.0],
+        fx: cam.fx,
+        fy: cam.fy,
+        px: cam.px,
+        py: cam.py,
+        tan_x: cam.tan_half_fov_x,
+        tan_y: cam.tan_half_fov_y,
+        near: settings.near,
+        _pad0: 0.0,
+        width,
+        height,
+        tiles_x,
+        tiles_y,
+        count,
+        degree: settings.sh_degree as u32,
+        _pad1: [0; 2],
+    })
 }
 
 /// Image size as u32 with its tile grid, or an error for images u32 cannot index.
@@ -245,28 +276,7 @@ pub(crate) fn record_project(
     if n == 0 {
         return Ok(());
     }
-    let [width, height, tiles_x, tiles_y] = image_dims(cam)?;
-    let r = &cam.rot;
-    let params = CameraParams {
-        rot: [0, 1, 2].map(|i| [r[i][0], r[i][1], r[i][2], 0.0]),
-        trans: [cam.trans[0], cam.trans[1], cam.trans[2], 0.0],
-        centre: [cam.centre[0], cam.centre[1], cam.centre[2], 0.0],
-        fx: cam.fx,
-        fy: cam.fy,
-        px: cam.px,
-        py: cam.py,
-        tan_x: cam.tan_half_fov_x,
-        tan_y: cam.tan_half_fov_y,
-        near: settings.near,
-        _pad0: 0.0,
-        width,
-        height,
-        tiles_x,
-        tiles_y,
-        count: n,
-        degree: settings.sh_degree as u32,
-        _pad1: [0; 2],
-    };
+    let params = camera_params(cam, settings, n)?;
     let kernel = ctx.kernel(&PROJECT)?;
     let uniform = uniform_from(ctx, "project params", &params);
     let bind = kernel.bind(

@@ -1,7 +1,8 @@
 //! The whole forward render on the GPU, `splat::render` stage for stage: projection
 //! ([`crate::project`]) -> tile binning and sort ([`crate::bins`]) -> compositing and plane depth
-//! ([`crate::composite`]). Everything stays on the device in a [`GpuFrame`] (what a backward pass
-//! will need); [`GpuFrame::read_output`] brings the images back as a [`RenderOutput`].
+//! ([`crate::composite`]). Everything stays on the device in a [`GpuFrame`] (what the backward pass
+//! needs: [`crate::backward::render_backward`]); [`GpuFrame::read_output`] brings the images back
+//! as a [`RenderOutput`].
 
 use crate::bins::{bin_splats, GpuBins};
 use crate::composite::{composite, GpuImages};
@@ -16,6 +17,9 @@ pub struct GpuFrame {
     pub splats: GpuSplats,
     pub bins: GpuBins,
     pub images: GpuImages,
+    /// The camera and settings of the render (the backward differentiates the same projection).
+    pub camera: CameraF<f32>,
+    pub settings: RenderSettings,
 }
 
 impl GpuFrame {
@@ -42,6 +46,8 @@ pub fn render(
         splats,
         bins,
         images,
+        camera: *cam,
+        settings: *settings,
     })
 }
 

@@ -4,6 +4,7 @@
 use eval::bench::Benchmark;
 
 mod evaluation;
+mod gpu;
 mod proxy;
 mod raster;
 mod scene;
@@ -15,6 +16,7 @@ mod tsdf;
 pub fn all() -> Vec<Benchmark> {
     let mut list = Vec::new();
     splat::register(&mut list);
+    gpu::register(&mut list);
     scene::register(&mut list);
     proxy::register(&mut list);
     raster::register(&mut list);

@@ -26,7 +26,7 @@ impl Rng {
     }
 }
 
-fn camera(size: u32) -> Camera {
+pub(super) fn camera(size: u32) -> Camera {
     // At (0, -4, 0) looking at the origin, image y along world -z.
     let rotation = DMat3::from_cols(DVec3::X, DVec3::NEG_Z, DVec3::Y).transpose();
     Camera::new(
@@ -43,7 +43,7 @@ fn camera(size: u32) -> Camera {
     .expect("valid benchmark camera")
 }
 
-fn surfels(n: usize) -> Surfels {
+pub(super) fn surfels(n: usize) -> Surfels {
     let mut rng = Rng(3);
     let mut s = Surfels::default();
     while s.count() < n {

@@ -1,0 +1,565 @@
+//! The renderer's backward pass on the GPU, `splat::render_backward` stage for stage, from the
+//! device state of a forward [`GpuFrame`]:
+//!
+//! 1. Compositing backward (`composite_backward.wgsl`): one workgroup per tile replays the tile's
+//!    list back to front from the stored final transmittance and last contributor, and writes one
+//!    16-float gradient record per (tile, splat) intersection, reduced over the tile's pixels in
+//!    workgroup memory in a fixed order (no float atomics).
+//! 2. Per-surfel reduction (`surfel_reduce.wgsl`): the intersection indices are sorted by surfel
+//!    with the stable radix sort ([`crate::sort`]), each surfel's run is located, and one
+//!    invocation per surfel sums its records in intersection-list order (the CPU's order).
+//! 3. Projection backward (`project_backward.wgsl`): `backward_one` per surfel, including the
+//!    mean2D and AbsGS accumulators.
+//!
+//! Every step is deterministic: the same inputs give the same bits on the same device. The
+//! results differ from the CPU's by float summation order over pixels (step 1) and by the
+//! GPU's `exp`/`sqrt`/division rounding; see the test for the measured differences.
+
+use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
+use crate::context::GpuContext;
+use crate::error::GpuError;
+use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::project::{camera_params, image_dims, GpuSurfels};
+use crate::render::GpuFrame;
+use crate::sort::sort_pairs;
+use splat::{RenderGrads, SurfelGrads, SH_COEFFS};
+
+const WORKGROUP: u32 = 256;
+/// Floats per intersection record and per summed surfel record.
+const REC: usize = 16;
+/// Floats per surfel of [`GpuSurfelGrads::grads`].
+const OUT: usize = 64;
+
+static COMPOSITE_BACKWARD: KernelSpec = KernelSpec {
+    label: "composite_backward",
+    source: concat!(
+        include_str!("shaders/common.wgsl"),
+        include_str!("shaders/composite_backward.wgsl")
+    ),
+    entry_points: &["composite_backward"],
+    bindings: &[
+        Binding::Uniform,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageReadWrite,
+    ],
+};
+
+static SURFEL_REDUCE: KernelSpec = KernelSpec {
+    label: "surfel_reduce",
+    source: include_str!("shaders/surfel_reduce.wgsl"),
+    entry_points: &["iota", "segments", "reduce"],
+    bindings: &[
+        Binding::Uniform,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+    ],
+};
+
+static PROJECT_BACKWARD: KernelSpec = KernelSpec {
+    label: "project_backward",
+    source: concat!(
+        include_str!("shaders/common.wgsl"),
+        include_str!("shaders/sh_eval.wgsl"),
+        include_str!("shaders/project_backward.wgsl")
+    ),
+    entry_points: &["project_backward"],
+    bindings: &[
+        Binding::Uniform,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageReadWrite,
+    ],
+};
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct CompositeParams {
+    background: [f32; 4],
+    fx: f32,
+    fy: f32,
+    px: f32,
+    py: f32,
+    width: u32,
+    height: u32,
+    tiles_x: u32,
+    tiles_y: u32,
+    has_depth: u32,
+    _pad: [u32; 3],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct ReduceParams {
+    total: u32,
+    count: u32,
+    _pad: [u32; 2],
+}
+
+/// Parameter gradients of one backward pass, on the device.
+#[derive(Debug)]
+pub struct GpuSurfelGrads {
+    /// 64 f32 per surfel: means 3 | rotations 4 | log-scales 3 | opacity logit 1 | mean2d 2 |
+    /// mean2d_abs 2 | 0 | SH 48 (coefficient-major, as [`splat::Surfels::sh`]).
+    pub grads: wgpu::Buffer,
+    /// Per intersection (aligned with the frame's sorted list), 16 f32: the compositing gradient
+    /// xy 2 | conic 3 | opacity 1 | feat 7 | xy_abs 2 | 0 (kept for tests and diagnostics).
+    pub isect: wgpu::Buffer,
+    /// Number of surfels.
+    pub count: usize,
+}
+
+impl GpuSurfelGrads {
+    /// Reads the gradients back in `splat`'s type.
+    pub fn read(&self, ctx: &GpuContext) -> Result<SurfelGrads<f32>, GpuError> {
+        let raw: Vec<f32> = read_back(ctx, "surfel grads", &self.grads, OUT * self.count)?;
+        let mut g = SurfelGrads::zeros(self.count);
+        for (i, r) in raw.chunks_exact(OUT).enumerate() {
+            g.means[i] = [r[0], r[1], r[2]];
+            g.rotations[i] = [r[3], r[4], r[5], r[6]];
+            g.log_scales[i] = [r[7], r[8], r[9]];
+            g.opacity_logits[i] = r[10];
+            g.mean2d[i] = [r[11], r[12]];
+            g.mean2d_abs[i] = [r[13], r[14]];
+            for k in 0..SH_COEFFS {
+                let c = 16 + 3 * k;
+                g.sh[i * SH_COEFFS + k] = [r[c], r[c + 1], r[c + 2]];
+            }
+        }
+        Ok(g)
+    }
+}
+
+/// Upstream gradients as one buffer of planes `[d_rgb 3n | d_alpha n | d_normal 3n |
+/// d_distance n | d_depth n]` (zeros for an absent output), checking sizes as `splat` does.
+fn upstream_planes(grads: &RenderGrads<'_, f32>, n: usize) -> Result<Vec<f32>, GpuError> {
+    let mut planes = vec![0.0f32; 9 * n];
+    for (name, src, at, len) in [
+        ("d_rgb", grads.d_rgb, 0, 3 * n),
+        ("d_alpha", grads.d_alpha, 3 * n, n),
+        ("d_normal", grads.d_normal, 4 * n, 3 * n),
+        ("d_distance", grads.d_distance, 7 * n, n),
+        ("d_depth", grads.d_depth, 8 * n, n),
+    ] {
+        if src.is_empty() {
+            continue;
+        }
+        if src.len() != len {
+            return Err(GpuError::LengthMismatch {
+                what: name,
+                expected: len,
+                got: src.len(),
+            });
+        }
+        planes[at..at + len].copy_from_slice(src);
+    }
+    Ok(planes)
+}
+
+/// Backward of the forward render `frame` of `surfels`: parameter gradients given the gradients
+/// of the outputs (an empty slice is no gradient, as [`splat::RenderGrads`]). Waits for the
+/// device (the radix sort submits on its own).
+pub fn render_backward(
+    ctx: &GpuContext,
+    surfels: &GpuSurfels,
+    frame: &GpuFrame,
+    grads: &RenderGrads<'_, f32>,
+) -> Result<GpuSurfelGrads, GpuError> {
+    let _span = tracing::trace_span!("gpu_render_backward", surfels = surfels.count).entered();
+    let invalid = |reason: String| GpuError::Invalid {
+        what: "render_backward",
+        reason,
+    };
+    let cam = &frame.camera;
+    let settings = &frame.settings;
+    if surfels.count != frame.splats.count {
+        return Err(invalid(format!(
+            "{} surfels for a frame of {} splats",
+            surfels.count, frame.splats.count
+        )));
+    }
+    let [width, height, tiles_x, tiles_y] = image_dims(cam)?;
+    let n_pix = cam.width * cam.height;
+    let count = u32::try_from(surfels.count)
+        .map_err(|_| invalid(format!("{} surfels exceed u32 indexing", surfels.count)))?;
+    let total = frame.bins.total;
+    let isect_groups = total.div_ceil(WORKGROUP);
+    let surfel_groups = count.div_ceil(WORKGROUP);
+    let out = GpuSurfelGrads {
+        grads: storage_zeroed::<f32>(ctx, "surfel grads", OUT * surfels.count)?,
+        isect: storage_zeroed::<f32>(ctx, "isect grads", REC * total as usize)?,
+        count: surfels.count,
+    };
+    if count == 0 {
+        return Ok(out);
+    }
+
+    // 1. Compositing backward per tile.
+    let upstream = storage_from(ctx, "upstream grads", &upstream_planes(grads, n_pix)?)?;
+    let bg = settings.background;
+    let uniform = uniform_from(
+        ctx,
+        "composite_backward params",
+        &CompositeParams {
+            background: [bg[0], bg[1], bg[2], 0.0],
+            fx: cam.fx,
+            fy: cam.fy,
+            px: cam.px,
+            py: cam.py,
+            width,
+            height,
+            tiles_x,
+            tiles_y,
+            has_depth: u32::from(!grads.d_depth.is_empty()),
+            _pad: [0; 3],
+        },
+    );
+    let kernel = ctx.kernel(&COMPOSITE_BACKWARD)?;
+    let bind = kernel.bind(
+        ctx,
+        &[
+            &uniform,
+            &frame.splats.splats,
+            &frame.bins.isect_from_tile,
+            &frame.bins.surfel_from_isect,
+            &frame.images.pixels,
+            &frame.images.last,
+            &upstream,
+            &out.isect,
+        ],
+    )?;
+    let reduce = ctx.kernel(&SURFEL_REDUCE)?;
+    let keys = storage_zeroed::<u32>(ctx, "reduce keys", total as usize)?;
+    let order = storage_zeroed::<u32>(ctx, "reduce order", total as usize)?;
+    let seg = storage_zeroed::<u32>(ctx, "surfel segments", 2 * surfels.count)?;
+    let summed = storage_zeroed::<f32>(ctx, "summed grads", REC * surfels.count)?;
+    let reduce_uniform = uniform_from(
+        ctx,
+        "surfel_reduce params",
+        &ReduceParams {
+            total,
+            count,
+            _pad: [0; 2],
+        },
+    );
+    let reduce_bind = reduce.bind(
+        ctx,
+        &[
+            &reduce_uniform,
+            &frame.bins.surfel_from_isect,
+            &out.isect,
+            &keys,
+            &order,
+            &seg,
+            &summed,
+        ],
+    )?;
+    let mut encoder = ctx.encoder("composite_backward");
+    {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("composite_backward"),
+            timestamp_writes: None,
+        });
+        dispatch(ctx, &mut pass, &kernel, 0, &bind, tiles_x * tiles_y);
+        dispatch(ctx, &mut pass, &reduce, 0, &reduce_bind, isect_groups);
+    }
+    ctx.submit_and_wait("composite_backward", encoder)?;
+
+    // 2. Sort intersection indices by surfel (stable: list order within a surfel), locate each
+    // surfel's run and sum it.
+    let surfel_bits = u32::BITS - count.saturating_sub(1).leading_zeros();
+    sort_pairs(ctx, &keys, &order, total as usize, 1, surfel_bits)?;
+
+    // 3. Projection backward per surfel.
+    let project = ctx.kernel(&PROJECT_BACKWARD)?;
+    let cam_uniform = uniform_from(
+        ctx,
+        "project_backward params",
+        &camera_params(cam, settings, count)?,
+    );
+    let project_bind = project.bind(
+        ctx,
+        &[
+            &cam_uniform,
+            &surfels.means,
+            &surfels.rotations,
+            &surfels.log_scales,
+            &surfels.opacity_logits,
+            &surfels.sh,
+            &frame.splats.radii,
+            &summed,
+            &out.grads,
+        ],
+    )?;
+    let mut encoder = ctx.encoder("surfel backward");
+    {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("surfel backward"),
+            timestamp_writes: None,
+        });
+        dispatch(ctx, &mut pass, &reduce, 1, &reduce_bind, isect_groups);
+        dispatch(ctx, &mut pass, &reduce, 2, &reduce_bind, surfel_groups);
+        dispatch(ctx, &mut pass, &project, 0, &project_bind, surfel_groups);
+    }
+    ctx.submit_and_wait("surfel backward", encoder)?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::render;
+    use crate::test_scenes::{camera, random_surfels};
+    use crate::testing::{test_context, Rng};
+    use splat::{CameraF, RenderSettings, RenderState};
+
+    /// Worst difference of each parameter group relative to the group's largest CPU magnitude.
+    #[derive(Debug, Default)]
+    struct GradDiff {
+        means: f32,
+        rotations: f32,
+        log_scales: f32,
+        opacity_logits: f32,
+        sh: f32,
+        mean2d: f32,
+        mean2d_abs: f32,
+    }
+
+    fn rel(g: &[f32], c: &[f32]) -> f32 {
+        assert_eq!(g.len(), c.len());
+        assert!(g.iter().all(|v| v.is_finite()), "non-finite GPU gradient");
+        let scale = c.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        if scale == 0.0 {
+            // A group the upstream gradients do not reach (SH without an rgb gradient).
+            assert!(
+                g.iter().all(|&v| v == 0.0),
+                "GPU gradient where the CPU has none"
+            );
+            return 0.0;
+        }
+        let worst = g
+            .iter()
+            .zip(c)
+            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+        worst / scale
+    }
+
+    fn compare(g: &SurfelGrads<f32>, c: &SurfelGrads<f32>) -> GradDiff {
+        GradDiff {
+            means: rel(g.means.as_flattened(), c.means.as_flattened()),
+            rotations: rel(g.rotations.as_flattened(), c.rotations.as_flattened()),
+            log_scales: rel(g.log_scales.as_flattened(), c.log_scales.as_flattened()),
+            opacity_logits: rel(&g.opacity_logits, &c.opacity_logits),
+            sh: rel(g.sh.as_flattened(), c.sh.as_flattened()),
+            mean2d: rel(g.mean2d.as_flattened(), c.mean2d.as_flattened()),
+            mean2d_abs: rel(g.mean2d_abs.as_flattened(), c.mean2d_abs.as_flattened()),
+        }
+    }
+
+    fn settings(sh_degree: usize) -> RenderSettings {
+        RenderSettings {
+            background: [0.1, 0.2, 0.3],
+            sh_degree,
+            near: 0.2,
+        }
+    }
+
+    /// Random upstream gradients in [-1, 1] for every output; the depth gradient only where the
+    /// CPU image is covered (alpha > 0.5), as training masks it: on empty pixels d depth / d D
+    /// is -1e8 (see `splat::render`).
+    struct Upstream {
+        rgb: Vec<f32>,
+        alpha: Vec<f32>,
+        normal: Vec<f32>,
+        distance: Vec<f32>,
+        depth: Vec<f32>,
+    }
+
+    fn upstream(seed: u64, alpha: &[f32]) -> Upstream {
+        let mut rng = Rng(seed);
+        let n = alpha.len();
+        let mut v = |k: usize| (0..k).map(|_| rng.uniform(-1.0, 1.0)).collect::<Vec<_>>();
+        let (rgb, al, normal, distance, raw_depth) = (v(3 * n), v(n), v(3 * n), v(n), v(n));
+        let depth = raw_depth
+            .iter()
+            .zip(alpha)
+            .map(|(&d, &a)| if a > 0.5 { 0.1 * d } else { 0.0 })
+            .collect();
+        Upstream {
+            rgb,
+            alpha: al,
+            normal,
+            distance,
+            depth,
+        }
+    }
+
+    /// GPU and CPU backward of the same scene; returns the differences (and checks the GPU
+    /// backward is bit-for-bit repeatable).
+    fn run_case(
+        ctx: &GpuContext,
+        seed: u64,
+        n: usize,
+        w: u32,
+        h: u32,
+        degree: usize,
+        which: [bool; 5],
+    ) -> GradDiff {
+        let surfels = random_surfels(seed, n);
+        let camera = camera(w, h);
+        let settings = settings(degree);
+        let mut state = RenderState::default();
+        let cpu_out = splat::render(&surfels, &camera, &settings, &mut state).expect("cpu");
+        let up = upstream(seed + 100, &cpu_out.alpha);
+        let pick = |on: bool, v: &[f32]| if on { v.to_vec() } else { Vec::new() };
+        let [a, b, c, d, e] = which;
+        let (rgb, al, nor, dis, dep) = (
+            pick(a, &up.rgb),
+            pick(b, &up.alpha),
+            pick(c, &up.normal),
+            pick(d, &up.distance),
+            pick(e, &up.depth),
+        );
+        let grads = RenderGrads {
+            d_rgb: &rgb,
+            d_alpha: &al,
+            d_normal: &nor,
+            d_distance: &dis,
+            d_depth: &dep,
+        };
+        let cpu = splat::render_backward(&surfels, &camera, &settings, &state, &grads)
+            .expect("cpu backward");
+        let gs = GpuSurfels::upload(ctx, &surfels.params()).expect("surfels");
+        let cam = CameraF::<f32>::new(&camera);
+        let frame = render(ctx, &gs, &cam, &settings).expect("gpu render");
+        // The forward state the backward starts from equals the CPU's (tile-major there).
+        let t_final = frame.images.read_t_final(ctx).expect("t_final");
+        let last = frame.images.read_last(ctx).expect("last");
+        let tiles_x = (w as usize).div_ceil(splat::TILE);
+        let (mut t_diff, mut last_diff) = (0.0f32, 0usize);
+        for y in 0..h as usize {
+            for x in 0..w as usize {
+                let t = splat::tiles::tile_pixel_index(x, y, tiles_x);
+                let p = y * w as usize + x;
+                t_diff = t_diff.max((t_final[p] - state.t_final()[t]).abs());
+                last_diff += usize::from(last[p] != state.last()[t]);
+            }
+        }
+        let gpu_grads = render_backward(ctx, &gs, &frame, &grads).expect("gpu backward");
+        let gpu = gpu_grads.read(ctx).expect("read");
+        let again = render_backward(ctx, &gs, &frame, &grads)
+            .expect("gpu backward")
+            .read(ctx)
+            .expect("read");
+        assert_eq!(gpu, again, "the GPU backward is not deterministic");
+        let diff = compare(&gpu, &cpu);
+        eprintln!(
+            "{n} surfels {w} x {h}, degree {degree}, grads {which:?} ({} intersections; \
+             forward t_final {t_diff:e}, {last_diff} last differ): {diff:?}",
+            frame.bins.total
+        );
+        assert!(t_diff < 1e-5 && last_diff * 1000 <= (w * h) as usize);
+        diff
+    }
+
+    #[test]
+    fn gpu_render_backward_matches_splat_render_backward() {
+        let Some(ctx) = test_context() else { return };
+        for (seed, n, w, h, degree, which) in [
+            (31u64, 2000usize, 96u32, 80u32, 3usize, [true; 5]),
+            (32, 6000, 150, 101, 3, [true; 5]),
+            (33, 3000, 61, 47, 1, [true, false, true, false, false]),
+            (34, 3000, 64, 64, 0, [false, true, false, true, true]),
+        ] {
+            let d = run_case(&ctx, seed, n, w, h, degree, which);
+            // Relative to the group's largest gradient. The compositing terms are summed over
+            // pixels in another order (measured <= 2e-6 on lavapipe for means, opacities, SH and
+            // mean2D). Rotations and log-scales go through the conic -> covariance chain, whose
+            // 1/det^2 terms amplify the forward's ulp-level differences on thin surfels seen
+            // edge-on (the projection test allows 1e-4 on the conic): measured <= 5.4e-5.
+            assert!(
+                d.means < 2e-5 && d.opacity_logits < 2e-5 && d.sh < 2e-5,
+                "{d:?}"
+            );
+            assert!(d.mean2d < 2e-5 && d.mean2d_abs < 2e-5, "{d:?}");
+            assert!(d.rotations < 3e-4 && d.log_scales < 3e-4, "{d:?}");
+        }
+    }
+
+    #[test]
+    fn bad_backward_arguments_are_errors() {
+        let Some(ctx) = test_context() else { return };
+        let surfels = random_surfels(1, 10);
+        let gs = GpuSurfels::upload(&ctx, &surfels.params()).expect("upload");
+        let cam = CameraF::<f32>::new(&camera(32, 32));
+        let frame = render(&ctx, &gs, &cam, &settings(3)).expect("render");
+        let short = vec![0.0f32; 5];
+        let grads = RenderGrads {
+            d_rgb: &short,
+            ..RenderGrads::default()
+        };
+        assert!(render_backward(&ctx, &gs, &frame, &grads).is_err());
+        let other = GpuSurfels::upload(&ctx, &random_surfels(2, 11).params()).expect("upload");
+        assert!(render_backward(&ctx, &other, &frame, &RenderGrads::default()).is_err());
+    }
+
+    /// Wall time of each stage at the benchmark size (`cargo test -p gpu --release -- --ignored
+    /// stage_timings --nocapture`): where a frame's time goes on the current adapter.
+    #[test]
+    #[ignore = "timing, not a check"]
+    fn stage_timings() {
+        use crate::bins::bin_splats;
+        use crate::composite::composite;
+        use crate::project::project;
+        use std::time::Instant;
+        let Some(ctx) = test_context() else { return };
+        let surfels = random_surfels(5, 20_000);
+        let gs = GpuSurfels::upload(&ctx, &surfels.params()).expect("surfels");
+        let cam = CameraF::<f32>::new(&camera(400, 400));
+        let settings = settings(3);
+        let d_rgb = vec![1e-3f32; 3 * 400 * 400];
+        let grads = RenderGrads {
+            d_rgb: &d_rgb,
+            ..RenderGrads::default()
+        };
+        for round in 0..2 {
+            let t = Instant::now();
+            let splats = project(&ctx, &gs, &cam, &settings).expect("project");
+            let t_project = t.elapsed();
+            let t = Instant::now();
+            let bins = bin_splats(&ctx, &splats, 400, 400).expect("bins");
+            let t_bins = t.elapsed();
+            let t = Instant::now();
+            let images = composite(&ctx, &splats, &bins, &cam, &settings).expect("composite");
+            let t_composite = t.elapsed();
+            let frame = GpuFrame {
+                splats,
+                bins,
+                images,
+                camera: cam,
+                settings,
+            };
+            let t = Instant::now();
+            render_backward(&ctx, &gs, &frame, &grads).expect("backward");
+            let t_backward = t.elapsed();
+            eprintln!(
+                "round {round}, {} intersections: project {t_project:?}, bins + sort \
+                 {t_bins:?}, composite {t_composite:?}, backward {t_backward:?}",
+                frame.bins.total
+            );
+        }
+    }
+}
