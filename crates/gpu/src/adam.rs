@@ -91,6 +91,44 @@ impl AdamLr {
     }
 }
 
+/// Where the gradient of each value sits in the gradient buffer: value `i` reads
+/// `grads[(i / width) * stride + offset + i % width]`. [`GradLayout::DENSE`] is a buffer aligned
+/// with the values; [`GradLayout::packed`] a group of a per-surfel record (as
+/// [`crate::GpuSurfelGrads::grads`], 64 floats per surfel).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GradLayout {
+    pub width: u32,
+    pub stride: u32,
+    pub offset: u32,
+}
+
+impl GradLayout {
+    /// Gradients aligned with the values.
+    pub const DENSE: Self = Self {
+        width: 1,
+        stride: 1,
+        offset: 0,
+    };
+
+    /// `width` values per record of `stride` floats, starting `offset` floats into each record.
+    pub fn packed(width: u32, stride: u32, offset: u32) -> Self {
+        Self {
+            width,
+            stride,
+            offset,
+        }
+    }
+
+    /// Floats the gradient buffer needs for `len` values.
+    fn needed(&self, len: u32) -> u64 {
+        let records = u64::from(len.div_ceil(self.width.max(1)));
+        if records == 0 {
+            return 0;
+        }
+        (records - 1) * u64::from(self.stride) + u64::from(self.offset) + u64::from(self.width)
+    }
+}
+
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 struct Params {
@@ -106,30 +144,81 @@ struct Params {
     beta2: f32,
     eps: f32,
     _pad2: f32,
+    g_width: u32,
+    g_stride: u32,
+    g_offset: u32,
+    _pad3: u32,
 }
 
-/// One Adam step at 1-based `step` on `bufs` (params and moments updated in place), waiting for
-/// the device to finish.
-pub fn adam_step(
+/// The device buffers of one Adam update: `len` values with their moments, and the gradients
+/// at `layout` in `grads`.
+#[derive(Clone, Copy, Debug)]
+pub struct AdamGroup<'a> {
+    pub params: &'a wgpu::Buffer,
+    pub grads: &'a wgpu::Buffer,
+    pub layout: GradLayout,
+    pub m: &'a wgpu::Buffer,
+    pub v: &'a wgpu::Buffer,
+    pub len: usize,
+}
+
+impl<'a> From<&'a AdamBuffers> for AdamGroup<'a> {
+    fn from(b: &'a AdamBuffers) -> Self {
+        Self {
+            params: &b.params,
+            grads: &b.grads,
+            layout: GradLayout::DENSE,
+            m: &b.m,
+            v: &b.v,
+            len: b.len,
+        }
+    }
+}
+
+/// Records one Adam step at 1-based `step` of `group` into `encoder` (params and moments are
+/// updated in place once it is submitted). Checks the buffer sizes against `group.len`.
+pub fn encode_adam_step(
     ctx: &GpuContext,
-    bufs: &AdamBuffers,
+    encoder: &mut wgpu::CommandEncoder,
+    group: &AdamGroup<'_>,
     step: u64,
     settings: &AdamSettings,
     lr: AdamLr,
 ) -> Result<(), GpuError> {
-    let _span = tracing::trace_span!("gpu_adam_step").entered();
-    if bufs.len == 0 {
+    if group.len == 0 {
         return Ok(());
     }
-    let len = u32::try_from(bufs.len).map_err(|_| GpuError::Invalid {
+    let invalid = |reason: String| GpuError::Invalid {
         what: "adam",
-        reason: format!("{} values exceed u32 indexing", bufs.len),
-    })?;
+        reason,
+    };
+    let len = u32::try_from(group.len)
+        .map_err(|_| invalid(format!("{} values exceed u32 indexing", group.len)))?;
     if lr.period == 0 {
-        return Err(GpuError::Invalid {
-            what: "adam",
-            reason: "learning-rate period must be at least 1".into(),
-        });
+        return Err(invalid("learning-rate period must be at least 1".into()));
+    }
+    let layout = group.layout;
+    if layout.width == 0 || layout.stride < layout.width.saturating_add(layout.offset) {
+        return Err(invalid(format!("bad gradient layout {layout:?}")));
+    }
+    let floats = |b: &wgpu::Buffer| (b.size() / 4) as usize;
+    for (what, buffer, need) in [
+        ("adam params", group.params, group.len),
+        ("adam m", group.m, group.len),
+        ("adam v", group.v, group.len),
+        (
+            "adam grads",
+            group.grads,
+            usize::try_from(layout.needed(len)).unwrap_or(usize::MAX),
+        ),
+    ] {
+        if floats(buffer) < need {
+            return Err(GpuError::LengthMismatch {
+                what,
+                expected: need,
+                got: floats(buffer),
+            });
+        }
     }
     // Same host arithmetic as the CPU step, so both see identical f32 constants.
     let t = i32::try_from(step.max(1)).unwrap_or(i32::MAX);
@@ -148,21 +237,40 @@ pub fn adam_step(
         beta2: settings.beta2,
         eps: settings.eps,
         _pad2: 0.0,
+        g_width: layout.width,
+        g_stride: layout.stride,
+        g_offset: layout.offset,
+        _pad3: 0,
     };
     let kernel = ctx.kernel(&ADAM)?;
     let uniform = uniform_from(ctx, "adam params", &params);
     let bind = kernel.bind(
         ctx,
-        &[&uniform, &bufs.params, &bufs.grads, &bufs.m, &bufs.v],
+        &[&uniform, group.params, group.grads, group.m, group.v],
     )?;
-    let mut encoder = ctx.encoder("adam");
-    {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("adam"),
-            timestamp_writes: None,
-        });
-        dispatch(ctx, &mut pass, &kernel, 0, &bind, len.div_ceil(WORKGROUP));
+    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+        label: Some("adam"),
+        timestamp_writes: None,
+    });
+    dispatch(ctx, &mut pass, &kernel, 0, &bind, len.div_ceil(WORKGROUP));
+    Ok(())
+}
+
+/// One Adam step at 1-based `step` on `bufs` (params and moments updated in place), waiting for
+/// the device to finish.
+pub fn adam_step(
+    ctx: &GpuContext,
+    bufs: &AdamBuffers,
+    step: u64,
+    settings: &AdamSettings,
+    lr: AdamLr,
+) -> Result<(), GpuError> {
+    let _span = tracing::trace_span!("gpu_adam_step").entered();
+    if bufs.len == 0 {
+        return Ok(());
     }
+    let mut encoder = ctx.encoder("adam");
+    encode_adam_step(ctx, &mut encoder, &bufs.into(), step, settings, lr)?;
     ctx.submit_and_wait("adam", encoder)
 }
 
@@ -246,6 +354,50 @@ mod tests {
         }
         eprintln!("adam max relative error: params {worst_p:e}, m {worst_m:e}, v {worst_v:e}");
         assert!(worst_p < 1e-6 && worst_m < 1e-6 && worst_v < 1e-6);
+    }
+
+    #[test]
+    fn adam_reads_packed_gradients_like_dense_ones() {
+        let Some(ctx) = test_context() else { return };
+        let mut rng = Rng(9);
+        let n: usize = 1001; // values, 3 per record of 8 floats at offset 2
+        let p: Vec<f32> = (0..n).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let packed: Vec<f32> = (0..8 * n.div_ceil(3))
+            .map(|_| rng.uniform(-1.0, 1.0))
+            .collect();
+        let dense: Vec<f32> = (0..n).map(|i| packed[(i / 3) * 8 + 2 + i % 3]).collect();
+        let a = AdamBuffers::new(&ctx, &p, &dense).expect("upload");
+        let b = AdamBuffers::new(&ctx, &p, &p).expect("upload");
+        let packed_buf = crate::buffers::storage_from(&ctx, "packed", &packed).expect("upload");
+        let settings = AdamSettings::default();
+        let lr = AdamLr::uniform(0.01);
+        for step in 1..=2 {
+            adam_step(&ctx, &a, step, &settings, lr).expect("dense");
+            let group = AdamGroup {
+                grads: &packed_buf,
+                layout: GradLayout::packed(3, 8, 2),
+                ..AdamGroup::from(&b)
+            };
+            let mut encoder = ctx.encoder("packed adam");
+            encode_adam_step(&ctx, &mut encoder, &group, step, &settings, lr).expect("packed");
+            ctx.submit_and_wait("packed adam", encoder).expect("submit");
+        }
+        let pa: Vec<f32> = read_back(&ctx, "a", &a.params, n).expect("read");
+        let pb: Vec<f32> = read_back(&ctx, "b", &b.params, n).expect("read");
+        assert_eq!(pa, pb);
+        // A gradient buffer too short for the layout, and a layout wider than its stride.
+        let short = AdamGroup {
+            layout: GradLayout::packed(3, 9, 2),
+            ..AdamGroup::from(&b)
+        };
+        let bad = AdamGroup {
+            layout: GradLayout::packed(3, 4, 2),
+            ..AdamGroup::from(&b)
+        };
+        for g in [short, bad] {
+            let mut encoder = ctx.encoder("bad adam");
+            assert!(encode_adam_step(&ctx, &mut encoder, &g, 1, &settings, lr).is_err());
+        }
     }
 
     #[test]

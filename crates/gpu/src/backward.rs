@@ -29,6 +29,11 @@ const WORKGROUP: u32 = 256;
 const REC: usize = 16;
 /// Floats per surfel of [`GpuSurfelGrads::grads`].
 const OUT: usize = 64;
+/// Floats per surfel record of [`GpuSurfelGrads::grads`].
+pub const GRAD_STRIDE: usize = OUT;
+/// Offset of each parameter group in a record of [`GpuSurfelGrads::grads`]: means, rotations,
+/// log-scales, opacity logit, SH (the order of [`crate::model::GROUPS`]).
+pub const GRAD_OFFSETS: [usize; 5] = [0, 3, 7, 10, 16];
 
 static COMPOSITE_BACKWARD: KernelSpec = KernelSpec {
     label: "composite_backward",
@@ -146,7 +151,7 @@ impl GpuSurfelGrads {
 /// Upstream gradients as one buffer of planes `[d_rgb 3n | d_alpha n | d_normal 3n |
 /// d_distance n | d_depth n]` (zeros for an absent output), checking sizes as `splat` does.
 fn upstream_planes(grads: &RenderGrads<'_, f32>, n: usize) -> Result<Vec<f32>, GpuError> {
-    let mut planes = vec![0.0f32; 9 * n];
+    let mut planes = vec![0.0f32; UPSTREAM_PLANES * n];
     for (name, src, at, len) in [
         ("d_rgb", grads.d_rgb, 0, 3 * n),
         ("d_alpha", grads.d_alpha, 3 * n, n),
@@ -178,6 +183,31 @@ pub fn render_backward(
     frame: &GpuFrame,
     grads: &RenderGrads<'_, f32>,
 ) -> Result<GpuSurfelGrads, GpuError> {
+    let n_pix = frame.camera.width * frame.camera.height;
+    let upstream = storage_from(ctx, "upstream grads", &upstream_planes(grads, n_pix)?)?;
+    render_backward_device(ctx, surfels, frame, &upstream, !grads.d_depth.is_empty())
+}
+
+/// Floats of the upstream buffer of [`render_backward_device`] for an image of `pixels` pixels.
+pub fn upstream_len(pixels: usize) -> usize {
+    UPSTREAM_PLANES * pixels
+}
+
+/// Planes of the upstream gradient buffer.
+const UPSTREAM_PLANES: usize = 9;
+
+/// [`render_backward`] with the upstream gradients already on the device: `upstream` holds at
+/// least [`upstream_len`] f32, the row-major planes `[d_rgb 3n | d_alpha n | d_normal 3n |
+/// d_distance n | d_depth n]` (zeros for an output without a gradient), and `has_depth` says
+/// whether the depth plane is a gradient (the plane depth's backward is skipped otherwise, as
+/// an empty `d_depth` in `splat`). Nothing is read back.
+pub fn render_backward_device(
+    ctx: &GpuContext,
+    surfels: &GpuSurfels,
+    frame: &GpuFrame,
+    upstream: &wgpu::Buffer,
+    has_depth: bool,
+) -> Result<GpuSurfelGrads, GpuError> {
     let _span = tracing::trace_span!("gpu_render_backward", surfels = surfels.count).entered();
     let invalid = |reason: String| GpuError::Invalid {
         what: "render_backward",
@@ -208,7 +238,14 @@ pub fn render_backward(
     }
 
     // 1. Compositing backward per tile.
-    let upstream = storage_from(ctx, "upstream grads", &upstream_planes(grads, n_pix)?)?;
+    let need = upstream_len(n_pix);
+    if (upstream.size() / 4) < need as u64 {
+        return Err(GpuError::LengthMismatch {
+            what: "upstream grads",
+            expected: need,
+            got: (upstream.size() / 4) as usize,
+        });
+    }
     let bg = settings.background;
     let uniform = uniform_from(
         ctx,
@@ -223,7 +260,7 @@ pub fn render_backward(
             height,
             tiles_x,
             tiles_y,
-            has_depth: u32::from(!grads.d_depth.is_empty()),
+            has_depth: u32::from(has_depth),
             _pad: [0; 3],
         },
     );
@@ -237,7 +274,7 @@ pub fn render_backward(
             &frame.bins.surfel_from_isect,
             &frame.images.pixels,
             &frame.images.last,
-            &upstream,
+            upstream,
             &out.isect,
         ],
     )?;

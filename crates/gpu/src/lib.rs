@@ -25,9 +25,17 @@
 //!   intersection records in list order (stable radix sort by surfel); the projection backward
 //!   per surfel with the mean2D / AbsGS accumulators ([`backward`]). Deterministic (no float
 //!   atomics); read back as a `splat::SurfelGrads` with [`GpuSurfelGrads::read`].
+//!   [`render_backward_device`] takes the upstream gradients as a device buffer.
+//! - Training state on the device, [`model::GpuModel`]: surfel parameters and the Adam moments
+//!   of each group with the shared step counter (`train::Model`), uploaded once and downloaded
+//!   as `splat::Surfels`. [`step::photometric_step`]: one photometric iteration (render, L1 +
+//!   SSIM loss, backward, Adam per group with SH DC / rest rates, as `train::step`) without
+//!   reading images or gradients back; ground truth uploaded once ([`step::GpuImage`]), loss
+//!   values logged on the device and read in batches. Its test runs 32 steps of the CPU trainer's
+//!   photometric iteration and of this one side by side.
 //!
-//! Not yet ported: depth-normal and the multi-view and mesh losses, densification, DPSR,
-//! marching cubes, the mesh rasteriser and TSDF. The trainer does not call this crate yet, so
+//! Not yet ported: exposure compensation in the step, depth-normal and the multi-view and mesh
+//! losses, densification, DPSR, marching cubes, the mesh rasteriser and TSDF. The trainer does not call this crate yet, so
 //! there is no `--backend` flag: training runs on the CPU.
 
 pub mod adam;
@@ -38,16 +46,20 @@ pub mod composite;
 pub mod context;
 pub mod error;
 pub mod losses;
+pub mod model;
 pub mod pipeline;
 pub mod project;
 pub mod render;
 pub mod scan;
 pub mod sh;
 pub mod sort;
+pub mod step;
 #[cfg(test)]
 mod test_scenes;
 
-pub use backward::{render_backward, GpuSurfelGrads};
+pub use backward::{render_backward, render_backward_device, GpuSurfelGrads};
 pub use context::{testing, GpuContext};
 pub use error::GpuError;
+pub use model::GpuModel;
 pub use render::{render, GpuFrame};
+pub use step::{photometric_step, GpuImage, GroupRates, StepStats};

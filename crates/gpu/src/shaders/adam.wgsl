@@ -5,6 +5,9 @@
 // with step_scale = 1 / (1 - b1^t) and sqrt_bc2 = sqrt(1 - b2^t) computed on the host in f64,
 // exactly as the CPU does. lr(i) = lr_head when (i % period) < head_len, else lr_tail: one
 // buffer can hold groups with their own rates (SH DC and rest, 3 of every 48 values).
+// The gradient of value i is read at grads[(i / g_width) * g_stride + g_offset + i % g_width], so
+// a group can be updated straight from the backward's packed per-surfel records (64 floats per
+// surfel, the group at an offset); (1, 1, 0) is a plain buffer aligned with the values.
 
 struct Params {
     len: u32,
@@ -19,6 +22,10 @@ struct Params {
     beta2: f32,
     eps: f32,
     _pad2: f32,
+    g_width: u32,
+    g_stride: u32,
+    g_offset: u32,
+    _pad3: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -37,7 +44,7 @@ fn adam_step(
     if i >= params.len {
         return;
     }
-    let g = grads[i];
+    let g = grads[(i / params.g_width) * params.g_stride + params.g_offset + i % params.g_width];
     let b1 = params.beta1;
     let b2 = params.beta2;
     let mi = b1 * m[i] + (1.0 - b1) * g;
