@@ -5,11 +5,18 @@
 //!    list back to front from the stored final transmittance and last contributor, and writes one
 //!    16-float gradient record per (tile, splat) intersection, reduced over the tile's pixels in
 //!    workgroup memory in a fixed order (no float atomics).
-//! 2. Per-surfel reduction (`surfel_reduce.wgsl`): the intersection indices are sorted by surfel
-//!    with the stable radix sort ([`crate::sort`]), each surfel's run is located, and one
-//!    invocation per surfel sums its records in intersection-list order (the CPU's order).
+//! 2. Per-surfel reduction (`surfel_reduce.wgsl`): one invocation per surfel walks its
+//!    intersections in list order through the binning's per-surfel slots
+//!    ([`crate::bins::GpuBins::isect_from_slot`]; no sort by surfel) and adds their records to
+//!    its sum in that order (the CPU's order).
 //! 3. Projection backward (`project_backward.wgsl`): `backward_one` per surfel, including the
 //!    mean2D and AbsGS accumulators.
+//!
+//! Steps 1 and 2 run in chunks of consecutive tiles (a tile range's records are contiguous in
+//! the sorted list) so that the 64-byte records of one chunk fit the adapter's storage binding
+//! size (128 MiB, 2M intersections, on lavapipe); the per-surfel sums continue from chunk to
+//! chunk in tile order, so they are formed in the same order, and the result is bit-identical,
+//! whatever the chunking. One chunk, the usual case, costs no extra read-back.
 //!
 //! Every step is deterministic: the same inputs give the same bits on the same device. The
 //! results differ from the CPU's by float summation order over pixels (step 1) and by the
@@ -21,7 +28,6 @@ use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::project::{camera_params, image_dims, GpuSurfels};
 use crate::render::GpuFrame;
-use crate::sort::sort_pairs;
 use splat::{RenderGrads, SurfelGrads, SH_COEFFS};
 
 const WORKGROUP: u32 = 256;
@@ -57,14 +63,13 @@ static COMPOSITE_BACKWARD: KernelSpec = KernelSpec {
 static SURFEL_REDUCE: KernelSpec = KernelSpec {
     label: "surfel_reduce",
     source: include_str!("shaders/surfel_reduce.wgsl"),
-    entry_points: &["iota", "segments", "reduce"],
+    entry_points: &["reduce"],
     bindings: &[
         Binding::Uniform,
         Binding::StorageRead,
         Binding::StorageRead,
-        Binding::StorageReadWrite,
-        Binding::StorageReadWrite,
-        Binding::StorageReadWrite,
+        Binding::StorageRead,
+        Binding::StorageRead,
         Binding::StorageReadWrite,
     ],
 };
@@ -103,15 +108,18 @@ struct CompositeParams {
     tiles_x: u32,
     tiles_y: u32,
     has_depth: u32,
-    _pad: [u32; 3],
+    tile_begin: u32,
+    tile_end: u32,
+    isect_begin: u32,
 }
 
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 struct ReduceParams {
-    total: u32,
     count: u32,
-    _pad: [u32; 2],
+    isect_begin: u32,
+    isect_end: u32,
+    _pad: u32,
 }
 
 /// Parameter gradients of one backward pass, on the device.
@@ -120,9 +128,6 @@ pub struct GpuSurfelGrads {
     /// 64 f32 per surfel: means 3 | rotations 4 | log-scales 3 | opacity logit 1 | mean2d 2 |
     /// mean2d_abs 2 | 0 | SH 48 (coefficient-major, as [`splat::Surfels::sh`]).
     pub grads: wgpu::Buffer,
-    /// Per intersection (aligned with the frame's sorted list), 16 f32: the compositing gradient
-    /// xy 2 | conic 3 | opacity 1 | feat 7 | xy_abs 2 | 0 (kept for tests and diagnostics).
-    pub isect: wgpu::Buffer,
     /// Number of surfels.
     pub count: usize,
 }
@@ -208,6 +213,67 @@ pub fn render_backward_device(
     upstream: &wgpu::Buffer,
     has_depth: bool,
 ) -> Result<GpuSurfelGrads, GpuError> {
+    render_backward_chunked(
+        ctx,
+        surfels,
+        frame,
+        upstream,
+        has_depth,
+        max_chunk_records(ctx),
+    )
+}
+
+/// The most intersection records one chunk may hold: the records buffer must fit one storage
+/// binding (and one buffer).
+fn max_chunk_records(ctx: &GpuContext) -> u32 {
+    let bytes = ctx
+        .limits
+        .max_storage_buffer_binding_size
+        .min(ctx.limits.max_buffer_size);
+    u32::try_from(bytes / (REC as u64 * 4)).unwrap_or(u32::MAX)
+}
+
+/// A tile range `[tiles.0, tiles.1)` of the sorted list and its intersections
+/// `[isects.0, isects.1)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Chunk {
+    tiles: (u32, u32),
+    isects: (u32, u32),
+}
+
+/// Splits the tiles into consecutive ranges of at most `max_records` intersections each (a
+/// range is at least one tile, so a single tile above the limit gets a chunk of its own; the
+/// caller's buffer check rejects it if it exceeds the binding size). `isect_from_tile` has
+/// `tiles + 1` entries.
+fn plan_chunks(isect_from_tile: &[u32], max_records: u32) -> Vec<Chunk> {
+    let tiles = isect_from_tile.len().saturating_sub(1);
+    let mut chunks = Vec::new();
+    let mut t0 = 0;
+    while t0 < tiles {
+        let j0 = isect_from_tile[t0];
+        let mut t1 = t0 + 1;
+        while t1 < tiles && isect_from_tile[t1 + 1] - j0 <= max_records {
+            t1 += 1;
+        }
+        chunks.push(Chunk {
+            tiles: (t0 as u32, t1 as u32),
+            isects: (j0, isect_from_tile[t1]),
+        });
+        t0 = t1;
+    }
+    chunks
+}
+
+/// [`render_backward_device`] with the records of at most `max_records` intersections per
+/// chunk (tests force small chunks; the result does not depend on the chunking).
+pub(crate) fn render_backward_chunked(
+    ctx: &GpuContext,
+    surfels: &GpuSurfels,
+    frame: &GpuFrame,
+    upstream: &wgpu::Buffer,
+    has_depth: bool,
+    max_records: u32,
+) -> Result<GpuSurfelGrads, GpuError> {
     let _span = tracing::trace_span!("gpu_render_backward", surfels = surfels.count).entered();
     let invalid = |reason: String| GpuError::Invalid {
         what: "render_backward",
@@ -226,18 +292,15 @@ pub fn render_backward_device(
     let count = u32::try_from(surfels.count)
         .map_err(|_| invalid(format!("{} surfels exceed u32 indexing", surfels.count)))?;
     let total = frame.bins.total;
-    let isect_groups = total.div_ceil(WORKGROUP);
+    let n_tiles = tiles_x * tiles_y;
     let surfel_groups = count.div_ceil(WORKGROUP);
     let out = GpuSurfelGrads {
         grads: storage_zeroed::<f32>(ctx, "surfel grads", OUT * surfels.count)?,
-        isect: storage_zeroed::<f32>(ctx, "isect grads", REC * total as usize)?,
         count: surfels.count,
     };
     if count == 0 {
         return Ok(out);
     }
-
-    // 1. Compositing backward per tile.
     let need = upstream_len(n_pix);
     if (upstream.size() / 4) < need as u64 {
         return Err(GpuError::LengthMismatch {
@@ -246,81 +309,91 @@ pub fn render_backward_device(
             got: (upstream.size() / 4) as usize,
         });
     }
-    let bg = settings.background;
-    let uniform = uniform_from(
-        ctx,
-        "composite_backward params",
-        &CompositeParams {
-            background: [bg[0], bg[1], bg[2], 0.0],
-            fx: cam.fx,
-            fy: cam.fy,
-            px: cam.px,
-            py: cam.py,
-            width,
-            height,
-            tiles_x,
-            tiles_y,
-            has_depth: u32::from(has_depth),
-            _pad: [0; 3],
-        },
-    );
-    let kernel = ctx.kernel(&COMPOSITE_BACKWARD)?;
-    let bind = kernel.bind(
-        ctx,
-        &[
-            &uniform,
-            &frame.splats.splats,
+    // The common case, everything in one chunk, needs no read-back of the tile ranges.
+    let chunks = if total <= max_records.max(1) {
+        vec![Chunk {
+            tiles: (0, n_tiles),
+            isects: (0, total),
+        }]
+    } else {
+        let ranges: Vec<u32> = read_back(
+            ctx,
+            "isect_from_tile",
             &frame.bins.isect_from_tile,
-            &frame.bins.surfel_from_isect,
-            &frame.images.pixels,
-            &frame.images.last,
-            upstream,
-            &out.isect,
-        ],
-    )?;
-    let reduce = ctx.kernel(&SURFEL_REDUCE)?;
-    let keys = storage_zeroed::<u32>(ctx, "reduce keys", total as usize)?;
-    let order = storage_zeroed::<u32>(ctx, "reduce order", total as usize)?;
-    let seg = storage_zeroed::<u32>(ctx, "surfel segments", 2 * surfels.count)?;
+            n_tiles as usize + 1,
+        )?;
+        plan_chunks(&ranges, max_records.max(1))
+    };
+    let chunk_len = chunks
+        .iter()
+        .map(|c| c.isects.1 - c.isects.0)
+        .max()
+        .unwrap_or(0);
+    // One records buffer for every chunk, cleared between chunks (the compositing backward
+    // leaves the records of non-contributing intersections unwritten).
+    let records = storage_zeroed::<f32>(ctx, "isect grads", REC * chunk_len as usize)?;
     let summed = storage_zeroed::<f32>(ctx, "summed grads", REC * surfels.count)?;
-    let reduce_uniform = uniform_from(
-        ctx,
-        "surfel_reduce params",
-        &ReduceParams {
-            total,
-            count,
-            _pad: [0; 2],
-        },
-    );
-    let reduce_bind = reduce.bind(
-        ctx,
-        &[
-            &reduce_uniform,
-            &frame.bins.surfel_from_isect,
-            &out.isect,
-            &keys,
-            &order,
-            &seg,
-            &summed,
-        ],
-    )?;
-    let mut encoder = ctx.encoder("composite_backward");
-    {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("composite_backward"),
-            timestamp_writes: None,
-        });
-        dispatch(ctx, &mut pass, &kernel, 0, &bind, tiles_x * tiles_y);
-        dispatch(ctx, &mut pass, &reduce, 0, &reduce_bind, isect_groups);
+    let composite = ctx.kernel(&COMPOSITE_BACKWARD)?;
+    let reduce = ctx.kernel(&SURFEL_REDUCE)?;
+    let bg = settings.background;
+    // Per chunk its own uniforms and bind groups: all chunks go into one command buffer.
+    let mut binds = Vec::with_capacity(chunks.len());
+    for chunk in &chunks {
+        let uniform = uniform_from(
+            ctx,
+            "composite_backward params",
+            &CompositeParams {
+                background: [bg[0], bg[1], bg[2], 0.0],
+                fx: cam.fx,
+                fy: cam.fy,
+                px: cam.px,
+                py: cam.py,
+                width,
+                height,
+                tiles_x,
+                tiles_y,
+                has_depth: u32::from(has_depth),
+                tile_begin: chunk.tiles.0,
+                tile_end: chunk.tiles.1,
+                isect_begin: chunk.isects.0,
+            },
+        );
+        let composite_bind = composite.bind(
+            ctx,
+            &[
+                &uniform,
+                &frame.splats.splats,
+                &frame.bins.isect_from_tile,
+                &frame.bins.surfel_from_isect,
+                &frame.images.pixels,
+                &frame.images.last,
+                upstream,
+                &records,
+            ],
+        )?;
+        let reduce_uniform = uniform_from(
+            ctx,
+            "surfel_reduce params",
+            &ReduceParams {
+                count,
+                isect_begin: chunk.isects.0,
+                isect_end: chunk.isects.1,
+                _pad: 0,
+            },
+        );
+        let reduce_bind = reduce.bind(
+            ctx,
+            &[
+                &reduce_uniform,
+                &frame.bins.tile_counts,
+                &frame.bins.isect_offsets,
+                &frame.bins.isect_from_slot,
+                &records,
+                &summed,
+            ],
+        )?;
+        binds.push((composite_bind, reduce_bind));
     }
-    ctx.submit_and_wait("composite_backward", encoder)?;
-
-    // 2. Sort intersection indices by surfel (stable: list order within a surfel), locate each
-    // surfel's run and sum it.
-    let surfel_bits = u32::BITS - count.saturating_sub(1).leading_zeros();
-    sort_pairs(ctx, &keys, &order, total as usize, 1, surfel_bits)?;
-
-    // 3. Projection backward per surfel.
     let project = ctx.kernel(&PROJECT_BACKWARD)?;
     let cam_uniform = uniform_from(
         ctx,
@@ -341,17 +414,33 @@ pub fn render_backward_device(
             &out.grads,
         ],
     )?;
-    let mut encoder = ctx.encoder("surfel backward");
-    {
+    let mut encoder = ctx.encoder("render backward");
+    for (k, (chunk, (composite_bind, reduce_bind))) in chunks.iter().zip(&binds).enumerate() {
+        let used = k
+            .checked_sub(1)
+            .map_or(0, |p| u64::from(chunks[p].isects.1 - chunks[p].isects.0));
+        if used > 0 {
+            encoder.clear_buffer(&records, 0, Some(used * REC as u64 * 4));
+        }
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: Some("surfel backward"),
+            label: Some("backward chunk"),
             timestamp_writes: None,
         });
-        dispatch(ctx, &mut pass, &reduce, 1, &reduce_bind, isect_groups);
-        dispatch(ctx, &mut pass, &reduce, 2, &reduce_bind, surfel_groups);
+        // 1. Compositing backward of the chunk's tiles; 2. their records added to each
+        // surfel's running sum (chunks in tile order: list order).
+        let tiles = chunk.tiles.1 - chunk.tiles.0;
+        dispatch(ctx, &mut pass, &composite, 0, composite_bind, tiles);
+        dispatch(ctx, &mut pass, &reduce, 0, reduce_bind, surfel_groups);
+    }
+    {
+        // 3. Projection backward per surfel.
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("project backward"),
+            timestamp_writes: None,
+        });
         dispatch(ctx, &mut pass, &project, 0, &project_bind, surfel_groups);
     }
-    ctx.submit_and_wait("surfel backward", encoder)?;
+    ctx.submit_and_wait("render backward", encoder)?;
     Ok(out)
 }
 
@@ -551,6 +640,123 @@ mod tests {
         assert!(render_backward(&ctx, &gs, &frame, &grads).is_err());
         let other = GpuSurfels::upload(&ctx, &random_surfels(2, 11).params()).expect("upload");
         assert!(render_backward(&ctx, &other, &frame, &RenderGrads::default()).is_err());
+    }
+
+    #[test]
+    fn chunk_plans_cover_the_tiles_in_order_within_the_limit() {
+        let ranges = [0u32, 0, 3, 3, 10, 11, 11, 20];
+        for max in [1u32, 2, 3, 5, 9, 10, 20, 100] {
+            let chunks = plan_chunks(&ranges, max);
+            let mut next = (0u32, 0u32);
+            for c in &chunks {
+                assert_eq!((c.tiles.0, c.isects.0), next, "max {max}: {chunks:?}");
+                assert!(c.tiles.1 > c.tiles.0);
+                assert_eq!(
+                    c.isects,
+                    (ranges[c.tiles.0 as usize], ranges[c.tiles.1 as usize])
+                );
+                // Over the limit only as a single tile.
+                assert!(c.isects.1 - c.isects.0 <= max || c.tiles.1 - c.tiles.0 == 1);
+                next = (c.tiles.1, c.isects.1);
+            }
+            assert_eq!(next, (7, 20), "max {max}");
+        }
+        assert!(plan_chunks(&[0], 4).is_empty());
+    }
+
+    #[test]
+    fn chunked_backward_is_bit_identical_to_one_chunk() {
+        let Some(ctx) = test_context() else { return };
+        for (seed, n, w, h) in [(32u64, 6000usize, 150u32, 101u32), (35, 3000, 61, 47)] {
+            let surfels = random_surfels(seed, n);
+            let camera = camera(w, h);
+            let cam = CameraF::<f32>::new(&camera);
+            let gs = GpuSurfels::upload(&ctx, &surfels.params()).expect("surfels");
+            let frame = render(&ctx, &gs, &cam, &settings(3)).expect("gpu render");
+            let alpha = vec![1.0f32; (w * h) as usize];
+            let up = upstream(seed + 7, &alpha);
+            let grads = RenderGrads {
+                d_rgb: &up.rgb,
+                d_alpha: &up.alpha,
+                d_normal: &up.normal,
+                d_distance: &up.distance,
+                d_depth: &up.depth,
+            };
+            let planes = upstream_planes(&grads, (w * h) as usize).expect("planes");
+            let upstream = storage_from(&ctx, "upstream", &planes).expect("upload");
+            let run = |max: u32| {
+                render_backward_chunked(&ctx, &gs, &frame, &upstream, true, max)
+                    .expect("backward")
+                    .read(&ctx)
+                    .expect("read")
+            };
+            let whole = run(u32::MAX);
+            let total = frame.bins.total;
+            // Many chunks of a few tiles, chunks of one tile (the limit below every tile), and
+            // about three chunks.
+            for max in [total / 40, 1, total / 3] {
+                assert_eq!(
+                    run(max),
+                    whole,
+                    "{n} surfels, {total} intersections, max {max}"
+                );
+            }
+            let default = render_backward(&ctx, &gs, &frame, &grads).expect("default");
+            assert_eq!(whole, default.read(&ctx).expect("read"));
+        }
+    }
+
+    /// A view with more intersection records than one storage binding holds (2M on lavapipe),
+    /// which failed with `TooLarge` before the backward was chunked (`cargo test -p gpu
+    /// --release -- --ignored backward_beyond_one_binding --nocapture`; slow on lavapipe).
+    #[test]
+    #[ignore = "large scene: a few seconds on lavapipe"]
+    fn backward_beyond_one_binding() {
+        let Some(ctx) = test_context() else { return };
+        let mut surfels = random_surfels(9, 20_000);
+        // Large, opaque surfels: many tiles each, and compositing stops early.
+        for s in &mut surfels.log_scales {
+            for v in s.iter_mut() {
+                if *v > -4.0 {
+                    *v += 1.6;
+                }
+            }
+        }
+        for o in &mut surfels.opacity_logits {
+            *o += 3.0;
+        }
+        let (w, h) = (400u32, 400u32);
+        let camera = camera(w, h);
+        let settings = settings(3);
+        let cam = CameraF::<f32>::new(&camera);
+        let gs = GpuSurfels::upload(&ctx, &surfels.params()).expect("surfels");
+        let frame = render(&ctx, &gs, &cam, &settings).expect("gpu render");
+        let limit = max_chunk_records(&ctx);
+        eprintln!(
+            "{} intersections, {limit} records per chunk",
+            frame.bins.total
+        );
+        assert!(frame.bins.total > limit, "the scene fits one binding");
+        let mut state = RenderState::default();
+        let cpu_out = splat::render(&surfels, &camera, &settings, &mut state).expect("cpu");
+        let up = upstream(77, &cpu_out.alpha);
+        let grads = RenderGrads {
+            d_rgb: &up.rgb,
+            d_alpha: &up.alpha,
+            ..RenderGrads::default()
+        };
+        let gpu = render_backward(&ctx, &gs, &frame, &grads)
+            .expect("gpu backward")
+            .read(&ctx)
+            .expect("read");
+        let cpu = splat::render_backward(&surfels, &camera, &settings, &state, &grads)
+            .expect("cpu backward");
+        let d = compare(&gpu, &cpu);
+        eprintln!("{d:?}");
+        assert!(
+            d.means < 1e-4 && d.opacity_logits < 1e-4 && d.sh < 1e-4,
+            "{d:?}"
+        );
     }
 
     /// Wall time of each stage at the benchmark size (`cargo test -p gpu --release -- --ignored

@@ -4,6 +4,11 @@
 //! intersection, sort the pairs stably ([`crate::sort`]), and derive the per-tile ranges. The
 //! result is the CPU's [`TileBins`] exactly, given the same splats: all of it is integer work
 //! except the tile rectangle, which repeats the CPU's f32 operations.
+//!
+//! The sort carries each pair's emit slot rather than its surfel, so that binning also yields
+//! the inverse view the backward needs: per surfel, its intersections' positions in the sorted
+//! list, in list order ([`GpuBins::isect_from_slot`] over the surfel's slot range). That replaces
+//! a second sort (by surfel) in the backward.
 
 use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
@@ -24,12 +29,13 @@ static BINS: KernelSpec = KernelSpec {
         include_str!("shaders/common.wgsl"),
         include_str!("shaders/bins.wgsl")
     ),
-    entry_points: &["count_tiles", "emit", "tile_ranges"],
+    entry_points: &["count_tiles", "emit", "tile_ranges", "gather"],
     bindings: &[
         Binding::Uniform,
         Binding::StorageRead,
         Binding::StorageReadWrite,
         Binding::StorageRead,
+        Binding::StorageReadWrite,
         Binding::StorageReadWrite,
         Binding::StorageReadWrite,
         Binding::StorageReadWrite,
@@ -60,6 +66,14 @@ pub struct GpuBins {
     pub keys: wgpu::Buffer,
     /// Surfel of each intersection, tiles in order, front to back within a tile.
     pub surfel_from_isect: wgpu::Buffer,
+    /// Per surfel, the number of tiles it touches (its intersections).
+    pub tile_counts: wgpu::Buffer,
+    /// Per surfel, its first slot: surfel i owns slots `isect_offsets[i] ..
+    /// isect_offsets[i] + tile_counts[i]` (exclusive scan of `tile_counts`).
+    pub isect_offsets: wgpu::Buffer,
+    /// Per slot, the intersection's position in the sorted list. A surfel's slots follow its
+    /// tiles in increasing tile id, so its positions increase: its intersections in list order.
+    pub isect_from_slot: wgpu::Buffer,
 }
 
 impl GpuBins {
@@ -101,6 +115,29 @@ impl GpuBins {
                 keys.push(tile_depth_key(t as u32, depth));
             }
         }
+        // The per-surfel view binning derives on the device: slots surfel by surfel, each
+        // surfel's intersections in list order.
+        let out_of_range = |s: u32| GpuError::Invalid {
+            what: "bins upload",
+            reason: format!("surfel {s} of {} splats", splats.len()),
+        };
+        let mut counts = vec![0u32; splats.len()];
+        for &s in &bins.surfel_from_isect {
+            *counts.get_mut(s as usize).ok_or_else(|| out_of_range(s))? += 1;
+        }
+        let mut offsets = Vec::with_capacity(splats.len());
+        let mut run = 0u32;
+        for &c in &counts {
+            offsets.push(run);
+            run += c;
+        }
+        let mut next = offsets.clone();
+        let mut from_slot = vec![0u32; bins.surfel_from_isect.len()];
+        for (j, &s) in bins.surfel_from_isect.iter().enumerate() {
+            let slot = &mut next[s as usize];
+            from_slot[*slot as usize] = j as u32;
+            *slot += 1;
+        }
         let dims = |v: usize| {
             u32::try_from(v).map_err(|_| GpuError::Invalid {
                 what: "bins upload",
@@ -114,6 +151,9 @@ impl GpuBins {
             isect_from_tile: storage_from(ctx, "isect_from_tile", &bins.isect_from_tile)?,
             keys: storage_from(ctx, "bin keys", &keys)?,
             surfel_from_isect: storage_from(ctx, "surfel_from_isect", &bins.surfel_from_isect)?,
+            tile_counts: storage_from(ctx, "tile counts", &counts)?,
+            isect_offsets: storage_from(ctx, "isect offsets", &offsets)?,
+            isect_from_slot: storage_from(ctx, "isect_from_slot", &from_slot)?,
         })
     }
 }
@@ -157,6 +197,7 @@ pub fn bin_splats(
         storage_zeroed::<u32>(ctx, "bins placeholder", 1)?,
         storage_zeroed::<u32>(ctx, "bins placeholder", 1)?,
         storage_zeroed::<u32>(ctx, "bins placeholder", 1)?,
+        storage_zeroed::<u32>(ctx, "bins placeholder", 1)?,
     ];
     let uniform = uniform_from(ctx, "bins params", &params(0));
     let bind = kernel.bind(
@@ -169,6 +210,7 @@ pub fn bin_splats(
             &placeholders[0],
             &placeholders[1],
             &placeholders[2],
+            &placeholders[3],
         ],
     )?;
     let mut encoder = ctx.encoder("bins count");
@@ -192,6 +234,7 @@ pub fn bin_splats(
     let keys = storage_zeroed::<u64>(ctx, "bin keys", total as usize)?;
     let values = storage_zeroed::<u32>(ctx, "surfel_from_isect", total as usize)?;
     let isect_from_tile = storage_zeroed::<u32>(ctx, "isect_from_tile", n_tiles as usize + 1)?;
+    let isect_from_slot = storage_zeroed::<u32>(ctx, "isect_from_slot", total as usize)?;
     let uniform = uniform_from(ctx, "bins params", &params(total));
     let bind = kernel.bind(
         ctx,
@@ -203,6 +246,7 @@ pub fn bin_splats(
             &keys,
             &values,
             &isect_from_tile,
+            &isect_from_slot,
         ],
     )?;
     let mut encoder = ctx.encoder("bins emit");
@@ -224,6 +268,7 @@ pub fn bin_splats(
             timestamp_writes: None,
         });
         dispatch(ctx, &mut pass, &kernel, 2, &bind, total.div_ceil(WORKGROUP));
+        dispatch(ctx, &mut pass, &kernel, 3, &bind, total.div_ceil(WORKGROUP));
     }
     ctx.submit_and_wait("bins ranges", encoder)?;
     Ok(GpuBins {
@@ -233,6 +278,9 @@ pub fn bin_splats(
         isect_from_tile,
         keys,
         surfel_from_isect: values,
+        tile_counts: counts,
+        isect_offsets: offsets,
+        isect_from_slot,
     })
 }
 

@@ -7,8 +7,9 @@
 //! - [`GpuContext`]: adapter, device and queue (adapter limits), kernel cache; buffer upload and
 //!   read-back ([`buffers`]); compute pipelines with explicit layouts ([`pipeline`]).
 //! - [`adam::adam_step`]: `train::adam::adam_step`, with per-value learning-rate groups.
-//! - [`sort::sort_pairs`]: stable LSD radix sort of (u32 or u64 key, u32 value) pairs, the
-//!   (tile, depth) sort of `splat`'s tile binning; [`scan::Scan`]: exclusive prefix sum.
+//! - [`sort::sort_pairs`]: stable LSD radix sort (6-bit digits, O(1) ranking per pair) of (u32
+//!   or u64 key, u32 value) pairs, the (tile, depth) sort of `splat`'s tile binning;
+//!   [`scan::Scan`]: exclusive prefix sum.
 //! - [`sh::sh_colors`]: the SH colour of `splat`'s projection (view direction, degree 0-3,
 //!   +0.5 and clamp).
 //! - The renderer's forward pass, [`render()`]: [`project::project`] (`splat::project::project_all`:
@@ -22,9 +23,11 @@
 //! - The renderer's backward pass, [`render_backward()`] (`splat::render_backward`): compositing
 //!   backward per tile, back to front from the forward's final transmittance and last
 //!   contributor, reduced over the tile's pixels in workgroup memory; a per-surfel sum of the
-//!   intersection records in list order (stable radix sort by surfel); the projection backward
-//!   per surfel with the mean2D / AbsGS accumulators ([`backward`]). Deterministic (no float
-//!   atomics); read back as a `splat::SurfelGrads` with [`GpuSurfelGrads::read`].
+//!   intersection records in list order (through the binning's per-surfel slots, no second
+//!   sort); both in chunks of tiles whose records fit one storage binding; the projection
+//!   backward per surfel with the mean2D / AbsGS accumulators ([`backward`]). Deterministic (no
+//!   float atomics, bit-identical whatever the chunking); read back as a `splat::SurfelGrads`
+//!   with [`GpuSurfelGrads::read`].
 //!   [`render_backward_device`] takes the upstream gradients as a device buffer.
 //! - Training state on the device, [`model::GpuModel`]: surfel parameters and the Adam moments
 //!   of each group with the shared step counter (`train::Model`), uploaded once and downloaded

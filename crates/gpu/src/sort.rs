@@ -5,18 +5,20 @@
 //! surfel order among equal depths exactly as `splat`'s CPU binning does when the intersections
 //! are generated surfel by surfel.
 //!
-//! LSD over 4-bit digits, three dispatches per digit (count, scan, scatter; see the shader), one
-//! command buffer for the whole sort. Only `ceil(key_bits / 4)` digits are sorted, so a caller
-//! that knows its tile count (`key_bits = 32 + bits(tiles)`) skips the empty high digits.
+//! LSD over 6-bit digits, three dispatches per digit (count, scan, scatter; see the shader), one
+//! command buffer for the whole sort. Only `ceil(key_bits / 6)` digits are sorted, so a caller
+//! that knows its tile count (`key_bits = 32 + bits(tiles)`) skips the empty high digits: 7
+//! passes for up to 1024 tiles. The scatter ranks each pair with a per-workgroup table of digit
+//! counts (O(1) per pair), which made the sort about 8x faster on lavapipe than ranking by
+//! comparison with every earlier pair of a 256-pair round.
 
 use crate::buffers::{storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 
-const BLOCK: u32 = 1024;
-const DIGIT_BITS: u32 = 4;
-const BINS: u32 = 16;
+const BLOCK: u32 = 2048;
+const DIGIT_BITS: u32 = 6;
 
 static RADIX: KernelSpec = KernelSpec {
     label: "radix_sort",
@@ -93,7 +95,8 @@ pub fn sort_pairs(
     let kernel = ctx.kernel(&RADIX)?;
     let keys_alt = storage_zeroed::<u32>(ctx, "radix keys scratch", words as usize)?;
     let values_alt = storage_zeroed::<u32>(ctx, "radix values scratch", len)?;
-    let hist = storage_zeroed::<u32>(ctx, "radix histogram", (BINS * n_blocks) as usize)?;
+    let bins = 1u32 << DIGIT_BITS;
+    let hist = storage_zeroed::<u32>(ctx, "radix histogram", (bins * n_blocks) as usize)?;
     // One small uniform per pass: all passes go into one command buffer, so a single uniform
     // rewritten between passes would be seen at its last value by every pass.
     let mut binds = Vec::with_capacity(passes as usize);
@@ -186,7 +189,7 @@ mod tests {
     fn tile_depth_keys_sort_by_tile_then_depth_then_surfel() {
         let Some(ctx) = test_context() else { return };
         let mut rng = Rng(5);
-        let tiles = 300u32; // 9 bits of tile id: 41 key bits, an odd number of 4-bit passes
+        let tiles = 300u32; // 9 bits of tile id: 41 key bits, an odd number of 6-bit passes
         for &n in &[1usize, 777, 50_001] {
             // Depths on a coarse grid so equal depths within a tile occur.
             let keys: Vec<u64> = (0..n)
@@ -214,6 +217,34 @@ mod tests {
             let want: Vec<u64> = order.iter().map(|&i| keys[i as usize]).collect();
             assert_eq!(gv, order, "n = {n}");
             assert_eq!(gk, want, "n = {n}");
+        }
+    }
+
+    /// Wall time of a tile-binning-sized sort (`cargo test -p gpu --release -- --ignored
+    /// sort_timing --nocapture`).
+    #[test]
+    #[ignore = "timing, not a check"]
+    fn sort_timing() {
+        use std::time::Instant;
+        let Some(ctx) = test_context() else { return };
+        let mut rng = Rng(3);
+        let n = 600_000;
+        let keys: Vec<u64> = (0..n)
+            .map(|_| tile_depth_key(rng.next_u32() % 625, rng.uniform(0.5, 9.0)))
+            .collect();
+        let values: Vec<u32> = (0..n as u32).collect();
+        for round in 0..3 {
+            let kb = storage_from(&ctx, "keys", &keys).expect("keys");
+            let vb = storage_from(&ctx, "values", &values).expect("values");
+            ctx.device
+                .poll(wgpu::PollType::wait_indefinitely())
+                .expect("poll");
+            let t = Instant::now();
+            sort_pairs(&ctx, &kb, &vb, n, 2, 32 + 10).expect("sort");
+            eprintln!("round {round}: {n} pairs, 42 key bits: {:?}", t.elapsed());
+            let t = Instant::now();
+            sort_pairs(&ctx, &kb, &vb, n, 2, 4).expect("sort");
+            eprintln!("round {round}: {n} pairs, one pass: {:?}", t.elapsed());
         }
     }
 

@@ -17,6 +17,11 @@
 // the reduction buffer at 7.5 KiB, so the kernel fits the 16 KiB of workgroup memory every
 // adapter offers.
 //
+// Chunks: one dispatch covers the tiles [tile_begin, tile_end) (workgroup w takes tile
+// tile_begin + w), whose intersections are the contiguous [isect_begin, ..) of the sorted list;
+// record j goes to out[j - isect_begin], so `out` only needs to hold one chunk (the host keeps
+// it within the adapter's storage binding size).
+//
 // Output: 16 f32 per intersection (aligned with the sorted list):
 //   xy 2 | conic 3 | opacity 1 | feat 7 (rgb, normal, distance) | xy_abs 2 | 0.
 // Intersections after the tile's last contributor, and splats whose box misses every pixel of
@@ -35,9 +40,9 @@ struct Params {
     // 1 when a depth gradient is given (the CPU skips the plane-depth chain otherwise, whose
     // 1 / den is huge on empty pixels).
     has_depth: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
+    tile_begin: u32,
+    tile_end: u32,
+    isect_begin: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -243,8 +248,8 @@ fn composite_backward(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let tile = wid.x + wid.y * nwg.x;
-    if tile >= params.tiles_x * params.tiles_y {
+    let tile = params.tile_begin + wid.x + wid.y * nwg.x;
+    if tile >= params.tile_end {
         return;
     }
     let tx0 = (tile % params.tiles_x) * TILE;
@@ -328,7 +333,7 @@ fn composite_backward(
                 for (var i = 0u; i < 8u; i++) {
                     sum += s_part[lid.x * 8u + i];
                 }
-                out[(range.x + idx) * REC + lid.x] = sum;
+                out[(range.x - params.isect_begin + idx) * REC + lid.x] = sum;
             }
         }
     }
