@@ -156,7 +156,12 @@ mod tests {
         }
         for r in 1..rings - 1 {
             for s in 0..segments {
-                let (a, b, c, d) = (ring(r, s), ring(r, s + 1), ring(r + 1, s), ring(r + 1, s + 1));
+                let (a, b, c, d) = (
+                    ring(r, s),
+                    ring(r, s + 1),
+                    ring(r + 1, s),
+                    ring(r + 1, s + 1),
+                );
                 triangles.push([a, c, d]);
                 triangles.push([a, d, b]);
             }

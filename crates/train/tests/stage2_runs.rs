@@ -70,8 +70,7 @@ fn stage_two_from_a_shared_warmup_equals_the_whole_run_and_mismatches_are_refuse
         ..config(false)
     };
     let e = from_warmup(&scene, reseeded, warm, other.path(), &opts, &mut quiet)
-        .err()
-        .expect("a different seed is refused")
+        .expect_err("a different seed is refused")
         .to_string();
     assert!(e.contains("`seed`") && e.contains("checkpoint.bin"), "{e}");
 
@@ -81,10 +80,16 @@ fn stage_two_from_a_shared_warmup_equals_the_whole_run_and_mismatches_are_refuse
         ..RunOptions::default()
     };
     warmup(&scene, config(true), unfinished.path(), &stop, &mut quiet).expect("stopped");
-    let e = from_warmup(&scene, config(false), unfinished.path(), other.path(), &opts, &mut quiet)
-        .err()
-        .expect("an unfinished warm-up is refused")
-        .to_string();
+    let e = from_warmup(
+        &scene,
+        config(false),
+        unfinished.path(),
+        other.path(),
+        &opts,
+        &mut quiet,
+    )
+    .expect_err("an unfinished warm-up is refused")
+    .to_string();
     assert!(e.contains("iteration 40 of 150"), "{e}");
 }
 
@@ -93,7 +98,10 @@ fn a_run_stopped_inside_stage_two_resumes_to_the_uninterrupted_result() {
     let (scene, _) = sphere_scene(8, 32, 300, 2);
     let mut quiet = |_: &train::StepReport, _: usize| {};
     let opts = RunOptions::default();
-    let (whole, parts) = (tempfile::tempdir().expect("tmp"), tempfile::tempdir().expect("tmp"));
+    let (whole, parts) = (
+        tempfile::tempdir().expect("tmp"),
+        tempfile::tempdir().expect("tmp"),
+    );
     let a = warmup(&scene, config(false), whole.path(), &opts, &mut quiet).expect("whole run");
     // Stage-2 iteration 15: after a mesh-guided round (10), mesh losses on, before the next.
     let stop = RunOptions {
@@ -107,8 +115,18 @@ fn a_run_stopped_inside_stage_two_resumes_to_the_uninterrupted_result() {
     assert!(a.finished && b.finished && b.iterations == 180);
     let (sa, sb) = (a.stage2.expect("stage 2"), b.stage2.expect("stage 2"));
     assert_eq!(
-        (sa.geo_pruned, sa.geo_densified, sa.surfels, sa.mesh_iterations),
-        (sb.geo_pruned, sb.geo_densified, sb.surfels, sb.mesh_iterations)
+        (
+            sa.geo_pruned,
+            sa.geo_densified,
+            sa.surfels,
+            sa.mesh_iterations
+        ),
+        (
+            sb.geo_pruned,
+            sb.geo_densified,
+            sb.surfels,
+            sb.mesh_iterations
+        )
     );
     for f in [
         "mesh/final.ply",
@@ -121,5 +139,8 @@ fn a_run_stopped_inside_stage_two_resumes_to_the_uninterrupted_result() {
     // A fresh run in the same folder does not pick the stale stage-2 checkpoint up.
     warmup(&scene, config(false), parts.path(), &opts, &mut quiet).expect("again");
     let log = std::fs::read_to_string(parts.path().join("log.jsonl")).expect("log");
-    assert!(log.contains("\"event\":\"transition\""), "no fresh transition");
+    assert!(
+        log.contains("\"event\":\"transition\""),
+        "no fresh transition"
+    );
 }

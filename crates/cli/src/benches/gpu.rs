@@ -9,10 +9,10 @@
 //! wait for the device. Images are not read back. Without a wgpu adapter the benchmarks print why
 //! and time an empty closure.
 
+use super::splat::{camera, surfels};
 use eval::bench::Benchmark;
 use gpu::project::GpuSurfels;
 use gpu::{GpuContext, GpuError};
-use super::splat::{camera, surfels};
 use splat::{CameraF, RenderGrads, RenderSettings};
 
 /// The timed closure, or the reason there is none.

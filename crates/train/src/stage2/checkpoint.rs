@@ -189,7 +189,9 @@ mod tests {
             surfels.rotations.push([1.0, 0.0, 0.0, 0.0]);
             surfels.log_scales.push([-2.0, -2.5, -6.0]);
             surfels.opacity_logits.push(0.3 * i as f32);
-            surfels.sh.extend(std::iter::repeat_n([0.1, 0.2, 0.3], splat::SH_COEFFS));
+            surfels
+                .sh
+                .extend(std::iter::repeat_n([0.1, 0.2, 0.3], splat::SH_COEFFS));
         }
         Stage2Checkpoint {
             config: TrainConfig::default(),
