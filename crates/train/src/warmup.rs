@@ -119,6 +119,16 @@ pub fn from_warmup(
     progress: &mut dyn Progress,
 ) -> Result<RunSummary, TrainError> {
     let path = warm_run.join("checkpoint.bin");
+    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    };
+    if same(warm_run, out) {
+        return Err(TrainError::Config(format!(
+            "--warmup-from {} is the output folder itself: use --resume to continue that run",
+            warm_run.display()
+        )));
+    }
     let (warm_config, state) = checkpoint::load(&path)?;
     if let Some(field) = warmup_difference(&warm_config, &config) {
         return Err(TrainError::Config(format!(

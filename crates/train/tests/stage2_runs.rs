@@ -74,6 +74,11 @@ fn stage_two_from_a_shared_warmup_equals_the_whole_run_and_mismatches_are_refuse
         .to_string();
     assert!(e.contains("`seed`") && e.contains("checkpoint.bin"), "{e}");
 
+    let e = from_warmup(&scene, config(false), warm, warm, &opts, &mut quiet)
+        .expect_err("the warm-up folder itself is refused")
+        .to_string();
+    assert!(e.contains("--resume"), "{e}");
+
     let unfinished = tempfile::tempdir().expect("tmp");
     let stop = RunOptions {
         stop_after: Some(40),
