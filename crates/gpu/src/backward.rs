@@ -79,6 +79,7 @@ static PROJECT_BACKWARD: KernelSpec = KernelSpec {
     source: concat!(
         include_str!("shaders/common.wgsl"),
         include_str!("shaders/sh_eval.wgsl"),
+        include_str!("shaders/camera.wgsl"),
         include_str!("shaders/project_backward.wgsl")
     ),
     entry_points: &["project_backward"],

@@ -22,6 +22,7 @@ static PROJECT: KernelSpec = KernelSpec {
     source: concat!(
         include_str!("shaders/common.wgsl"),
         include_str!("shaders/sh_eval.wgsl"),
+        include_str!("shaders/camera.wgsl"),
         include_str!("shaders/project.wgsl")
     ),
     entry_points: &["project"],

@@ -2,34 +2,9 @@
 // colour, 3D covariance R S S^T R^T, EWA 2D covariance J W Sigma W^T J^T + 0.3 I with the x/z and
 // y/z ratios clamped to 1.3 tan(half fov), conic, 3-sigma radius, tile-rectangle culling,
 // the 1/255 pixel box, and PGSR's camera-facing normal and plane distance. The host prepends
-// common.wgsl and sh_eval.wgsl. Expressions keep the CPU's association order (explicit `dot3`,
+// common.wgsl, sh_eval.wgsl and camera.wgsl. Expressions keep the CPU's association order (explicit `dot3`,
 // left-to-right sums) so both round alike. Parameter buffers are flat f32 arrays (means 3,
 // quaternions 4, log-scales 3, logits 1, SH 48 per surfel).
-
-struct Camera {
-    // camera_from_world rotation rows (xyz), translation, centre in world coordinates.
-    rot0: vec4<f32>,
-    rot1: vec4<f32>,
-    rot2: vec4<f32>,
-    trans: vec4<f32>,
-    centre: vec4<f32>,
-    fx: f32,
-    fy: f32,
-    px: f32,
-    py: f32,
-    tan_x: f32,
-    tan_y: f32,
-    near: f32,
-    _pad0: f32,
-    width: u32,
-    height: u32,
-    tiles_x: u32,
-    tiles_y: u32,
-    count: u32,
-    degree: u32,
-    _pad1: u32,
-    _pad2: u32,
-}
 
 @group(0) @binding(0) var<uniform> cam: Camera;
 @group(0) @binding(1) var<storage, read> means: array<f32>;

@@ -6,36 +6,12 @@
 // distance (to the rotation column of the smallest scale and the camera-space centre), pixel
 // centre, conic -> 2D covariance -> (T = J W, Sigma) with 3DGS's ratio clamp (a clamped ratio has
 // zero derivative) -> M = R S -> quaternion (through its normalisation) and log-scales. The host
-// prepends common.wgsl and sh_eval.wgsl.
+// prepends common.wgsl, sh_eval.wgsl and camera.wgsl.
 //
 // Output: 64 f32 per surfel:
 //   means 3 | rotations 4 | log_scales 3 | opacity logit 1 | mean2d 2 | mean2d_abs 2 | 0 |
 //   sh 48 (16 coefficients x rgb, coefficient-major).
 // Culled surfels (radius 0) are not written (the buffer starts zeroed), as the CPU leaves them.
-
-struct Camera {
-    rot0: vec4<f32>,
-    rot1: vec4<f32>,
-    rot2: vec4<f32>,
-    trans: vec4<f32>,
-    centre: vec4<f32>,
-    fx: f32,
-    fy: f32,
-    px: f32,
-    py: f32,
-    tan_x: f32,
-    tan_y: f32,
-    near: f32,
-    _pad0: f32,
-    width: u32,
-    height: u32,
-    tiles_x: u32,
-    tiles_y: u32,
-    count: u32,
-    degree: u32,
-    _pad1: u32,
-    _pad2: u32,
-}
 
 @group(0) @binding(0) var<uniform> cam: Camera;
 @group(0) @binding(1) var<storage, read> means: array<f32>;

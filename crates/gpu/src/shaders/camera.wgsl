@@ -1,0 +1,27 @@
+// The camera uniform of the projection forward and backward (filled by `project::camera_params`);
+// the host prepends this file to both shaders.
+
+struct Camera {
+    // camera_from_world rotation rows (xyz), translation, centre in world coordinates.
+    rot0: vec4<f32>,
+    rot1: vec4<f32>,
+    rot2: vec4<f32>,
+    trans: vec4<f32>,
+    centre: vec4<f32>,
+    fx: f32,
+    fy: f32,
+    px: f32,
+    py: f32,
+    tan_x: f32,
+    tan_y: f32,
+    near: f32,
+    _pad0: f32,
+    width: u32,
+    height: u32,
+    tiles_x: u32,
+    tiles_y: u32,
+    count: u32,
+    degree: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
