@@ -74,6 +74,31 @@ fn sign0(d: f32) -> f32 {
     return select(select(0.0, -1.0, d < 0.0), 1.0, d > 0.0);
 }
 
+// The horizontal blur window of value `i` (HWC): its channel, column, the row's first pixel and
+// the in-image tap range [lo, hi] (zero padding outside), shared by both horizontal passes.
+struct RowWindow {
+    ch: u32,
+    c: u32,
+    x: i32,
+    row: u32,
+    lo: i32,
+    hi: i32,
+}
+
+fn row_window(i: u32) -> RowWindow {
+    let ch = params.channels;
+    let p = i / ch;
+    let x = i32(p % params.width);
+    return RowWindow(
+        ch,
+        i - p * ch,
+        x,
+        p - u32(x),
+        max(x - RADIUS, 0),
+        min(x + RADIUS, i32(params.width) - 1),
+    );
+}
+
 @compute @workgroup_size(256)
 fn blur_h_moments(
     @builtin(local_invocation_id) lid: vec3<u32>,
@@ -85,13 +110,13 @@ fn blur_h_moments(
     if i >= n {
         return;
     }
-    let ch = params.channels;
-    let p = i / ch;
-    let c = i - p * ch;
-    let x = i32(p % params.width);
-    let row = p - u32(x);
-    let lo = max(x - RADIUS, 0);
-    let hi = min(x + RADIUS, i32(params.width) - 1);
+    let win = row_window(i);
+    let ch = win.ch;
+    let c = win.c;
+    let x = win.x;
+    let row = win.row;
+    let lo = win.lo;
+    let hi = win.hi;
     var m = vec4<f32>(0.0);
     var e_ab = 0.0;
     for (var xs = lo; xs <= hi; xs++) {
@@ -206,13 +231,13 @@ fn blur_h_grad(
     if i >= n {
         return;
     }
-    let ch = params.channels;
-    let p = i / ch;
-    let c = i - p * ch;
-    let x = i32(p % params.width);
-    let row = p - u32(x);
-    let lo = max(x - RADIUS, 0);
-    let hi = min(x + RADIUS, i32(params.width) - 1);
+    let win = row_window(i);
+    let ch = win.ch;
+    let c = win.c;
+    let x = win.x;
+    let row = win.row;
+    let lo = win.lo;
+    let hi = win.hi;
     var f = vec3<f32>(0.0);
     for (var xs = lo; xs <= hi; xs++) {
         let w = tap(xs + RADIUS - x);
