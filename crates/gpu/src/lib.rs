@@ -37,8 +37,12 @@
 //!   values logged on the device and read in batches. Its test runs 32 steps of the CPU trainer's
 //!   photometric iteration and of this one side by side.
 //!
+//! - TSDF fusion, [`tsdf::GpuTsdfVolume`]: `mesh::tsdf`'s per-voxel integration of a depth
+//!   frame on the device (blocks allocated on the host by the CPU's own rule, so both volumes
+//!   hold the same blocks), downloaded as a `mesh::tsdf::TsdfVolume` for extraction.
+//!
 //! Not yet ported: exposure compensation in the step, depth-normal and the multi-view and mesh
-//! losses, densification, DPSR, marching cubes, the mesh rasteriser and TSDF. The trainer does not call this crate yet, so
+//! losses, densification, DPSR, marching cubes and the mesh rasteriser. The trainer does not call this crate yet, so
 //! there is no `--backend` flag: training runs on the CPU.
 
 pub mod adam;
@@ -57,6 +61,7 @@ pub mod scan;
 pub mod sh;
 pub mod sort;
 pub mod step;
+pub mod tsdf;
 #[cfg(test)]
 mod test_scenes;
 

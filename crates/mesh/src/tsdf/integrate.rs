@@ -1,12 +1,13 @@
 //! Frame integration: block allocation along the depth rays, then the per-voxel projective
 //! update over the touched blocks in parallel (semantics in the module docs of `tsdf`).
 
-use super::{Block, DepthFrame, TsdfError, TsdfVolume, BLOCK};
+use super::{Block, DepthFrame, TsdfError, TsdfParams, TsdfVolume, BLOCK};
 use glam::{DVec3, Mat3, Vec3};
 use rayon::prelude::*;
 
 /// A pixel's depth if it is usable: positive, finite, within `depth_trunc`, not masked out.
-fn usable_depth(frame: &DepthFrame, pixel: usize, depth_trunc: f32) -> Option<f32> {
+/// Public so the GPU integration (`gpu::tsdf`) applies exactly this rule.
+pub fn usable_depth(frame: &DepthFrame, pixel: usize, depth_trunc: f32) -> Option<f32> {
     let d = *frame.depth.get(pixel)?;
     let masked_out = frame
         .mask
@@ -15,8 +16,8 @@ fn usable_depth(frame: &DepthFrame, pixel: usize, depth_trunc: f32) -> Option<f3
 }
 
 impl TsdfVolume {
-    /// Checks the frame's buffer sizes against its camera.
-    fn check_frame(frame: &DepthFrame) -> Result<usize, TsdfError> {
+    /// Checks the frame's buffer sizes against its camera; returns its pixel count.
+    pub fn check_frame(frame: &DepthFrame) -> Result<usize, TsdfError> {
         let cam = frame.camera;
         let pixels = cam.width as usize * cam.height as usize;
         let err = |what, got, expected| TsdfError::FrameSize {
@@ -39,50 +40,11 @@ impl TsdfVolume {
         Ok(pixels)
     }
 
-    /// Block keys within `sdf_trunc` of every usable back-projected pixel, sorted and unique.
-    fn touched_keys(&self, frame: &DepthFrame) -> Vec<[i32; 3]> {
-        let cam = frame.camera;
-        let (w, h) = (cam.width as usize, cam.height as usize);
-        let block_len = f64::from(self.params.voxel_length) * BLOCK as f64;
-        let trunc = f64::from(self.params.sdf_trunc);
-        let depth_trunc = self.params.depth_trunc;
-        #[allow(clippy::cast_possible_truncation)]
-        let key = |x: f64| (x / block_len).floor() as i32;
-        let mut keys: Vec<[i32; 3]> = (0..h)
-            .into_par_iter()
-            .flat_map_iter(|j| {
-                let mut row = Vec::new();
-                for i in 0..w {
-                    let Some(d) = usable_depth(frame, j * w + i, depth_trunc) else {
-                        continue;
-                    };
-                    let [u, v] = scene::Camera::pixel_centre(i as u32, j as u32);
-                    let p = cam.unproject(u, v, f64::from(d));
-                    let lo = (p - DVec3::splat(trunc)).to_array().map(key);
-                    let hi = (p + DVec3::splat(trunc)).to_array().map(key);
-                    for a in lo[0]..=hi[0] {
-                        for b in lo[1]..=hi[1] {
-                            for c in lo[2]..=hi[2] {
-                                row.push([a, b, c]);
-                            }
-                        }
-                    }
-                }
-                row.sort_unstable();
-                row.dedup();
-                row
-            })
-            .collect();
-        keys.par_sort_unstable();
-        keys.dedup();
-        keys
-    }
-
     /// Integrates one frame (see the module docs).
     pub fn integrate(&mut self, frame: &DepthFrame) -> Result<(), TsdfError> {
         let _span = tracing::trace_span!("tsdf_integrate").entered();
         Self::check_frame(frame)?;
-        let keys = self.touched_keys(frame);
+        let keys = touched_block_keys(&self.params, frame);
         let mut touched = vec![false; self.blocks.len()];
         for key in keys {
             let n = self.blocks.len();
@@ -107,12 +69,85 @@ impl TsdfVolume {
     }
 }
 
+/// Block keys within `sdf_trunc` of every usable back-projected pixel of `frame`, sorted and
+/// unique (Open3D's touched units). Public so the GPU integration (`gpu::tsdf`) allocates
+/// exactly the blocks the CPU does.
+pub fn touched_block_keys(params: &TsdfParams, frame: &DepthFrame) -> Vec<[i32; 3]> {
+    let cam = frame.camera;
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let block_len = f64::from(params.voxel_length) * BLOCK as f64;
+    let trunc = f64::from(params.sdf_trunc);
+    let depth_trunc = params.depth_trunc;
+    #[allow(clippy::cast_possible_truncation)]
+    let key = |x: f64| (x / block_len).floor() as i32;
+    let mut keys: Vec<[i32; 3]> = (0..h)
+        .into_par_iter()
+        .flat_map_iter(|j| {
+            let mut row = Vec::new();
+            for i in 0..w {
+                let Some(d) = usable_depth(frame, j * w + i, depth_trunc) else {
+                    continue;
+                };
+                let [u, v] = scene::Camera::pixel_centre(i as u32, j as u32);
+                let p = cam.unproject(u, v, f64::from(d));
+                let lo = (p - DVec3::splat(trunc)).to_array().map(key);
+                let hi = (p + DVec3::splat(trunc)).to_array().map(key);
+                for a in lo[0]..=hi[0] {
+                    for b in lo[1]..=hi[1] {
+                        for c in lo[2]..=hi[2] {
+                            row.push([a, b, c]);
+                        }
+                    }
+                }
+            }
+            row.sort_unstable();
+            row.dedup();
+            row
+        })
+        .collect();
+    keys.par_sort_unstable();
+    keys.dedup();
+    keys
+}
+
+/// `|ray| / z` at each pixel centre of `cam`, row-major (Open3D's depth-to-camera-distance
+/// multiplier), computed in f64 and rounded once. Public so `gpu::tsdf` uses the same values.
+#[allow(clippy::cast_possible_truncation)]
+pub fn distance_multipliers(cam: &scene::Camera) -> Vec<f32> {
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let mut multiplier = Vec::with_capacity(w * h);
+    for j in 0..h {
+        for i in 0..w {
+            let [u, v] = scene::Camera::pixel_centre(i as u32, j as u32);
+            multiplier.push(cam.ray_camera(u, v).length() as f32);
+        }
+    }
+    multiplier
+}
+
+/// Camera-space centre of voxel (0, 0, 0) of block `key`, computed in f64 and rounded once;
+/// with [`voxel_steps`], voxel `(i, j, k)` of the block is at `base + step[0] i + step[1] j +
+/// step[2] k` in f32, summed in that order. Public so `gpu::tsdf` starts from the same values.
+#[allow(clippy::cast_possible_truncation)]
+pub fn block_base(cam: &scene::Camera, voxel_length: f32, key: [i32; 3]) -> [f32; 3] {
+    let v = f64::from(voxel_length);
+    let origin = DVec3::from_array(key.map(|k| (f64::from(k) * BLOCK as f64 + 0.5) * v));
+    (cam.rotation * origin + cam.translation)
+        .as_vec3()
+        .to_array()
+}
+
+/// Camera-space steps (f32) along the volume's x, y and z voxel axes (see [`block_base`]).
+pub fn voxel_steps(cam: &scene::Camera, voxel_length: f32) -> [[f32; 3]; 3] {
+    let rotation: Mat3 = cam.rotation.as_mat3();
+    [0, 1, 2].map(|a| (rotation.col(a) * voxel_length).to_array())
+}
+
 /// Per-frame constants of the voxel update.
 struct FrameKernel<'a> {
     frame: &'a DepthFrame<'a>,
-    rotation: Mat3,
-    translation: DVec3,
-    rotation64: glam::DMat3,
+    /// Camera-space voxel steps (see [`voxel_steps`]).
+    step: [Vec3; 3],
     fx: f32,
     fy: f32,
     cx: f32,
@@ -131,18 +166,10 @@ impl<'a> FrameKernel<'a> {
     fn new(frame: &'a DepthFrame<'a>, volume: &TsdfVolume) -> Self {
         let cam = frame.camera;
         let (w, h) = (cam.width as usize, cam.height as usize);
-        let mut multiplier = Vec::with_capacity(w * h);
-        for j in 0..h {
-            for i in 0..w {
-                let [u, v] = scene::Camera::pixel_centre(i as u32, j as u32);
-                multiplier.push(cam.ray_camera(u, v).length() as f32);
-            }
-        }
+        let multiplier = distance_multipliers(cam);
         Self {
             frame,
-            rotation: cam.rotation.as_mat3(),
-            translation: cam.translation,
-            rotation64: cam.rotation,
+            step: voxel_steps(cam, volume.params.voxel_length).map(Vec3::from_array),
             fx: cam.fx as f32,
             fy: cam.fy as f32,
             cx: cam.cx as f32,
@@ -159,11 +186,9 @@ impl<'a> FrameKernel<'a> {
     /// Updates every voxel of the block with key `key`.
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     fn update_block(&self, block: &mut Block, key: [i32; 3]) {
-        let v = f64::from(self.voxel);
         // Camera-space centre of voxel (0, 0, 0) of the block, in f64 then f32 offsets.
-        let origin = DVec3::from_array(key.map(|k| (f64::from(k) * BLOCK as f64 + 0.5) * v));
-        let base = (self.rotation64 * origin + self.translation).as_vec3();
-        let step = [0, 1, 2].map(|a| self.rotation.col(a) * self.voxel);
+        let base = Vec3::from_array(block_base(self.frame.camera, self.voxel, key));
+        let step = self.step;
         let inv_trunc = 1.0 / self.trunc;
         let color = self.frame.color;
         for i in 0..BLOCK {

@@ -22,6 +22,10 @@
 mod extract;
 mod integrate;
 
+pub use integrate::{
+    block_base, distance_multipliers, touched_block_keys, usable_depth, voxel_steps,
+};
+
 use std::collections::HashMap;
 
 /// Voxels per block edge.
@@ -138,6 +142,47 @@ impl TsdfVolume {
     /// Number of allocated blocks.
     pub fn block_count(&self) -> usize {
         self.blocks.len()
+    }
+
+    /// Block keys (block coordinates, voxel index / 8), in allocation order.
+    pub fn block_keys(&self) -> &[[i32; 3]] {
+        &self.keys
+    }
+
+    /// A volume from its blocks: `keys[b]` is block `b`, whose voxel `n` (layout of the block
+    /// docs) is at `b * BLOCK_VOXELS + n` in `tsdf`, `weight` and `color`. This is how a volume
+    /// fused elsewhere (`gpu::tsdf`) comes back for [`TsdfVolume::extract_mesh`].
+    pub fn from_blocks(
+        params: TsdfParams,
+        keys: Vec<[i32; 3]>,
+        tsdf: &[f32],
+        weight: &[f32],
+        color: &[[f32; 3]],
+    ) -> Result<Self, TsdfError> {
+        let mut volume = Self::new(params)?;
+        let voxels = keys.len() * BLOCK_VOXELS;
+        if tsdf.len() != voxels || weight.len() != voxels || color.len() != voxels {
+            return Err(TsdfError::BadParams(format!(
+                "{} blocks need {voxels} voxels, got tsdf {}, weight {}, colour {}",
+                keys.len(),
+                tsdf.len(),
+                weight.len(),
+                color.len()
+            )));
+        }
+        for (b, key) in keys.iter().enumerate() {
+            if volume.block_from_key.insert(*key, b).is_some() {
+                return Err(TsdfError::BadParams(format!("block {key:?} given twice")));
+            }
+            let r = b * BLOCK_VOXELS..(b + 1) * BLOCK_VOXELS;
+            volume.blocks.push(Block {
+                tsdf: tsdf[r.clone()].to_vec(),
+                weight: weight[r.clone()].to_vec(),
+                color: color[r].to_vec(),
+            });
+        }
+        volume.keys = keys;
+        Ok(volume)
     }
 
     /// Number of voxels observed at least once.
