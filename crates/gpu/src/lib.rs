@@ -41,8 +41,13 @@
 //!   frame on the device (blocks allocated on the host by the CPU's own rule, so both volumes
 //!   hold the same blocks), downloaded as a `mesh::tsdf::TsdfVolume` for extraction.
 //!
-//! Not yet ported: exposure compensation in the step, depth-normal and the multi-view and mesh
-//! losses, densification, DPSR, marching cubes and the mesh rasteriser. The trainer does not call this crate yet, so
+//! - PGSR's single-view geometric loss, [`depth_normal`]: the normal of the back-projected plane
+//!   depth and its backward (`splat::depth_normal`), the ground truth's edge weight (min-max
+//!   reduced on the device) and `L_sv` with its gradients added into the render backward's
+//!   upstream buffer (`train::step::image_losses`); [`depth_normal::GpuImageLosses`] composes it
+//!   with the RGB loss, not yet called by [`step::photometric_step`].
+//!
+//! Not yet ported: exposure compensation in the step, the multi-view and mesh losses, densification, DPSR, marching cubes and the mesh rasteriser. The trainer does not call this crate yet, so
 //! there is no `--backend` flag: training runs on the CPU.
 
 pub mod adam;
@@ -51,6 +56,7 @@ pub mod bins;
 pub mod buffers;
 pub mod composite;
 pub mod context;
+pub mod depth_normal;
 pub mod error;
 pub mod losses;
 pub mod model;

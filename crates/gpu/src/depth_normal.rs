@@ -1,0 +1,1103 @@
+//! PGSR's single-view geometric loss on the GPU: the rendered normal must agree with the normal
+//! of the back-projected plane depth, weighted down across ground-truth image edges. Twins:
+//! `splat::depth_normal::{depth_normal, depth_normal_backward}` ([`depth_normal()`],
+//! [`depth_normal_backward`]) and `train::losses::depth_normal::{edge_weight,
+//! depth_normal_loss}` ([`GpuEdgeWeight`], [`GpuDepthNormalLoss`]), composed as
+//! `train::step::image_losses` does (depth normal times the detached alpha, no depth gradient
+//! where alpha < 0.1).
+//!
+//! The loss adds its gradients into the render backward's upstream buffer (the normal and depth
+//! planes of [`crate::render_backward_device`]) so several losses can share it; the value stays
+//! on the device ([`GpuDepthNormalLoss::result`]) for the caller to log and read in batches.
+//! The edge weight depends on the ground truth only, so it is computed once per image (its
+//! min-max normalisation is a device reduction, no read-back). One loss is two dispatches: the
+//! depth-normal backward is a gather that recomputes each neighbour's cross product instead of
+//! round-tripping per-pixel partials through memory. Sums are fixed-order trees: deterministic.
+//! [`GpuImageLosses`] shows the whole composition with the photometric loss.
+
+use crate::backward::upstream_len;
+use crate::buffers::{read_back, storage_zeroed, uniform_from};
+use crate::context::GpuContext;
+use crate::error::GpuError;
+use crate::losses::GpuRgbLoss;
+use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::project::image_dims;
+use crate::render::GpuFrame;
+use crate::step::GpuImage;
+use splat::CameraF;
+
+const WORKGROUP: u32 = 256;
+/// f32 values of [`GpuDepthNormalLoss::result`]: `[L_sv, scale * L_sv, 0, 0]`.
+pub const RESULT_LEN: usize = 4;
+/// Pixels with less alpha get no depth gradient from this loss, as `train::step`'s
+/// `DEPTH_GRADIENT_MIN_ALPHA`.
+pub const DEPTH_GRADIENT_MIN_ALPHA: f32 = 0.1;
+
+/// Entry points of `shaders/depth_normal.wgsl`, in [`DEPTH_NORMAL`] order.
+const FORWARD_MAP: usize = 0;
+const BACKWARD_MAP: usize = 1;
+const LOSS: usize = 2;
+const LOSS_FINISH: usize = 3;
+const EDGE_GRADIENT: usize = 4;
+const EDGE_MINMAX: usize = 5;
+const EDGE_WEIGHT: usize = 6;
+
+static DEPTH_NORMAL: KernelSpec = KernelSpec {
+    label: "depth_normal",
+    source: concat!(
+        include_str!("shaders/common.wgsl"),
+        include_str!("shaders/depth_normal.wgsl")
+    ),
+    entry_points: &[
+        "forward_map",
+        "backward_map",
+        "loss",
+        "loss_finish",
+        "edge_gradient",
+        "edge_minmax",
+        "edge_weight",
+    ],
+    bindings: &[
+        Binding::Uniform,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+    ],
+};
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    width: u32,
+    height: u32,
+    channels: u32,
+    len: u32,
+    n_partials: u32,
+    normal_at: u32,
+    depth_at: u32,
+    alpha_at: u32,
+    grad_normal_at: u32,
+    grad_depth_at: u32,
+    _pad0: [u32; 2],
+    fx: f32,
+    fy: f32,
+    px: f32,
+    py: f32,
+    k: f32,
+    inv_n: f32,
+    inv_c: f32,
+    scale: f32,
+    min_alpha: f32,
+    _pad1: [f32; 3],
+}
+
+impl Params {
+    fn new(width: u32, height: u32) -> Self {
+        let len = width * height;
+        Self {
+            width,
+            height,
+            len,
+            n_partials: len.div_ceil(WORKGROUP),
+            ..bytemuck::Zeroable::zeroed()
+        }
+    }
+
+    /// For the depth maps of `cam` (its size and the pixel rays).
+    fn of_camera(cam: &CameraF<f32>) -> Result<Self, GpuError> {
+        let [width, height, ..] = image_dims(cam)?;
+        Ok(Self {
+            fx: cam.fx,
+            fy: cam.fy,
+            px: cam.px,
+            py: cam.py,
+            ..Self::new(width, height)
+        })
+    }
+}
+
+fn check_len(what: &'static str, buffer: &wgpu::Buffer, need: usize) -> Result<(), GpuError> {
+    let got = (buffer.size() / 4) as usize;
+    if got < need {
+        return Err(GpuError::LengthMismatch {
+            what,
+            expected: need,
+            got,
+        });
+    }
+    Ok(())
+}
+
+fn pass<'e>(encoder: &'e mut wgpu::CommandEncoder, label: &str) -> wgpu::ComputePass<'e> {
+    encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+        label: Some(label),
+        timestamp_writes: None,
+    })
+}
+
+/// Scratch for the bindings an entry point does not use (a binding must hold some buffer, and
+/// writable bindings must not alias).
+fn unused(ctx: &GpuContext) -> Result<wgpu::Buffer, GpuError> {
+    storage_zeroed::<f32>(ctx, "depth normal unused", 4)
+}
+
+/// Where a render's maps are: one device buffer of row-major f32 planes and the offset (in
+/// values) of each plane, the normal's 3 values per pixel interleaved.
+#[derive(Clone, Copy, Debug)]
+pub struct RenderMaps<'a> {
+    pub buffer: &'a wgpu::Buffer,
+    pub normal_at: usize,
+    pub depth_at: usize,
+    pub alpha_at: usize,
+}
+
+impl<'a> RenderMaps<'a> {
+    /// The planes of a forward render, [`crate::composite::GpuImages::pixels`].
+    pub fn of_images(images: &'a crate::composite::GpuImages) -> Self {
+        Self::render_layout(&images.pixels, images.width * images.height)
+    }
+
+    /// `buffer` laid out as the render's planes `[rgb 3n | alpha n | normal 3n | distance n |
+    /// depth n | ..]` for `pixels = n`.
+    pub fn render_layout(buffer: &'a wgpu::Buffer, pixels: usize) -> Self {
+        Self {
+            buffer,
+            normal_at: 4 * pixels,
+            depth_at: 8 * pixels,
+            alpha_at: 3 * pixels,
+        }
+    }
+}
+
+/// The single-view weight map of one ground-truth image, `train::losses::edge_weight`, kept on
+/// the device.
+#[derive(Debug)]
+pub struct GpuEdgeWeight {
+    pub width: usize,
+    pub height: usize,
+    /// `width * height` f32, row-major.
+    pub weight: wgpu::Buffer,
+}
+
+impl GpuEdgeWeight {
+    /// The weight of an uploaded RGB ground truth. Waits for the device.
+    pub fn new(ctx: &GpuContext, gt: &GpuImage) -> Result<Self, GpuError> {
+        Self::from_buffer(ctx, &gt.buffer, gt.width, gt.height, 3)
+    }
+
+    /// The weight of an HWC image of `channels` channels in `gt` (at least `width * height *
+    /// channels` f32). Waits for the device.
+    pub fn from_buffer(
+        ctx: &GpuContext,
+        gt: &wgpu::Buffer,
+        width: usize,
+        height: usize,
+        channels: usize,
+    ) -> Result<Self, GpuError> {
+        let _span = tracing::trace_span!("gpu_edge_weight", width, height).entered();
+        let invalid = |reason: String| GpuError::Invalid {
+            what: "edge weight",
+            reason,
+        };
+        let values = width
+            .checked_mul(height)
+            .and_then(|v| v.checked_mul(channels))
+            .filter(|&v| v > 0)
+            .ok_or_else(|| invalid(format!("empty image {width} x {height} x {channels}")))?;
+        let fits = |v: usize| u32::try_from(v).ok();
+        let (Some(w), Some(h), Some(c), Some(_)) =
+            (fits(width), fits(height), fits(channels), fits(values))
+        else {
+            return Err(invalid(format!(
+                "{width} x {height} x {channels} exceeds u32 indexing"
+            )));
+        };
+        check_len("edge weight gt", gt, values)?;
+        let params = Params {
+            channels: c,
+            // The CPU's f32 reciprocal.
+            inv_c: 1.0 / channels as f32,
+            ..Params::new(w, h)
+        };
+        let out = Self {
+            width,
+            height,
+            weight: storage_zeroed::<f32>(ctx, "edge weight", width * height)?,
+        };
+        let partials = storage_zeroed::<[f32; 4]>(
+            ctx,
+            "edge weight workgroup min max",
+            params.n_partials as usize,
+        )?;
+        let minmax = storage_zeroed::<f32>(ctx, "edge weight min max", 4)?;
+        let uniform = uniform_from(ctx, "edge weight params", &params);
+        let kernel = ctx.kernel(&DEPTH_NORMAL)?;
+        let bind = kernel.bind(ctx, &[&uniform, gt, gt, &out.weight, &partials, &minmax])?;
+        let mut encoder = ctx.encoder("edge weight");
+        {
+            let mut pass = pass(&mut encoder, "edge weight");
+            let groups = params.n_partials;
+            dispatch(ctx, &mut pass, &kernel, EDGE_GRADIENT, &bind, groups);
+            dispatch(ctx, &mut pass, &kernel, EDGE_MINMAX, &bind, 1);
+            dispatch(ctx, &mut pass, &kernel, EDGE_WEIGHT, &bind, groups);
+        }
+        ctx.submit_and_wait("edge weight", encoder)?;
+        Ok(out)
+    }
+
+    /// Reads the weights back (row-major).
+    pub fn read(&self, ctx: &GpuContext) -> Result<Vec<f32>, GpuError> {
+        read_back(ctx, "edge weight", &self.weight, self.width * self.height)
+    }
+}
+
+/// The normal map of the plane depth `depth` (the first `width * height` f32) of `cam`:
+/// `3 * width * height` f32, row-major, 0 on the border. Waits for the device.
+pub fn depth_normal(
+    ctx: &GpuContext,
+    depth: &wgpu::Buffer,
+    cam: &CameraF<f32>,
+) -> Result<wgpu::Buffer, GpuError> {
+    let params = Params::of_camera(cam)?;
+    let n = params.len as usize;
+    check_len("depth normal depth", depth, n)?;
+    let out = storage_zeroed::<f32>(ctx, "depth normal", 3 * n)?;
+    run_map(ctx, &params, FORWARD_MAP, depth, depth, &out)?;
+    Ok(out)
+}
+
+/// Backward of [`depth_normal()`]: `dL/d depth` (`width * height` f32) for `d_normal`
+/// (`3 * width * height` f32). Waits for the device.
+pub fn depth_normal_backward(
+    ctx: &GpuContext,
+    depth: &wgpu::Buffer,
+    cam: &CameraF<f32>,
+    d_normal: &wgpu::Buffer,
+) -> Result<wgpu::Buffer, GpuError> {
+    let params = Params::of_camera(cam)?;
+    let n = params.len as usize;
+    check_len("depth normal depth", depth, n)?;
+    check_len("depth normal d_normal", d_normal, 3 * n)?;
+    let out = storage_zeroed::<f32>(ctx, "depth normal d_depth", n)?;
+    run_map(ctx, &params, BACKWARD_MAP, depth, d_normal, &out)?;
+    Ok(out)
+}
+
+fn run_map(
+    ctx: &GpuContext,
+    params: &Params,
+    entry: usize,
+    maps: &wgpu::Buffer,
+    aux: &wgpu::Buffer,
+    out: &wgpu::Buffer,
+) -> Result<(), GpuError> {
+    let kernel = ctx.kernel(&DEPTH_NORMAL)?;
+    let uniform = uniform_from(ctx, "depth normal params", params);
+    let (partials, result) = (unused(ctx)?, unused(ctx)?);
+    let bind = kernel.bind(ctx, &[&uniform, maps, aux, out, &partials, &result])?;
+    let mut encoder = ctx.encoder("depth normal");
+    {
+        let mut pass = pass(&mut encoder, "depth normal");
+        dispatch(ctx, &mut pass, &kernel, entry, &bind, params.n_partials);
+    }
+    ctx.submit_and_wait("depth normal", encoder)
+}
+
+/// Device scratch and result of the single-view loss for one image size, reused across steps.
+#[derive(Debug)]
+pub struct GpuDepthNormalLoss {
+    pub width: usize,
+    pub height: usize,
+    n_partials: u32,
+    partials: wgpu::Buffer,
+    /// [`RESULT_LEN`] f32: `[L_sv, scale * L_sv, 0, 0]` of the last run.
+    pub result: wgpu::Buffer,
+}
+
+impl GpuDepthNormalLoss {
+    /// Allocates the scratch for `width x height` maps.
+    pub fn new(ctx: &GpuContext, width: usize, height: usize) -> Result<Self, GpuError> {
+        let n = width.saturating_mul(height);
+        if n == 0 {
+            return Err(GpuError::Invalid {
+                what: "depth normal loss",
+                reason: format!("empty image {width} x {height}"),
+            });
+        }
+        let n_partials = u32::try_from(n)
+            .map_err(|_| GpuError::Invalid {
+                what: "depth normal loss",
+                reason: format!("{n} pixels exceed u32 indexing"),
+            })?
+            .div_ceil(WORKGROUP);
+        Ok(Self {
+            width,
+            height,
+            n_partials,
+            partials: storage_zeroed::<[f32; 4]>(
+                ctx,
+                "depth normal loss workgroup sums",
+                n_partials as usize,
+            )?,
+            result: storage_zeroed::<f32>(ctx, "depth normal loss result", RESULT_LEN)?,
+        })
+    }
+
+    /// Records `L_sv` of the render `maps` of `cam` with the view's `weight` into `encoder`,
+    /// adding `scale * dL/d normal` into the normal plane and `scale * dL/d depth` (zero where
+    /// alpha < [`DEPTH_GRADIENT_MIN_ALPHA`]) into the depth plane of `upstream` (the layout of
+    /// [`crate::render_backward_device`], at least [`upstream_len`] f32; its other planes are
+    /// left alone). The backward must then be told the depth plane is a gradient.
+    #[allow(clippy::too_many_arguments)]
+    pub fn encode(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        maps: &RenderMaps<'_>,
+        weight: &GpuEdgeWeight,
+        cam: &CameraF<f32>,
+        scale: f32,
+        upstream: &wgpu::Buffer,
+    ) -> Result<(), GpuError> {
+        let size = (self.width, self.height);
+        for (what, got) in [
+            ("depth normal camera", (cam.width, cam.height)),
+            ("depth normal edge weight", (weight.width, weight.height)),
+        ] {
+            if got != size {
+                return Err(GpuError::Invalid {
+                    what,
+                    reason: format!(
+                        "{} x {} for a loss of {} x {}",
+                        got.0, got.1, size.0, size.1
+                    ),
+                });
+            }
+        }
+        let n = self.width * self.height;
+        let need = [
+            maps.normal_at.saturating_add(3 * n),
+            maps.depth_at.saturating_add(n),
+            maps.alpha_at.saturating_add(n),
+        ];
+        check_len(
+            "depth normal maps",
+            maps.buffer,
+            need.into_iter().max().unwrap_or(0),
+        )?;
+        check_len("depth normal upstream", upstream, upstream_len(n))?;
+        let at = |v: usize| {
+            u32::try_from(v).map_err(|_| GpuError::Invalid {
+                what: "depth normal maps",
+                reason: format!("offset {v} exceeds u32 indexing"),
+            })
+        };
+        // The CPU's f32 arithmetic: 1 / n, then scale * (1 / n).
+        let inv_n = 1.0 / n as f32;
+        let params = Params {
+            normal_at: at(maps.normal_at)?,
+            depth_at: at(maps.depth_at)?,
+            alpha_at: at(maps.alpha_at)?,
+            grad_normal_at: at(4 * n)?,
+            grad_depth_at: at(8 * n)?,
+            k: scale * inv_n,
+            inv_n,
+            scale,
+            min_alpha: DEPTH_GRADIENT_MIN_ALPHA,
+            ..Params::of_camera(cam)?
+        };
+        let kernel = ctx.kernel(&DEPTH_NORMAL)?;
+        // A fresh uniform per call, so two encodes before one submit keep their own settings.
+        let uniform = uniform_from(ctx, "depth normal loss params", &params);
+        let bind = kernel.bind(
+            ctx,
+            &[
+                &uniform,
+                maps.buffer,
+                &weight.weight,
+                upstream,
+                &self.partials,
+                &self.result,
+            ],
+        )?;
+        let mut pass = pass(encoder, "depth normal loss");
+        dispatch(ctx, &mut pass, &kernel, LOSS, &bind, self.n_partials);
+        dispatch(ctx, &mut pass, &kernel, LOSS_FINISH, &bind, 1);
+        Ok(())
+    }
+
+    /// [`Self::encode`], submitted, waiting for the device (the outputs stay on the device).
+    #[allow(clippy::too_many_arguments)]
+    pub fn run(
+        &self,
+        ctx: &GpuContext,
+        maps: &RenderMaps<'_>,
+        weight: &GpuEdgeWeight,
+        cam: &CameraF<f32>,
+        scale: f32,
+        upstream: &wgpu::Buffer,
+    ) -> Result<(), GpuError> {
+        let _span = tracing::trace_span!("gpu_depth_normal_loss", width = self.width).entered();
+        let mut encoder = ctx.encoder("depth normal loss");
+        self.encode(ctx, &mut encoder, maps, weight, cam, scale, upstream)?;
+        ctx.submit_and_wait("depth normal loss", encoder)
+    }
+
+    /// Reads `L_sv` of the last run back (unscaled, as `train`'s `LossValues::single_view`).
+    pub fn read(&self, ctx: &GpuContext) -> Result<f32, GpuError> {
+        let r: Vec<f32> = read_back(ctx, "depth normal loss result", &self.result, RESULT_LEN)?;
+        Ok(r[0])
+    }
+}
+
+/// The image losses of one view as `train::step::image_losses` without exposure: L1 + SSIM,
+/// plus the single-view term when its weight is positive, with the render backward's upstream
+/// buffer they fill. A composition of [`GpuRgbLoss`] and [`GpuDepthNormalLoss`] for a
+/// geometric training step; [`crate::step::photometric_step`] does not use it.
+#[derive(Debug)]
+pub struct GpuImageLosses {
+    pub rgb: GpuRgbLoss,
+    pub single_view: GpuDepthNormalLoss,
+    /// The upstream gradients of [`crate::render_backward_device`], rewritten by each encode.
+    pub upstream: wgpu::Buffer,
+}
+
+impl GpuImageLosses {
+    /// Allocates the scratch for `width x height` RGB views.
+    pub fn new(ctx: &GpuContext, width: usize, height: usize) -> Result<Self, GpuError> {
+        Ok(Self {
+            rgb: GpuRgbLoss::new(ctx, width, height, 3)?,
+            single_view: GpuDepthNormalLoss::new(ctx, width, height)?,
+            upstream: storage_zeroed::<f32>(ctx, "upstream grads", upstream_len(width * height))?,
+        })
+    }
+
+    /// Records the losses of `frame` against `gt` (with its `weight`) into `encoder`:
+    /// [`Self::upstream`] gets `dL/d rgb`, `single_view_weight * dL_sv/d normal` and `.. / d
+    /// depth`, zeros elsewhere; the values stay in `rgb.result` and `single_view.result`.
+    /// Returns the `has_depth` to pass to [`crate::render_backward_device`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn encode(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        frame: &GpuFrame,
+        gt: &GpuImage,
+        weight: &GpuEdgeWeight,
+        lambda_dssim: f32,
+        single_view_weight: f32,
+    ) -> Result<bool, GpuError> {
+        let (w, h) = (frame.camera.width, frame.camera.height);
+        if (gt.width, gt.height) != (w, h) || (self.rgb.width, self.rgb.height) != (w, h) {
+            return Err(GpuError::Invalid {
+                what: "image losses",
+                reason: format!(
+                    "ground truth of {} x {} and scratch of {} x {} for a render of {w} x {h}",
+                    gt.width, gt.height, self.rgb.width, self.rgb.height
+                ),
+            });
+        }
+        self.rgb.encode(
+            ctx,
+            encoder,
+            &frame.images.pixels,
+            &gt.buffer,
+            lambda_dssim,
+            [0.0, 0.0],
+        )?;
+        let rgb_bytes = (self.rgb.len() * 4) as u64;
+        encoder.copy_buffer_to_buffer(&self.rgb.grad, 0, &self.upstream, 0, rgb_bytes);
+        // The single-view loss adds into the normal and depth planes.
+        encoder.clear_buffer(&self.upstream, rgb_bytes, None);
+        if single_view_weight <= 0.0 {
+            return Ok(false);
+        }
+        self.single_view.encode(
+            ctx,
+            encoder,
+            &RenderMaps::of_images(&frame.images),
+            weight,
+            &frame.camera,
+            single_view_weight,
+            &self.upstream,
+        )?;
+        Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::buffers::storage_from;
+    use crate::test_scenes::{camera, random_surfels};
+    use crate::testing::{test_context, Rng};
+    use splat::{RenderOutput, RenderSettings, RenderState};
+    use train::step::{image_losses, OutputGrads};
+    use train::TrainConfig;
+
+    const SCALE: f32 = 0.25;
+
+    /// [`depth_normal()`] of a host depth map (uploads, runs, reads back).
+    fn depth_normal_host(
+        ctx: &GpuContext,
+        depth: &[f32],
+        cam: &CameraF<f32>,
+    ) -> Result<Vec<f32>, GpuError> {
+        let d = storage_from(ctx, "depth", depth)?;
+        let out = depth_normal(ctx, &d, cam)?;
+        read_back(ctx, "depth normal", &out, 3 * cam.width * cam.height)
+    }
+
+    fn to64(v: &[f32]) -> Vec<f64> {
+        v.iter().map(|&x| f64::from(x)).collect()
+    }
+
+    /// `max |a - b| / max |b|`.
+    fn rel_err(a: &[f32], b: &[f64]) -> f64 {
+        assert_eq!(a.len(), b.len());
+        assert!(a.iter().all(|x| x.is_finite()), "non-finite GPU values");
+        let top = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let err = a
+            .iter()
+            .zip(b)
+            .fold(0.0f64, |m, (x, y)| m.max((f64::from(*x) - y).abs()));
+        err / top.max(1e-30)
+    }
+
+    fn rel(a: f32, b: f64) -> f64 {
+        (f64::from(a) - b).abs() / b.abs().max(1e-30)
+    }
+
+    /// Random maps of one view: depth in [1, 3] with 10% zeros, normals in [-1, 1]^3, alpha in
+    /// [0, 1] (some below the depth-gradient threshold), an RGB ground truth in [0, 1].
+    struct Maps {
+        depth: Vec<f32>,
+        normal: Vec<f32>,
+        alpha: Vec<f32>,
+        gt: Vec<f32>,
+    }
+
+    fn random_maps(w: usize, h: usize, seed: u64) -> Maps {
+        let n = w * h;
+        let mut rng = Rng(seed);
+        let depth = (0..n)
+            .map(|_| {
+                if rng.next_u32() % 10 < 1 {
+                    0.0
+                } else {
+                    rng.uniform(1.0, 3.0)
+                }
+            })
+            .collect();
+        let normal = (0..3 * n).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let alpha = (0..n).map(|_| rng.uniform(0.0, 1.0)).collect();
+        let gt = (0..3 * n).map(|_| rng.uniform(0.0, 1.0)).collect();
+        Maps {
+            depth,
+            normal,
+            alpha,
+            gt,
+        }
+    }
+
+    fn cameras(w: u32, h: u32) -> (CameraF<f32>, CameraF<f64>) {
+        let c = camera(w, h);
+        (CameraF::new(&c), CameraF::new(&c))
+    }
+
+    #[test]
+    fn depth_normal_map_matches_splat() {
+        let Some(ctx) = test_context() else { return };
+        let (w, h) = (48, 40);
+        let (cam, cam64) = cameras(w, h);
+        let m = random_maps(w as usize, h as usize, 1);
+        let gpu = depth_normal_host(&ctx, &m.depth, &cam).expect("gpu");
+        let c32 = splat::depth_normal(&m.depth, &cam).expect("cpu");
+        let c64 = splat::depth_normal(&to64(&m.depth), &cam64).expect("cpu f64");
+        let (e32, e64) = (rel_err(&gpu, &to64(&c32)), rel_err(&gpu, &c64));
+        eprintln!("depth normal {w}x{h}: max abs error vs f32 {e32:.2e}, vs f64 {e64:.2e}");
+        assert!(e32 < 1e-5 && e64 < 1e-5, "{e32} {e64}");
+        // The border is exactly zero, as the CPU's.
+        let border = |i: usize| {
+            let (x, y) = ((i / 3) % w as usize, (i / 3) / w as usize);
+            x == 0 || y == 0 || x + 1 == w as usize || y + 1 == h as usize
+        };
+        assert!(gpu.iter().enumerate().all(|(i, v)| !border(i) || *v == 0.0));
+    }
+
+    #[test]
+    fn depth_normal_backward_matches_splat() {
+        let Some(ctx) = test_context() else { return };
+        for (w, h, seed) in [(48u32, 40u32, 2u64), (17, 3, 3)] {
+            let (cam, cam64) = cameras(w, h);
+            let n = (w * h) as usize;
+            let m = random_maps(w as usize, h as usize, seed);
+            let mut rng = Rng(seed + 100);
+            let g: Vec<f32> = (0..3 * n).map(|_| rng.uniform(-1.0, 1.0)).collect();
+            let depth = storage_from(&ctx, "depth", &m.depth).expect("upload");
+            let gb = storage_from(&ctx, "d normal", &g).expect("upload");
+            let out = depth_normal_backward(&ctx, &depth, &cam, &gb).expect("gpu");
+            let gpu: Vec<f32> = read_back(&ctx, "d depth", &out, n).expect("read");
+            let c32 = splat::depth_normal_backward(&m.depth, &cam, &g).expect("cpu");
+            let c64 =
+                splat::depth_normal_backward(&to64(&m.depth), &cam64, &to64(&g)).expect("cpu f64");
+            let (e32, e64) = (rel_err(&gpu, &to64(&c32)), rel_err(&gpu, &c64));
+            eprintln!(
+                "depth normal backward {w}x{h}: max abs error / max |grad| vs f32 {e32:.2e}, \
+                 vs f64 {e64:.2e}"
+            );
+            assert!(e32 < 1e-5 && e64 < 1e-5, "{e32} {e64}");
+        }
+    }
+
+    fn cpu_edge_weight<T: splat::Real>(gt: &[T], w: usize, h: usize, c: usize) -> Vec<T> {
+        let mut out = vec![T::default(); w * h];
+        train::losses::edge_weight(gt, w, h, c, &mut out);
+        out
+    }
+
+    #[test]
+    fn edge_weight_matches_train() {
+        let Some(ctx) = test_context() else { return };
+        let mut cases: Vec<(usize, usize, usize, Vec<f32>)> = Vec::new();
+        let m = random_maps(48, 40, 4);
+        cases.push((48, 40, 3, m.gt));
+        // One channel, more than one workgroup of rows; a constant image (weight 1 inside);
+        // too small for an interior (all zero).
+        let mut rng = Rng(5);
+        cases.push((
+            61,
+            37,
+            1,
+            (0..61 * 37).map(|_| rng.uniform(0.0, 1.0)).collect(),
+        ));
+        cases.push((9, 7, 3, vec![0.4; 9 * 7 * 3]));
+        cases.push((2, 5, 3, vec![0.3; 2 * 5 * 3]));
+        for (w, h, c, gt) in cases {
+            let buffer = storage_from(&ctx, "gt", &gt).expect("upload");
+            let gpu = GpuEdgeWeight::from_buffer(&ctx, &buffer, w, h, c)
+                .expect("gpu")
+                .read(&ctx)
+                .expect("read");
+            let c32 = cpu_edge_weight(&gt, w, h, c);
+            let c64 = cpu_edge_weight(&to64(&gt), w, h, c);
+            let abs = |a: &[f32], b: &[f64]| {
+                a.iter()
+                    .zip(b)
+                    .fold(0.0f64, |m, (x, y)| m.max((f64::from(*x) - y).abs()))
+            };
+            let (e32, e64) = (abs(&gpu, &to64(&c32)), abs(&gpu, &c64));
+            eprintln!("edge weight {w}x{h}x{c}: max abs error vs f32 {e32:.2e}, vs f64 {e64:.2e}");
+            assert!(e32 < 1e-5 && e64 < 1e-5, "{w}x{h}x{c}: {e32} {e64}");
+        }
+        // Through the RGB image type.
+        let m = random_maps(10, 8, 6);
+        let img = GpuImage::upload(&ctx, &m.gt, 10, 8).expect("upload");
+        let gpu = GpuEdgeWeight::new(&ctx, &img).expect("gpu").read(&ctx);
+        let cpu = cpu_edge_weight(&m.gt, 10, 8, 3);
+        assert!(rel_err(&gpu.expect("read"), &to64(&cpu)) < 1e-5);
+    }
+
+    /// The single-view part of `train::step::image_losses` in f64: `(L_sv, scale dL/d normal,
+    /// scale dL/d depth)`.
+    fn single_view_f64(
+        m: &Maps,
+        cam: &CameraF<f64>,
+        weight: &[f64],
+        scale: f64,
+    ) -> (f64, Vec<f64>, Vec<f64>) {
+        let n = m.depth.len();
+        let depth = to64(&m.depth);
+        let alpha = to64(&m.alpha);
+        let raw = splat::depth_normal(&depth, cam).expect("cpu");
+        let dn: Vec<f64> = raw
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v * alpha[i / 3])
+            .collect();
+        let (mut gn, mut gd) = (vec![0.0; 3 * n], vec![0.0; 3 * n]);
+        let l = train::losses::depth_normal_loss(
+            &to64(&m.normal),
+            &dn,
+            weight,
+            scale,
+            &mut gn,
+            &mut gd,
+        );
+        for (i, g) in gd.iter_mut().enumerate() {
+            *g *= alpha[i / 3];
+        }
+        let mut d_depth = splat::depth_normal_backward(&depth, cam, &gd).expect("cpu");
+        for (g, a) in d_depth.iter_mut().zip(&alpha) {
+            if *a < f64::from(DEPTH_GRADIENT_MIN_ALPHA) {
+                *g = 0.0;
+            }
+        }
+        (l, gn, d_depth)
+    }
+
+    fn config(single_view_weight: f32) -> TrainConfig {
+        TrainConfig {
+            single_view_weight: f64::from(single_view_weight),
+            ..TrainConfig::default()
+        }
+    }
+
+    #[test]
+    fn depth_normal_loss_matches_the_trainer() {
+        let Some(ctx) = test_context() else { return };
+        let (w, h) = (48usize, 40usize);
+        let n = w * h;
+        let (cam, cam64) = cameras(w as u32, h as u32);
+        let m = random_maps(w, h, 7);
+        let mut rng = Rng(8);
+        let rgb: Vec<f32> = (0..3 * n).map(|_| rng.uniform(0.0, 1.0)).collect();
+
+        // The render's planes; the upstream buffer starts random so the test sees the loss add
+        // into the normal and depth planes and leave the others alone.
+        let mut planes = vec![f32::NAN; 10 * n];
+        planes[..3 * n].copy_from_slice(&rgb);
+        planes[3 * n..4 * n].copy_from_slice(&m.alpha);
+        planes[4 * n..7 * n].copy_from_slice(&m.normal);
+        planes[8 * n..9 * n].copy_from_slice(&m.depth);
+        let initial: Vec<f32> = (0..upstream_len(n))
+            .map(|_| rng.uniform(-1e-3, 1e-3))
+            .collect();
+        let maps_buf = storage_from(&ctx, "maps", &planes).expect("upload");
+        let upstream = storage_from(&ctx, "upstream", &initial).expect("upload");
+        let gt = GpuImage::upload(&ctx, &m.gt, w, h).expect("upload");
+        let weight = GpuEdgeWeight::new(&ctx, &gt).expect("edge weight");
+        let loss = GpuDepthNormalLoss::new(&ctx, w, h).expect("scratch");
+        let maps = RenderMaps::render_layout(&maps_buf, n);
+        loss.run(&ctx, &maps, &weight, &cam, SCALE, &upstream)
+            .expect("gpu loss");
+        let value = loss.read(&ctx).expect("read");
+        let after: Vec<f32> = read_back(&ctx, "upstream", &upstream, initial.len()).expect("read");
+        let added = |at: usize, len: usize| -> Vec<f32> {
+            (at..at + len).map(|i| after[i] - initial[i]).collect()
+        };
+        let (g_normal, g_depth) = (added(4 * n, 3 * n), added(8 * n, n));
+        for (i, (a, b)) in after.iter().zip(&initial).enumerate() {
+            let in_normal = (4 * n..7 * n).contains(&i);
+            let in_depth = (8 * n..9 * n).contains(&i);
+            assert!(in_normal || in_depth || a == b, "plane value {i} changed");
+        }
+
+        // The trainer itself, in f32.
+        let out = RenderOutput {
+            width: w,
+            height: h,
+            rgb,
+            alpha: m.alpha.clone(),
+            normal: m.normal.clone(),
+            distance: vec![0.0; n],
+            depth: m.depth.clone(),
+            radii: Vec::new(),
+            observe: Vec::new(),
+        };
+        let cpu_weight = cpu_edge_weight(&m.gt, w, h, 3);
+        let mut grads = OutputGrads::default();
+        let values = image_losses(
+            &out,
+            &m.gt,
+            &cam,
+            &cpu_weight,
+            &config(SCALE),
+            true,
+            None,
+            &mut grads,
+        )
+        .expect("cpu");
+        let weight64 = cpu_edge_weight(&to64(&m.gt), w, h, 3);
+        let (l64, gn64, gd64) = single_view_f64(&m, &cam64, &weight64, f64::from(SCALE));
+        let errs = [
+            rel(value, values.single_view),
+            rel(value, l64),
+            rel_err(&g_normal, &to64(&grads.d_normal)),
+            rel_err(&g_normal, &gn64),
+            rel_err(&g_depth, &to64(&grads.d_depth)),
+            rel_err(&g_depth, &gd64),
+        ];
+        eprintln!(
+            "depth normal loss {w}x{h}: {value} (cpu f32 {}, f64 {l64}); relative error vs f32 \
+             {:.2e}, vs f64 {:.2e}; d normal max error / max |grad| vs f32 {:.2e}, vs f64 \
+             {:.2e}; d depth vs f32 {:.2e}, vs f64 {:.2e}",
+            values.single_view, errs[0], errs[1], errs[2], errs[3], errs[4], errs[5]
+        );
+        assert!(errs.iter().all(|e| *e < 1e-5), "{errs:?}");
+
+        // Deterministic: a second run from the same start adds the same bits.
+        let upstream2 = storage_from(&ctx, "upstream", &initial).expect("upload");
+        loss.run(&ctx, &maps, &weight, &cam, SCALE, &upstream2)
+            .expect("gpu loss");
+        let again: Vec<f32> = read_back(&ctx, "upstream", &upstream2, initial.len()).expect("read");
+        assert_eq!(loss.read(&ctx).expect("read").to_bits(), value.to_bits());
+        assert!(after
+            .iter()
+            .zip(&again)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
+    #[test]
+    fn depth_normal_loss_with_zero_upstream_matches_closely() {
+        // As the previous test from a zero upstream (the usual case), another size, and the
+        // scaled value of the result.
+        let Some(ctx) = test_context() else { return };
+        let (w, h) = (40usize, 33usize);
+        let n = w * h;
+        let (cam, cam64) = cameras(w as u32, h as u32);
+        let m = random_maps(w, h, 9);
+        let mut planes = vec![0.0f32; 9 * n];
+        planes[3 * n..4 * n].copy_from_slice(&m.alpha);
+        planes[4 * n..7 * n].copy_from_slice(&m.normal);
+        planes[8 * n..9 * n].copy_from_slice(&m.depth);
+        let maps_buf = storage_from(&ctx, "maps", &planes).expect("upload");
+        let upstream = storage_zeroed::<f32>(&ctx, "upstream", upstream_len(n)).expect("alloc");
+        let gt = GpuImage::upload(&ctx, &m.gt, w, h).expect("upload");
+        let weight = GpuEdgeWeight::new(&ctx, &gt).expect("edge weight");
+        let loss = GpuDepthNormalLoss::new(&ctx, w, h).expect("scratch");
+        let maps = RenderMaps::render_layout(&maps_buf, n);
+        loss.run(&ctx, &maps, &weight, &cam, SCALE, &upstream)
+            .expect("gpu loss");
+        let value = loss.read(&ctx).expect("read");
+        let after: Vec<f32> =
+            read_back(&ctx, "upstream", &upstream, upstream_len(n)).expect("read");
+        let weight64 = cpu_edge_weight(&to64(&m.gt), w, h, 3);
+        let (l64, gn64, gd64) = single_view_f64(&m, &cam64, &weight64, f64::from(SCALE));
+        let errs = [
+            rel(value, l64),
+            rel_err(&after[4 * n..7 * n], &gn64),
+            rel_err(&after[8 * n..9 * n], &gd64),
+        ];
+        eprintln!(
+            "depth normal loss {w}x{h} from zero upstream vs f64: value {:.2e}, d normal \
+             {:.2e}, d depth {:.2e}",
+            errs[0], errs[1], errs[2]
+        );
+        assert!(errs.iter().all(|e| *e < 1e-5), "{errs:?}");
+        let scaled: Vec<f32> = read_back(&ctx, "result", &loss.result, RESULT_LEN).expect("read");
+        assert!((scaled[1] - SCALE * value).abs() <= f32::EPSILON * scaled[1].abs());
+    }
+
+    fn render_settings() -> RenderSettings {
+        RenderSettings {
+            background: [0.1, 0.2, 0.3],
+            sh_degree: 3,
+            near: 0.2,
+        }
+    }
+
+    /// Values (among those `keep` accepts) off by more than `tol * max |cpu|`, and the worst
+    /// such difference over all of them.
+    fn outliers(a: &[f32], b: &[f32], tol: f32, keep: impl Fn(usize) -> bool) -> (usize, f32) {
+        let top = b.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let (mut count, mut worst) = (0, 0.0f32);
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            let d = (x - y).abs() / top;
+            if keep(i) {
+                worst = worst.max(d);
+                count += usize::from(d > tol);
+            }
+        }
+        (count, worst)
+    }
+
+    /// `alpha depth_normal - normal` of a render: where the L1 has its kink.
+    fn l1_argument(out: &RenderOutput, cam: &CameraF<f32>) -> Vec<f32> {
+        let raw = splat::depth_normal(&out.depth, cam).expect("cpu");
+        raw.iter()
+            .enumerate()
+            .map(|(i, v)| v * out.alpha[i / 3] - out.normal[i])
+            .collect()
+    }
+
+    #[test]
+    fn image_losses_of_a_gpu_render_match_the_cpu_trainer() {
+        let Some(ctx) = test_context() else { return };
+        let (w, h) = (64usize, 48usize);
+        let n = w * h;
+        let scene = camera(w as u32, h as u32);
+        let cam = CameraF::<f32>::new(&scene);
+        let surfels = random_surfels(31, 1500);
+        // A ground truth with real edges: a render of another scene.
+        let mut state = RenderState::default();
+        let gt_out = splat::render(
+            &random_surfels(32, 1500),
+            &scene,
+            &render_settings(),
+            &mut state,
+        )
+        .expect("gt render");
+        let cpu_out =
+            splat::render(&surfels, &scene, &render_settings(), &mut state).expect("cpu render");
+        let (lambda, sv_weight) = (0.2f32, 0.3f32);
+        let config = TrainConfig {
+            lambda_dssim: f64::from(lambda),
+            ..config(sv_weight)
+        };
+
+        let gs = crate::project::GpuSurfels::upload(&ctx, &surfels.params()).expect("surfels");
+        let frame = crate::render(&ctx, &gs, &cam, &render_settings()).expect("gpu render");
+        let gt = GpuImage::upload(&ctx, &gt_out.rgb, w, h).expect("upload");
+        let weight = GpuEdgeWeight::new(&ctx, &gt).expect("edge weight");
+        let losses = GpuImageLosses::new(&ctx, w, h).expect("scratch");
+        // Poisoned: encode must rewrite every plane.
+        ctx.queue.write_buffer(
+            &losses.upstream,
+            0,
+            bytemuck::cast_slice(&vec![f32::NAN; upstream_len(n)]),
+        );
+        let mut encoder = ctx.encoder("image losses");
+        let has_depth = losses
+            .encode(&ctx, &mut encoder, &frame, &gt, &weight, lambda, sv_weight)
+            .expect("encode");
+        ctx.submit_and_wait("image losses", encoder)
+            .expect("submit");
+        assert!(has_depth);
+        let up: Vec<f32> =
+            read_back(&ctx, "upstream", &losses.upstream, upstream_len(n)).expect("read");
+        assert!(up.iter().all(|v| v.is_finite()));
+        assert!(up[3 * n..4 * n]
+            .iter()
+            .chain(&up[7 * n..8 * n])
+            .all(|v| *v == 0.0));
+        let rgb_value = losses.rgb.read(&ctx).expect("read");
+        let sv_value = losses.single_view.read(&ctx).expect("read");
+
+        // Where a single surfel covers a pixel, the depth normal equals the rendered normal up to
+        // rounding (the plane depth is that surfel's plane), so the L1's subgradient sign there
+        // is decided by rounding: two renders that differ by 1e-6 flip some of those signs. Such
+        // values (|alpha depth_normal - normal| < 1e-5 in either render, not 0 in both, as in
+        // the background), and the depth gradients that gather them from a 4-neighbour, are
+        // left out across renders.
+        let gpu_out = frame.read_output(&ctx).expect("read");
+        let (dg, dc) = (l1_argument(&gpu_out, &cam), l1_argument(&cpu_out, &cam));
+        let kink: Vec<bool> = dg
+            .iter()
+            .zip(&dc)
+            .map(|(a, b)| (a.abs() < 1e-5 || b.abs() < 1e-5) && !(*a == 0.0 && *b == 0.0))
+            .collect();
+        let kink_px =
+            |x: usize, y: usize| kink[3 * (y * w + x)..3 * (y * w + x) + 3].contains(&true);
+        let near_kink = |p: usize| {
+            let (x, y) = (p % w, p / w);
+            (y > 0 && kink_px(x, y - 1))
+                || (y + 1 < h && kink_px(x, y + 1))
+                || (x > 0 && kink_px(x - 1, y))
+                || (x + 1 < w && kink_px(x + 1, y))
+        };
+        let left_out = (
+            kink.iter().filter(|k| **k).count(),
+            (0..n).filter(|p| near_kink(*p)).count(),
+        );
+
+        let cpu_weight = cpu_edge_weight(&gt_out.rgb, w, h, 3);
+        // The CPU trainer on the GPU's render (same inputs: the losses alone), then on its own
+        // render (the renders' differences as well).
+        for (same_inputs, out, tol) in [(true, &gpu_out, 1e-5f32), (false, &cpu_out, 1e-4)] {
+            let mut grads = OutputGrads::default();
+            let values = image_losses(
+                out,
+                &gt_out.rgb,
+                &cam,
+                &cpu_weight,
+                &config,
+                true,
+                None,
+                &mut grads,
+            )
+            .expect("cpu losses");
+            let errs = [
+                rel(rgb_value.l1, values.l1),
+                rel(rgb_value.ssim, values.ssim),
+                rel(sv_value, values.single_view),
+            ];
+            let all = |_: usize| true;
+            let grad_errs = [
+                ("d rgb", outliers(&up[..3 * n], &grads.d_rgb, tol, all)),
+                (
+                    "d normal",
+                    outliers(&up[4 * n..7 * n], &grads.d_normal, tol, |i| {
+                        same_inputs || !kink[i]
+                    }),
+                ),
+                (
+                    "d depth",
+                    outliers(&up[8 * n..9 * n], &grads.d_depth, tol, |p| {
+                        same_inputs || !near_kink(p)
+                    }),
+                ),
+            ];
+            let what = if same_inputs { "gpu" } else { "cpu" };
+            eprintln!(
+                "image losses on the {what} render ({w}x{h}): l1 {} vs {}, ssim {} vs {}, single \
+                 view {sv_value} vs {}; relative errors (l1, ssim, single view) {errs:?}; \
+                 gradients (values off by > {tol:.0e} of max |cpu|, worst / max) {grad_errs:?}{}",
+                rgb_value.l1,
+                values.l1,
+                rgb_value.ssim,
+                values.ssim,
+                values.single_view,
+                if same_inputs {
+                    String::new()
+                } else {
+                    format!(
+                        " ({} normal values at the kink, {} depth pixels beside one, left out)",
+                        left_out.0, left_out.1
+                    )
+                }
+            );
+            assert!(
+                errs.iter().all(|e| *e < f64::from(tol)),
+                "{what} render: {errs:?}"
+            );
+            for (name, (count, _)) in grad_errs {
+                assert_eq!(count, 0, "{what} render, {name}: {count} values differ");
+            }
+        }
+    }
+
+    #[test]
+    fn mismatched_sizes_are_errors() {
+        let Some(ctx) = test_context() else { return };
+        let (cam, _) = cameras(12, 10);
+        let n = 120;
+        let small = storage_from(&ctx, "small", &vec![1.0f32; n - 1]).expect("upload");
+        let depth = storage_from(&ctx, "depth", &vec![1.0f32; n]).expect("upload");
+        let is_len =
+            |r: Result<wgpu::Buffer, GpuError>| matches!(r, Err(GpuError::LengthMismatch { .. }));
+        assert!(is_len(depth_normal(&ctx, &small, &cam)));
+        assert!(is_len(depth_normal_backward(&ctx, &depth, &cam, &depth)));
+        let e = GpuEdgeWeight::from_buffer(&ctx, &depth, 12, 10, 3);
+        assert!(matches!(e, Err(GpuError::LengthMismatch { .. })), "{e:?}");
+        assert!(GpuEdgeWeight::from_buffer(&ctx, &depth, 12, 10, 0).is_err());
+        assert!(GpuDepthNormalLoss::new(&ctx, 0, 10).is_err());
+
+        let weight = GpuEdgeWeight::from_buffer(&ctx, &depth, 12, 10, 1).expect("weight");
+        let loss = GpuDepthNormalLoss::new(&ctx, 12, 10).expect("scratch");
+        let planes = storage_zeroed::<f32>(&ctx, "planes", 9 * n).expect("alloc");
+        let upstream = storage_zeroed::<f32>(&ctx, "upstream", upstream_len(n)).expect("alloc");
+        let maps = RenderMaps::render_layout(&planes, n);
+        let run = |maps: &RenderMaps<'_>, cam: &CameraF<f32>, up: &wgpu::Buffer| {
+            loss.run(&ctx, maps, &weight, cam, 1.0, up)
+        };
+        run(&maps, &cam, &upstream).expect("matching sizes");
+        let (other, _) = cameras(10, 12);
+        assert!(matches!(
+            run(&maps, &other, &upstream),
+            Err(GpuError::Invalid { .. })
+        ));
+        let short = RenderMaps::render_layout(&small, n);
+        assert!(matches!(
+            run(&short, &cam, &upstream),
+            Err(GpuError::LengthMismatch { .. })
+        ));
+        let short_up = storage_zeroed::<f32>(&ctx, "upstream", upstream_len(n) - 1).expect("alloc");
+        assert!(matches!(
+            run(&maps, &cam, &short_up),
+            Err(GpuError::LengthMismatch { .. })
+        ));
+    }
+}
