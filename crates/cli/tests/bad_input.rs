@@ -25,6 +25,7 @@ fn missing_inputs_exit_1_with_the_path() {
         vec!["eval", "--mesh", &m, "--gt", &m],
         vec!["extract", "-m", &m],
         vec!["render", "-m", &m],
+        vec!["synth", "--mesh", &m, "-o", &m],
     ] {
         let (code, stderr) = run(&args);
         assert_eq!(code, 1, "{args:?}: {stderr}");
@@ -34,6 +35,11 @@ fn missing_inputs_exit_1_with_the_path() {
             "{args:?} does not name the path: {stderr}"
         );
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        // The OS reason once, not once per layer of the error chain.
+        assert!(
+            stderr.matches("(os error").count() <= 1,
+            "{args:?} repeats its cause: {stderr}"
+        );
     }
 }
 
