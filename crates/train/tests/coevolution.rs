@@ -185,8 +185,8 @@ fn mesh_loss_gradient_reaching_the_surfels_matches_finite_differences() {
 }
 
 /// Symmetric Chamfer distance of `m` to the unit sphere: mean of the accuracy (exact distance of
-/// each vertex to the sphere) and the completeness (distance of 2000 Fibonacci sphere points to
-/// the nearest vertex).
+/// each vertex to the sphere) and the completeness (exact distance of 2000 Fibonacci sphere
+/// points to the mesh surface).
 fn sphere_chamfer(m: &mesh::Mesh) -> (f64, f64) {
     let acc = m
         .positions
@@ -203,10 +203,11 @@ fn sphere_chamfer(m: &mesh::Mesh) -> (f64, f64) {
             [(r * a.cos()) as f32, y as f32, (r * a.sin()) as f32]
         })
         .collect();
-    let comp = mesh::spatial::nearest_points(&m.positions, &gt)
-        .expect("vertices")
+    let faces = mesh::spatial::FaceIndex::new(m).expect("faces");
+    let comp = faces
+        .nearest_faces(&gt, true)
         .iter()
-        .map(|&(_, d)| d)
+        .map(|f| f.distance)
         .sum::<f64>()
         / gt.len() as f64;
     (acc, comp)
@@ -227,7 +228,7 @@ fn base_config(iterations: usize) -> TrainConfig {
         checkpoint_interval: 0,
         log_interval: 10,
         mesh: train::MeshConfig {
-            voxel_size: 0.06,
+            voxel_size: 0.03,
             mask_depth: true,
             ..train::MeshConfig::default()
         },
@@ -236,9 +237,9 @@ fn base_config(iterations: usize) -> TrainConfig {
 }
 
 #[test]
-fn full_pipeline_on_the_sphere_is_finite_watertight_bounded_and_measured_against_no_mesh_loop() {
+fn full_pipeline_on_the_sphere_beats_no_mesh_loop_and_is_finite_watertight_bounded() {
     let (scene, _) = sphere_scene(16, 48, 400, 4);
-    let (warm, stage2) = (500, 300);
+    let (warm, stage2) = (500, 1500);
     let mut quiet = |_: &train::StepReport, _: usize| {};
     // Baseline: the warm-up alone for as many iterations as both stages together.
     let base_dir = tempfile::tempdir().expect("tmp");
@@ -268,7 +269,7 @@ fn full_pipeline_on_the_sphere_is_finite_watertight_bounded_and_measured_against
             dpsr_res: 48,
             geo_interval: 50,
             freeze_rotation_for: 50,
-            proxy_snapshot_interval: 100,
+            proxy_snapshot_interval: 500,
             ..Stage2Config::default()
         },
         ..base_config(warm)
@@ -306,7 +307,7 @@ fn full_pipeline_on_the_sphere_is_finite_watertight_bounded_and_measured_against
         train::stage2::reinit::mean_outwardness(&initial) > 0.5,
         "the initial mesh faces outward"
     );
-    for k in [100, 200, 300] {
+    for k in [500, 1000, 1500] {
         let proxy = read(full_dir.path(), &format!("mesh/proxy_iteration_{k}.ply"));
         let (acc, comp) = sphere_chamfer(&proxy);
         eprintln!(
@@ -349,7 +350,16 @@ fn full_pipeline_on_the_sphere_is_finite_watertight_bounded_and_measured_against
         }
     }
     assert!(mesh_lines > 20, "{mesh_lines} logged mesh-loss lines");
-    // Both reconstruct the sphere; the mesh loop is not worse (see the measured numbers).
+    // The mesh loop beats the warm-up alone at the same iteration count. Measured on 2 threads:
+    // 0.0111 (acc 0.0124, comp 0.0099) against 0.0129 (acc 0.0141, comp 0.0116), 14% lower.
+    // Most of the gain is the rendered surface moving towards the proxy, which is built from the
+    // surfel centres (completeness 0.004) where the plane depth of the TSDF sits outside them.
+    // With a stage 2 of 300 iterations the re-initialisation had not recovered and the full run
+    // was 9% worse (the re-initialised surfels start at opacity 0.1), so stage 2 runs three
+    // times the warm-up here; the paper gives the two stages 10k iterations each.
     assert!(ca < 0.05 && cb < 0.05, "chamfer {ca} vs {cb}");
-    assert!(cb < ca * 1.25, "full {cb} vs no-mesh-loop {ca}");
+    assert!(
+        cb < ca * 0.95,
+        "full {cb} is not 5% below no-mesh-loop {ca}"
+    );
 }
