@@ -156,6 +156,31 @@ fn save_png(path: &Path, pixels: &[u8], width: u32, height: u32) -> anyhow::Resu
 }
 
 /// `render -m`: the run's split rendered with its settings, ground truth beside it, and scores.
+fn create_depth_dirs(output: &Path) -> anyhow::Result<()> {
+    for d in ["depth", "alpha"] {
+        let p = output.join(d);
+        std::fs::create_dir_all(&p).with_context(|| format!("creating {}", p.display()))?;
+    }
+    Ok(())
+}
+
+/// `OUT/depth/NAME.npy` and `OUT/alpha/NAME.npy` of one render (`--save-depth`).
+fn write_depth_maps(
+    output: &Path,
+    name: &str,
+    out: &splat::RenderOutput<f32>,
+) -> anyhow::Result<()> {
+    for (dir, map) in [("depth", &out.depth), ("alpha", &out.alpha)] {
+        write_npy(
+            &output.join(dir).join(format!("{name}.npy")),
+            out.height,
+            out.width,
+            map,
+        )?;
+    }
+    Ok(())
+}
+
 fn run_model(args: &Args, model: &Path) -> anyhow::Result<()> {
     let run = run_settings(model)?;
     let surfels = splat::ply::read_surfels(&run.ply)
@@ -203,6 +228,9 @@ fn run_model(args: &Args, model: &Path) -> anyhow::Result<()> {
         let p = output.join(d);
         std::fs::create_dir_all(&p).with_context(|| format!("creating {}", p.display()))?;
     }
+    if args.save_depth {
+        create_depth_dirs(&output)?;
+    }
     let settings = RenderSettings {
         background,
         sh_degree: args.sh_degree,
@@ -215,6 +243,9 @@ fn run_model(args: &Args, model: &Path) -> anyhow::Result<()> {
         let out = render(&surfels, cam, &settings, &mut state)
             .with_context(|| format!("rendering {}", cam.name))?;
         let name = stem(&cam.name);
+        if args.save_depth {
+            write_depth_maps(&output, &name, &out)?;
+        }
         let pred = to_8bit(&out.rgb);
         let gt = to_8bit(&v.image.data);
         save_png(
@@ -292,10 +323,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let rgb_dir = output.join("rgb");
     std::fs::create_dir_all(&rgb_dir).with_context(|| format!("creating {}", rgb_dir.display()))?;
     if args.save_depth {
-        for d in ["depth", "alpha"] {
-            let p = output.join(d);
-            std::fs::create_dir_all(&p).with_context(|| format!("creating {}", p.display()))?;
-        }
+        create_depth_dirs(output)?;
     }
     let mut state = RenderState::default();
     for v in views {
@@ -318,18 +346,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         )
         .with_context(|| format!("writing {}", png.display()))?;
         if args.save_depth {
-            write_npy(
-                &output.join("depth").join(format!("{name}.npy")),
-                out.height,
-                out.width,
-                &out.depth,
-            )?;
-            write_npy(
-                &output.join("alpha").join(format!("{name}.npy")),
-                out.height,
-                out.width,
-                &out.alpha,
-            )?;
+            write_depth_maps(output, &name, &out)?;
         }
     }
     eprintln!(
