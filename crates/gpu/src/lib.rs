@@ -58,6 +58,7 @@ pub mod composite;
 pub mod context;
 pub mod depth_normal;
 pub mod error;
+pub mod isosurface;
 pub mod losses;
 pub mod model;
 pub mod pipeline;

@@ -27,6 +27,19 @@ mod table;
 use extract::{extract, Dense};
 use num_traits::Float;
 
+/// Corners `[from, to]` of the 12 cube edges (conventions in the [`table`](self) module docs:
+/// corner `c` has offset `(c & 1, (c >> 1) & 1, (c >> 2) & 1)`, edge `4 a + m` runs along axis
+/// `a`), exposed with [`case_table_triangles`] so other backends (the GPU port) use this table.
+pub const CUBE_EDGE_CORNERS: [[u8; 2]; 12] = table::EDGE_CORNERS;
+
+/// The generated table's triangles for `case` (bit `c` set when corner `c` is inside), as
+/// triples of cube edges in emission order.
+pub fn case_table_triangles(case: u8) -> &'static [[u8; 3]] {
+    let t = table::cases();
+    let c = usize::from(case);
+    &t.tris[c][..usize::from(t.count[c])]
+}
+
 /// Source index of a constant (padding) node in [`EdgeCrossing::nodes`].
 pub const NO_NODE: usize = usize::MAX;
 
