@@ -47,7 +47,12 @@
 //!   upstream buffer (`train::step::image_losses`); [`depth_normal::GpuImageLosses`] composes it
 //!   with the RGB loss, not yet called by [`step::photometric_step`].
 //!
-//! Not yet ported: exposure compensation in the step, the multi-view and mesh losses, densification, DPSR, marching cubes and the mesh rasteriser. The trainer does not call this crate yet, so
+//! - Marching cubes, [`isosurface`]: `mesh::isosurface` (plain, masked and padded with a virtual
+//!   constant layer) as edge and cell counts, prefix sums and emit kernels; the same vertices,
+//!   triangles and crossings in the same order, read back or left on the device.
+//!
+//! Not yet ported: exposure compensation in the step, the multi-view and mesh losses,
+//! densification, DPSR and the mesh rasteriser. The trainer does not call this crate yet, so
 //! there is no `--backend` flag: training runs on the CPU.
 
 pub mod adam;
