@@ -146,6 +146,17 @@ pub struct TrainConfig {
     /// At most this many pixels per iteration enter the NCC loss.
     #[arg(long, default_value_t = 102_400, help_heading = "Losses")]
     pub multi_view_samples: usize,
+    /// A view's multi-view neighbours are the nearest training cameras (at most 8) whose viewing
+    /// directions differ from its own by less than this many degrees (PGSR: 30).
+    #[arg(long, default_value_t = 30.0, help_heading = "Losses")]
+    pub multi_view_max_angle: f64,
+    /// ... and whose centres lie farther than this from its own, in scene units (PGSR: 0.01).
+    #[arg(long, default_value_t = 0.01, help_heading = "Losses")]
+    pub multi_view_min_distance: f64,
+    /// ... and closer than this, in scene units (PGSR: 1.5, sized for DTU and NeRF-synthetic
+    /// camera rigs; N views on a sphere of radius r are about 3.5 r / sqrt(N) apart).
+    #[arg(long, default_value_t = 1.5, help_heading = "Losses")]
+    pub multi_view_max_distance: f64,
     /// The NCC grey images are the training size divided by this (PGSR; DTU/TNT: 0.5). They are
     /// resampled from the training image.
     #[arg(long, default_value_t = 1.0, help_heading = "Losses")]
@@ -244,6 +255,9 @@ impl Default for TrainConfig {
             multi_view_from: 0,
             multi_view_max_error: 1.0,
             multi_view_samples: 102_400,
+            multi_view_max_angle: 30.0,
+            multi_view_min_distance: 0.01,
+            multi_view_max_distance: 1.5,
             ncc_scale: 1.0,
             densify_from: 500,
             densify_until: 9000,
@@ -365,6 +379,16 @@ impl Preset {
 }
 
 impl TrainConfig {
+    /// The neighbour selection of the multi-view losses.
+    pub fn neighbour_params(&self) -> scene::NeighbourParams {
+        scene::NeighbourParams {
+            max_angle_deg: self.multi_view_max_angle,
+            min_distance: self.multi_view_min_distance,
+            max_distance: self.multi_view_max_distance,
+            ..scene::NeighbourParams::default()
+        }
+    }
+
     /// The preset's values (or the defaults), overridden by the `parsed` value of every flag
     /// whose id is in `explicit` (the flags the user typed; clap ids are the field names).
     pub fn resolve(preset: Option<Preset>, parsed: &TrainConfig, explicit: &[String]) -> Self {
@@ -437,6 +461,22 @@ impl TrainConfig {
             return bad(format!(
                 "--multi-view-max-error {} must be finite and positive",
                 self.multi_view_max_error
+            ));
+        }
+        if !(self.multi_view_max_angle > 0.0 && self.multi_view_max_angle <= 180.0) {
+            return bad(format!(
+                "--multi-view-max-angle {} must be in (0, 180] degrees",
+                self.multi_view_max_angle
+            ));
+        }
+        if !(self.multi_view_min_distance >= 0.0
+            && self.multi_view_max_distance.is_finite()
+            && self.multi_view_max_distance > self.multi_view_min_distance)
+        {
+            return bad(format!(
+                "--multi-view-min-distance {} and --multi-view-max-distance {} must satisfy \
+                 0 <= min < max (finite)",
+                self.multi_view_min_distance, self.multi_view_max_distance
             ));
         }
         if !(self.ncc_scale.is_finite() && self.ncc_scale >= 0.125 && self.ncc_scale <= 8.0) {

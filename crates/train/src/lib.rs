@@ -15,6 +15,7 @@ pub mod exposure;
 pub mod extract;
 pub mod init;
 pub mod model;
+pub mod neighbour_report;
 pub mod stage2;
 pub mod step;
 pub mod synthetic;

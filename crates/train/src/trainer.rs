@@ -182,7 +182,7 @@ impl<'a> Trainer<'a> {
         }
         let cameras = scene.train.iter().map(|v| &v.camera);
         Self {
-            neighbours: scene::neighbours(cameras, &scene::NeighbourParams::default()),
+            neighbours: scene::neighbours(cameras, &config.neighbour_params()),
             greys: vec![None; scene.train.len()],
             neighbour_state: RenderState::default(),
             multi_view: MultiViewGrads::default(),

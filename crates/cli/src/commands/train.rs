@@ -105,6 +105,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         config.validate()?;
         let source = args.source.as_deref().context("-s SCENE is required")?;
         let scene = load(source, &config)?;
+        let neighbours = train::neighbour_report::NeighbourReport::new(&scene, &config);
+        if let Some(w) = neighbours.warning(&config) {
+            eprintln!("warning: {w}");
+        }
         super::run_source::record(out, source)?;
         match &args.warmup_from {
             Some(warm) => train::from_warmup(&scene, config, warm, out, &options, &mut progress)?,
