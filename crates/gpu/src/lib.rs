@@ -51,8 +51,13 @@
 //!   constant layer) as edge and cell counts, prefix sums and emit kernels; the same vertices,
 //!   triangles and crossings in the same order, read back or left on the device.
 //!
+//! - The forward of the Poisson solve, [`dpsr::GpuDpsr`] (`mesh::dpsr::DpsrSolver::forward`):
+//!   trilinear scatter with fixed-point integer atomics (deterministic), a mixed-radix (2, 3, 5)
+//!   Stockham FFT per axis, the spectral solve with the CPU's Nyquist convention, shift, scale
+//!   and surface prior; the field stays on the device for [`isosurface`].
+//!
 //! Not yet ported: exposure compensation in the step, the multi-view and mesh losses,
-//! densification, DPSR and the mesh rasteriser. The trainer does not call this crate yet, so
+//! densification, the backward of DPSR and the mesh rasteriser. The trainer does not call this crate yet, so
 //! there is no `--backend` flag: training runs on the CPU.
 
 pub mod adam;
@@ -62,6 +67,7 @@ pub mod buffers;
 pub mod composite;
 pub mod context;
 pub mod depth_normal;
+pub mod dpsr;
 pub mod error;
 pub mod isosurface;
 pub mod losses;
