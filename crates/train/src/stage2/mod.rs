@@ -463,7 +463,8 @@ pub fn run<'a>(
             let line = json!({
                 "stage": 2, "iteration": k, "view": r.view, "loss": r.losses.total,
                 "l1": r.losses.l1, "ssim": r.losses.ssim, "scale": r.losses.scale,
-                "single_view": r.losses.single_view, "mesh_depth": mesh_depth,
+                "single_view": r.losses.single_view, "multi_view_geo": r.losses.geometric,
+                "multi_view_ncc": r.losses.ncc, "mesh_depth": mesh_depth,
                 "mesh_normal": mesh_normal, "mesh_pixels": mesh_pixels, "psnr": r.psnr,
                 "surfels": trainer.model().count(), "proxy_faces": co.chain.triangles().len(),
                 "densify": r.densify.map(|d| json!({"cloned": d.cloned, "split": d.split, "pruned": d.pruned})),
