@@ -1,4 +1,4 @@
-//! The forward of the differentiable Poisson solve (`mesh::dpsr::DpsrSolver::forward`) on the
+//! The differentiable Poisson solve (`mesh::dpsr::DpsrSolver`, forward and backward) on the
 //! device: oriented points -> indicator-like field `phi` on an `R^3` periodic grid (layout
 //! `(i R + j) R + k`), left in [`GpuDpsr::field_buffer`] for `isosurface::marching_cubes_device`.
 //!
@@ -15,9 +15,10 @@
 //!   Nyquist-bin convention mapped onto the full spectrum (see the shader header).
 //! - Shift, scale and prior blend (`shaders/dpsr_normalise.wgsl`): fixed-order tree sums; shift
 //!   and corner are read back (8 bytes) so a degenerate field is an error, as on the CPU.
-//!
-//! Not ported: the backward.
+//! - Backward (`dpsr/backward.rs`): `mesh::dpsr::DpsrSolver::backward`, per-point gradients left
+//!   on the device ([`GpuDpsr::backward_device`]) or read back ([`GpuDpsr::backward`]).
 
+mod backward;
 mod fft;
 
 use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
@@ -27,6 +28,7 @@ use crate::pipeline::{dispatch, Binding, KernelSpec};
 use bytemuck::Zeroable;
 use fft::{radices, Fft3, FftBindings, SUPPORTED_FACTORS};
 use mesh::dpsr::DpsrError;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 pub use fft::SUPPORTED_FACTORS as FFT_FACTORS;
 
@@ -149,6 +151,16 @@ pub struct GpuDpsr {
     spectral_groups: Vec<wgpu::BindGroup>,
     points: Option<PointBuffers>,
     saved: Option<(f32, f32)>,
+    /// Per-axis (signed frequency, Gaussian factor), shared with the backward's spectral step.
+    tables: wgpu::Buffer,
+    /// Points of the last successful forward.
+    point_count: usize,
+    /// Whether the transform buffers still hold the last forward's raw solve (an atomic so that
+    /// [`Self::fft_only`], which overwrites it, can take `&self`).
+    raw_in_transform: AtomicBool,
+    /// Whether the backward state holds the last forward's unblended field.
+    unblended_saved: bool,
+    backward: Option<backward::BackwardState>,
 }
 
 impl std::fmt::Debug for GpuDpsr {
@@ -273,6 +285,11 @@ impl GpuDpsr {
             spectral_groups,
             points: None,
             saved: None,
+            tables,
+            point_count: 0,
+            raw_in_transform: AtomicBool::new(false),
+            unblended_saved: false,
+            backward: None,
         })
     }
 
@@ -387,6 +404,8 @@ impl GpuDpsr {
     ) -> Result<(), GpuError> {
         let _span = tracing::trace_span!("gpu_dpsr_forward").entered();
         self.saved = None;
+        self.raw_in_transform.store(false, Ordering::Relaxed);
+        self.unblended_saved = false;
         let sums = Self::check(points, vectors)?;
         // All-zero vectors give an all-zero raw solve, whose corner equals its mean.
         if sums.iter().all(|&s| s == 0.0) {
@@ -515,11 +534,14 @@ impl GpuDpsr {
             return Err(dpsr_error(&DpsrError::Degenerate));
         }
         self.saved = Some((shift, corner));
+        self.point_count = count;
+        self.raw_in_transform.store(true, Ordering::Relaxed);
         Ok(())
     }
 
     /// The 3D forward FFT alone of a complex `R^3` grid (`[re, im]` per node), unnormalised,
-    /// numpy's sign convention; for tests and benchmarks.
+    /// numpy's sign convention; for tests and benchmarks. It overwrites the forward's raw solve,
+    /// so a backward that has not yet run for the last forward fails afterwards.
     pub fn fft_only(&self, ctx: &GpuContext, data: &[[f32; 2]]) -> Result<Vec<[f32; 2]>, GpuError> {
         let n = self.res * self.res * self.res;
         if data.len() != n {
@@ -529,6 +551,7 @@ impl GpuDpsr {
                 got: data.len(),
             });
         }
+        self.raw_in_transform.store(false, Ordering::Relaxed);
         ctx.queue
             .write_buffer(&self.grid_a, 0, bytemuck::cast_slice(data));
         let mut encoder = ctx.encoder("dpsr fft");

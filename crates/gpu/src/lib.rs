@@ -74,6 +74,7 @@ pub mod losses;
 pub mod model;
 pub mod pipeline;
 pub mod project;
+pub mod raster;
 pub mod render;
 pub mod scan;
 pub mod sh;
