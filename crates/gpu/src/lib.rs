@@ -51,13 +51,14 @@
 //!   constant layer) as edge and cell counts, prefix sums and emit kernels; the same vertices,
 //!   triangles and crossings in the same order, read back or left on the device.
 //!
-//! - The forward of the Poisson solve, [`dpsr::GpuDpsr`] (`mesh::dpsr::DpsrSolver::forward`):
+//! - The Poisson solve, [`dpsr::GpuDpsr`] (`mesh::dpsr::DpsrSolver` forward and backward):
 //!   trilinear scatter with fixed-point integer atomics (deterministic), a mixed-radix (2, 3, 5)
 //!   Stockham FFT per axis, the spectral solve with the CPU's Nyquist convention, shift, scale
-//!   and surface prior; the field stays on the device for [`isosurface`].
+//!   and surface prior; the field stays on the device for [`isosurface`]. The backward runs the
+//!   same pipeline on the adjoint (conjugate multiplier) and writes per-point gradients.
 //!
 //! Not yet ported: exposure compensation in the step, the multi-view and mesh losses,
-//! densification, the backward of DPSR and the mesh rasteriser. The trainer does not call this crate yet, so
+//! densification and the mesh rasteriser. The trainer does not call this crate yet, so
 //! there is no `--backend` flag: training runs on the CPU.
 
 pub mod adam;
@@ -74,7 +75,6 @@ pub mod losses;
 pub mod model;
 pub mod pipeline;
 pub mod project;
-pub mod raster;
 pub mod render;
 pub mod scan;
 pub mod sh;
