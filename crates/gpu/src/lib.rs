@@ -57,8 +57,13 @@
 //!   and surface prior; the field stays on the device for [`isosurface`]. The backward runs the
 //!   same pipeline on the adjoint (conjugate multiplier) and writes per-point gradients.
 //!
-//! Not yet ported: exposure compensation in the step, the multi-view and mesh losses,
-//! densification and the mesh rasteriser. The trainer does not call this crate yet, so
+//! - The mesh rasteriser, [`raster`] (`mesh::raster`): coverage by two integer `atomicMin`
+//!   passes (nearest depth, then lowest face id, the CPU's rule), depth, flat normal and face
+//!   visibility, and the backward to vertex positions summed in a fixed order (no float
+//!   atomics); the mesh can come straight from [`isosurface`] on the device.
+//!
+//! Not yet ported: exposure compensation in the step, the multi-view and mesh losses and
+//! densification. The trainer does not call this crate yet, so
 //! there is no `--backend` flag: training runs on the CPU.
 
 pub mod adam;
@@ -75,6 +80,7 @@ pub mod losses;
 pub mod model;
 pub mod pipeline;
 pub mod project;
+pub mod raster;
 pub mod render;
 pub mod scan;
 pub mod sh;
