@@ -62,8 +62,12 @@
 //!   visibility, and the backward to vertex positions summed in a fixed order (no float
 //!   atomics); the mesh can come straight from [`isosurface`] on the device.
 //!
-//! Not yet ported: exposure compensation in the step, the multi-view and mesh losses and
-//! densification. The trainer does not call this crate yet, so
+//! - The stage-2 mesh losses, [`mesh_loss`] (`train::stage2::mesh_loss`): depth (both forms)
+//!   and normal terms over pixels where both depths are positive, gradients added into the
+//!   render backward's upstream planes and written for [`raster`]'s backward.
+//!
+//! Not yet ported: exposure compensation in the step, the multi-view losses, the sampling of
+//! oriented points from surfels and densification. The trainer does not call this crate yet, so
 //! there is no `--backend` flag: training runs on the CPU.
 
 pub mod adam;
@@ -77,6 +81,7 @@ pub mod dpsr;
 pub mod error;
 pub mod isosurface;
 pub mod losses;
+pub mod mesh_loss;
 pub mod model;
 pub mod pipeline;
 pub mod project;
