@@ -91,9 +91,9 @@ pub mod scan;
 pub mod sh;
 pub mod sort;
 pub mod step;
-pub mod tsdf;
 #[cfg(test)]
 mod test_scenes;
+pub mod tsdf;
 
 pub use backward::{render_backward, render_backward_device, GpuSurfelGrads};
 pub use context::{testing, GpuContext};
