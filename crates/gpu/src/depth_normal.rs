@@ -46,6 +46,7 @@ static DEPTH_NORMAL: KernelSpec = KernelSpec {
     label: "depth_normal",
     source: concat!(
         include_str!("shaders/common.wgsl"),
+        include_str!("shaders/workgroup_sum.wgsl"),
         include_str!("shaders/depth_normal.wgsl")
     ),
     entry_points: &[

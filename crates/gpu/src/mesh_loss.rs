@@ -43,7 +43,10 @@ const LOSS_FINISH: usize = 3;
 
 static MESH_LOSS: KernelSpec = KernelSpec {
     label: "mesh_loss",
-    source: include_str!("shaders/mesh_loss.wgsl"),
+    source: concat!(
+        include_str!("shaders/workgroup_sum.wgsl"),
+        include_str!("shaders/mesh_loss.wgsl")
+    ),
     entry_points: &["count", "count_finish", "loss", "loss_finish"],
     bindings: &[
         Binding::Uniform,

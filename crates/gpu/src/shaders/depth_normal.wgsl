@@ -70,26 +70,10 @@ struct Params {
 @group(0) @binding(4) var<storage, read_write> partials: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read_write> result: array<f32>;
 
-const WG: u32 = 256u;
 const EPS: f32 = 1e-12;
 // Neutral elements of min and max over finite values (an image without interior keeps them,
 // and then no pixel reads them).
 const BIG: f32 = 3.4028235e38;
-
-var<workgroup> red: array<vec4<f32>, 256>;
-
-fn linear_index(lid: vec3<u32>, wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return (wid.x + wid.y * nwg.x) * WG + lid.x;
-}
-
-fn workgroup_index(wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return wid.x + wid.y * nwg.x;
-}
-
-// Sign of d with 0 at ties (the CPU's subgradient).
-fn sign0(d: f32) -> f32 {
-    return select(select(0.0, -1.0, d < 0.0), 1.0, d > 0.0);
-}
 
 fn interior(x: u32, y: u32) -> bool {
     return x > 0u && y > 0u && x + 1u < params.width && y + 1u < params.height;
@@ -226,15 +210,6 @@ fn backward_map(
 }
 
 // Sums red[0..256) into red[0] by a fixed tree (x: sum).
-fn reduce_sum(i: u32) {
-    for (var off = WG / 2u; off > 0u; off >>= 1u) {
-        if i < off {
-            red[i] = red[i] + red[i + off];
-        }
-        workgroupBarrier();
-    }
-}
-
 // red[i].x: min, red[i].y: max.
 fn reduce_min_max(i: u32) {
     for (var off = WG / 2u; off > 0u; off >>= 1u) {

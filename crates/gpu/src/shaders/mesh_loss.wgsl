@@ -42,31 +42,7 @@ struct Params {
 @group(0) @binding(7) var<storage, read_write> partials: array<vec4<f32>>;
 @group(0) @binding(8) var<storage, read_write> result: array<f32>;
 
-const WG: u32 = 256u;
 const MAX_F32: f32 = 3.4028235e38;
-
-var<workgroup> red: array<vec4<f32>, 256>;
-
-fn linear_index(lid: vec3<u32>, wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return (wid.x + wid.y * nwg.x) * WG + lid.x;
-}
-
-fn workgroup_index(wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return wid.x + wid.y * nwg.x;
-}
-
-fn sign0(d: f32) -> f32 {
-    return select(select(0.0, -1.0, d < 0.0), 1.0, d > 0.0);
-}
-
-fn reduce_sum(i: u32) {
-    for (var off = WG / 2u; off > 0u; off >>= 1u) {
-        if i < off {
-            red[i] = red[i] + red[i + off];
-        }
-        workgroupBarrier();
-    }
-}
 
 // log(1 + x) for x >= 0 without the cancellation of log(1 + x) at small x (Goldberg's trick:
 // the rounding error of 1 + x is divided out).
