@@ -66,9 +66,18 @@
 //!   and normal terms over pixels where both depths are positive, gradients added into the
 //!   render backward's upstream planes and written for [`raster`]'s backward.
 //!
-//! Not yet ported: exposure compensation in the step, the multi-view losses, the sampling of
-//! oriented points from surfels and densification. The trainer does not call this crate yet, so
-//! there is no `--backend` flag: training runs on the CPU.
+//! - The per-surfel terms of a step, [`surfel_terms`]: the scale loss, the density
+//!   accumulators (mean2D / AbsGS gradient norms, visibility count, largest radius) and the
+//!   image error behind the step's PSNR.
+//!
+//! - The warm-up trainer's device backend, [`warmup::GpuWarmup`] (`train::DeviceBackend`):
+//!   `train --backend wgpu` runs every warm-up iteration here (render, L1 + SSIM, single-view and
+//!   scale losses, backward, density accumulators, Adam) with the model resident; density
+//!   control runs on the host around a download and an upload.
+//!
+//! Not yet ported: exposure compensation in the step, the multi-view losses (both refused by
+//! name on this backend), and stage 2's per-iteration chain (point sampling from surfels, the
+//! proxy rebuild and its backward to the surfels): stage 2 runs on the CPU after a wgpu warm-up.
 
 pub mod adam;
 pub mod backward;
@@ -91,6 +100,7 @@ pub mod scan;
 pub mod sh;
 pub mod sort;
 pub mod step;
+pub mod surfel_terms;
 #[cfg(test)]
 mod test_scenes;
 pub mod tsdf;

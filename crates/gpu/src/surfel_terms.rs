@@ -1,0 +1,880 @@
+//! Three small per-iteration terms of the CPU trainer (`train::trainer::Trainer::step_with`) on
+//! the device, so a GPU step can keep them there without reading gradients back:
+//!
+//! - [`GpuDensityStats`]: the densification accumulators, twin of
+//!   `train::step::accumulate_density_stats` (3DGS `add_densification_stats` with AbsGS): for
+//!   every surfel with a nonzero screen radius, the norms of its mean2D and AbsGS gradients are
+//!   added up, its view count incremented and its largest radius kept.
+//! - [`GpuScaleLoss`]: PGSR's flattening loss, twin of `train::losses::scale::scale_loss` as
+//!   `train::step::add_scale_loss` calls it (visible = radius > 0): the value and `weight *
+//!   dL_s/ds` added into the log-scale slots of the packed gradients.
+//! - [`GpuImageError`]: the sum of squared errors of a render against its ground truth, the
+//!   numerator of `train::losses::psnr`; [`psnr_of`] finishes it on the host with the CPU's
+//!   formula.
+//!
+//! All three read the per-surfel radii of the forward pass ([`crate::project::GpuSplats::radii`],
+//! one `u32` per surfel, 0 when culled) and the packed gradient records of the backward pass
+//! ([`crate::GpuSurfelGrads::grads`], [`GRAD_STRIDE`] f32 per surfel in the [`GRAD_OFFSETS`]
+//! layout). Sums are fixed-order trees (one per workgroup, then one workgroup over the partials)
+//! and the visible count is an integer, so every result is deterministic without float atomics;
+//! they differ from the CPU's by summation order and the device's `exp` / `sqrt` rounding (see
+//! the tests for the measured differences).
+
+use crate::backward::{GRAD_OFFSETS, GRAD_STRIDE};
+use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
+use crate::context::GpuContext;
+use crate::error::GpuError;
+use crate::pipeline::{dispatch, Binding, KernelSpec};
+
+const WORKGROUP: u32 = 256;
+/// f32 values of [`GpuScaleLoss::result`]: `[L_s, visible count]`.
+pub const SCALE_RESULT_LEN: usize = 2;
+/// f32 values of [`GpuImageError::result`]: `[sum of squared errors]`.
+pub const IMAGE_ERROR_RESULT_LEN: usize = 1;
+
+// The shaders hard-code the record layout; a change in `backward` must show up here.
+const _: () = assert!(GRAD_STRIDE == 64 && GRAD_OFFSETS[2] == 7 && GRAD_OFFSETS[3] == 10);
+
+static DENSITY_STATS: KernelSpec = KernelSpec {
+    label: "density_stats",
+    source: concat!(
+        include_str!("shaders/workgroup_sum.wgsl"),
+        include_str!("shaders/density_stats.wgsl")
+    ),
+    entry_points: &["accumulate"],
+    bindings: &[
+        Binding::Uniform,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+    ],
+};
+
+/// Entry points of `shaders/scale_loss.wgsl`, in [`SCALE_LOSS`] order.
+const SCALE_PARTIALS: usize = 0;
+const SCALE_FINISH: usize = 1;
+const SCALE_GRAD: usize = 2;
+
+static SCALE_LOSS: KernelSpec = KernelSpec {
+    label: "scale_loss",
+    source: concat!(
+        include_str!("shaders/workgroup_sum.wgsl"),
+        include_str!("shaders/scale_loss.wgsl")
+    ),
+    entry_points: &["scale_partials", "scale_finish", "scale_grad"],
+    bindings: &[
+        Binding::Uniform,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+    ],
+};
+
+static IMAGE_ERROR: KernelSpec = KernelSpec {
+    label: "image_error",
+    source: concat!(
+        include_str!("shaders/workgroup_sum.wgsl"),
+        include_str!("shaders/image_error.wgsl")
+    ),
+    entry_points: &["partials", "finish"],
+    bindings: &[
+        Binding::Uniform,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+    ],
+};
+
+/// The uniform of all three shaders (`Params` in each; unused fields are zero).
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    /// Surfels (density, scale) or image values (image error).
+    len: u32,
+    n_partials: u32,
+    weight: f32,
+    _pad: u32,
+}
+
+/// Fails unless `buffer` holds at least `need` 4-byte values.
+fn check_len(what: &'static str, buffer: &wgpu::Buffer, need: usize) -> Result<(), GpuError> {
+    let got = (buffer.size() / 4) as usize;
+    if got < need {
+        return Err(GpuError::LengthMismatch {
+            what,
+            expected: need,
+            got,
+        });
+    }
+    Ok(())
+}
+
+/// `count` surfels as the shaders' u32, refusing counts whose packed records (`GRAD_STRIDE`
+/// f32 each) could not be indexed in u32.
+fn surfel_count(what: &'static str, count: usize) -> Result<u32, GpuError> {
+    count
+        .checked_mul(GRAD_STRIDE)
+        .and_then(|v| u32::try_from(v).ok())
+        .map(|_| count as u32)
+        .ok_or_else(|| GpuError::Invalid {
+            what,
+            reason: format!("{count} surfels exceed u32 indexing of the packed gradients"),
+        })
+}
+
+/// The densification accumulators on the host, as `train::Model` keeps them (one entry per
+/// surfel in each).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DensityStatsHost {
+    /// Sum over views of `|dL/d mean2D|` (`Model::grad_accum`).
+    pub grad_accum: Vec<f32>,
+    /// Sum over views of the AbsGS norm (`Model::abs_grad_accum`).
+    pub abs_grad_accum: Vec<f32>,
+    /// Views in which the surfel was visible (`Model::denom`).
+    pub denom: Vec<u32>,
+    /// Largest screen radius (`Model::max_radii`).
+    pub max_radii: Vec<f32>,
+}
+
+impl DensityStatsHost {
+    /// Zeroed accumulators for `count` surfels (what densification resets them to).
+    pub fn zeros(count: usize) -> Self {
+        Self {
+            grad_accum: vec![0.0; count],
+            abs_grad_accum: vec![0.0; count],
+            denom: vec![0; count],
+            max_radii: vec![0.0; count],
+        }
+    }
+}
+
+/// The densification accumulators on the device, one value per surfel in each buffer.
+#[derive(Debug)]
+pub struct GpuDensityStats {
+    /// f32 per surfel: sum of `|dL/d mean2D|`.
+    pub grad_accum: wgpu::Buffer,
+    /// f32 per surfel: sum of the AbsGS norms.
+    pub abs_grad_accum: wgpu::Buffer,
+    /// u32 per surfel: views in which it was visible.
+    pub denom: wgpu::Buffer,
+    /// f32 per surfel: largest screen radius.
+    pub max_radii: wgpu::Buffer,
+    /// Number of surfels.
+    pub count: usize,
+}
+
+impl GpuDensityStats {
+    /// Uploads `stats`, whose four buffers must have the same length.
+    pub fn upload(ctx: &GpuContext, stats: &DensityStatsHost) -> Result<Self, GpuError> {
+        let count = stats.grad_accum.len();
+        for (what, len) in [
+            ("density abs_grad_accum", stats.abs_grad_accum.len()),
+            ("density denom", stats.denom.len()),
+            ("density max_radii", stats.max_radii.len()),
+        ] {
+            if len != count {
+                return Err(GpuError::LengthMismatch {
+                    what,
+                    expected: count,
+                    got: len,
+                });
+            }
+        }
+        surfel_count("density stats", count)?;
+        Ok(Self {
+            grad_accum: storage_from(ctx, "density grad_accum", &stats.grad_accum)?,
+            abs_grad_accum: storage_from(ctx, "density abs_grad_accum", &stats.abs_grad_accum)?,
+            denom: storage_from(ctx, "density denom", &stats.denom)?,
+            max_radii: storage_from(ctx, "density max_radii", &stats.max_radii)?,
+            count,
+        })
+    }
+
+    /// Reads the accumulators back.
+    pub fn download(&self, ctx: &GpuContext) -> Result<DensityStatsHost, GpuError> {
+        let n = self.count;
+        Ok(DensityStatsHost {
+            grad_accum: read_back(ctx, "density grad_accum", &self.grad_accum, n)?,
+            abs_grad_accum: read_back(ctx, "density abs_grad_accum", &self.abs_grad_accum, n)?,
+            denom: read_back(ctx, "density denom", &self.denom, n)?,
+            max_radii: read_back(ctx, "density max_radii", &self.max_radii, n)?,
+        })
+    }
+
+    /// Records the accumulation of one view into `encoder`: `radii` is the forward's per-surfel
+    /// radius (at least [`Self::count`] u32, [`crate::project::GpuSplats::radii`]), `grads`
+    /// the backward's packed records (at least `GRAD_STRIDE * count` f32,
+    /// [`crate::GpuSurfelGrads::grads`]). Surfels with radius 0 are left alone.
+    pub fn encode_accumulate(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        radii: &wgpu::Buffer,
+        grads: &wgpu::Buffer,
+    ) -> Result<(), GpuError> {
+        let count = surfel_count("density stats", self.count)?;
+        check_len("density radii", radii, self.count)?;
+        check_len("density packed grads", grads, GRAD_STRIDE * self.count)?;
+        if count == 0 {
+            return Ok(());
+        }
+        let params = Params {
+            len: count,
+            n_partials: 0,
+            weight: 0.0,
+            _pad: 0,
+        };
+        let kernel = ctx.kernel(&DENSITY_STATS)?;
+        let uniform = uniform_from(ctx, "density params", &params);
+        let bind = kernel.bind(
+            ctx,
+            &[
+                &uniform,
+                radii,
+                grads,
+                &self.grad_accum,
+                &self.abs_grad_accum,
+                &self.denom,
+                &self.max_radii,
+            ],
+        )?;
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("density stats"),
+            timestamp_writes: None,
+        });
+        dispatch(ctx, &mut pass, &kernel, 0, &bind, count.div_ceil(WORKGROUP));
+        Ok(())
+    }
+
+    /// [`Self::encode_accumulate`], submitted, waiting for the device.
+    pub fn accumulate(
+        &self,
+        ctx: &GpuContext,
+        radii: &wgpu::Buffer,
+        grads: &wgpu::Buffer,
+    ) -> Result<(), GpuError> {
+        let _span = tracing::trace_span!("gpu_density_stats", count = self.count).entered();
+        let mut encoder = ctx.encoder("density stats");
+        self.encode_accumulate(ctx, &mut encoder, radii, grads)?;
+        ctx.submit_and_wait("density stats", encoder)
+    }
+}
+
+/// Device scratch and result of the scale loss for a fixed surfel count, reused across steps
+/// (make a new one when densification changes the count).
+#[derive(Debug)]
+pub struct GpuScaleLoss {
+    /// Number of surfels.
+    pub count: usize,
+    n_partials: u32,
+    partial_sums: wgpu::Buffer,
+    partial_counts: wgpu::Buffer,
+    /// `[visible count]` (u32) of the last run, read by the gradient pass.
+    total: wgpu::Buffer,
+    /// [`SCALE_RESULT_LEN`] f32: `[L_s, visible count]` of the last run (unweighted, as the
+    /// CPU's `add_scale_loss` returns it; the count as f32, exact below 2^24).
+    pub result: wgpu::Buffer,
+}
+
+impl GpuScaleLoss {
+    /// Allocates the scratch for `count` surfels.
+    pub fn new(ctx: &GpuContext, count: usize) -> Result<Self, GpuError> {
+        let n_partials = surfel_count("scale loss", count)?.div_ceil(WORKGROUP);
+        Ok(Self {
+            count,
+            n_partials,
+            partial_sums: storage_zeroed::<f32>(ctx, "scale loss sums", n_partials as usize)?,
+            partial_counts: storage_zeroed::<u32>(ctx, "scale loss counts", n_partials as usize)?,
+            total: storage_zeroed::<u32>(ctx, "scale loss count", 1)?,
+            result: storage_zeroed::<f32>(ctx, "scale loss result", SCALE_RESULT_LEN)?,
+        })
+    }
+
+    /// Records the scale loss into `encoder`: `log_scales` is 3 f32 per surfel
+    /// ([`crate::project::GpuSurfels::log_scales`]), `radii` the forward's radius per surfel
+    /// (visible: radius > 0), `grads` the packed records the gradient `weight * dL_s/ds` is
+    /// ADDED into (log-scale slots only). `weight <= 0` (the CPU skips the loss) records only a
+    /// clear of [`Self::result`], so it reads 0, as the CPU's value.
+    pub fn encode(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        log_scales: &wgpu::Buffer,
+        radii: &wgpu::Buffer,
+        grads: &wgpu::Buffer,
+        weight: f32,
+    ) -> Result<(), GpuError> {
+        let count = surfel_count("scale loss", self.count)?;
+        check_len("scale loss log_scales", log_scales, 3 * self.count)?;
+        check_len("scale loss radii", radii, self.count)?;
+        check_len("scale loss packed grads", grads, GRAD_STRIDE * self.count)?;
+        if weight <= 0.0 {
+            encoder.clear_buffer(&self.result, 0, None);
+            return Ok(());
+        }
+        let params = Params {
+            len: count,
+            n_partials: self.n_partials,
+            weight,
+            _pad: 0,
+        };
+        let kernel = ctx.kernel(&SCALE_LOSS)?;
+        // A fresh uniform per call, so two encodes before one submit keep their own weight.
+        let uniform = uniform_from(ctx, "scale loss params", &params);
+        let bind = kernel.bind(
+            ctx,
+            &[
+                &uniform,
+                radii,
+                log_scales,
+                grads,
+                &self.partial_sums,
+                &self.partial_counts,
+                &self.total,
+                &self.result,
+            ],
+        )?;
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("scale loss"),
+            timestamp_writes: None,
+        });
+        dispatch(
+            ctx,
+            &mut pass,
+            &kernel,
+            SCALE_PARTIALS,
+            &bind,
+            self.n_partials,
+        );
+        // Always one workgroup, so zero surfels still write a zero value and count.
+        dispatch(ctx, &mut pass, &kernel, SCALE_FINISH, &bind, 1);
+        dispatch(ctx, &mut pass, &kernel, SCALE_GRAD, &bind, self.n_partials);
+        Ok(())
+    }
+
+    /// [`Self::encode`], submitted, waiting for the device (the outputs stay on the device).
+    pub fn run(
+        &self,
+        ctx: &GpuContext,
+        log_scales: &wgpu::Buffer,
+        radii: &wgpu::Buffer,
+        grads: &wgpu::Buffer,
+        weight: f32,
+    ) -> Result<(), GpuError> {
+        let _span = tracing::trace_span!("gpu_scale_loss", count = self.count).entered();
+        let mut encoder = ctx.encoder("scale loss");
+        self.encode(ctx, &mut encoder, log_scales, radii, grads, weight)?;
+        ctx.submit_and_wait("scale loss", encoder)
+    }
+
+    /// Reads the value `L_s` of the last run back.
+    pub fn read(&self, ctx: &GpuContext) -> Result<f32, GpuError> {
+        let r: Vec<f32> = read_back(ctx, "scale loss result", &self.result, SCALE_RESULT_LEN)?;
+        Ok(r[0])
+    }
+
+    /// Reads the number of visible surfels of the last run back (0 after a skipped run).
+    pub fn read_visible(&self, ctx: &GpuContext) -> Result<usize, GpuError> {
+        let r: Vec<f32> = read_back(ctx, "scale loss result", &self.result, SCALE_RESULT_LEN)?;
+        Ok(r[1] as usize)
+    }
+}
+
+/// Device scratch and result of the squared image error for a fixed number of values.
+#[derive(Debug)]
+pub struct GpuImageError {
+    len: u32,
+    n_partials: u32,
+    partial_sums: wgpu::Buffer,
+    /// [`IMAGE_ERROR_RESULT_LEN`] f32: the sum of squared errors of the last run.
+    pub result: wgpu::Buffer,
+}
+
+impl GpuImageError {
+    /// Allocates the scratch for images of `len` values (`3 * width * height` for RGB).
+    pub fn new(ctx: &GpuContext, len: usize) -> Result<Self, GpuError> {
+        let len_u32 =
+            u32::try_from(len)
+                .ok()
+                .filter(|&v| v > 0)
+                .ok_or_else(|| GpuError::Invalid {
+                    what: "image error",
+                    reason: format!("{len} values (1 to {} supported)", u32::MAX),
+                })?;
+        let n_partials = len_u32.div_ceil(WORKGROUP);
+        Ok(Self {
+            len: len_u32,
+            n_partials,
+            partial_sums: storage_zeroed::<f32>(ctx, "image error sums", n_partials as usize)?,
+            result: storage_zeroed::<f32>(ctx, "image error result", IMAGE_ERROR_RESULT_LEN)?,
+        })
+    }
+
+    /// Number of image values compared.
+    pub fn len(&self) -> usize {
+        self.len as usize
+    }
+
+    /// Always false: [`Self::new`] refuses empty images.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Records the sum over the first [`Self::len`] values of `(render - gt)^2` into
+    /// [`Self::result`]. Both buffers may be longer: the RGB plane at the start of
+    /// [`crate::composite::GpuImages::pixels`] (`3 * width * height` values, HWC) is passed as
+    /// is, as [`crate::losses::GpuRgbLoss`] takes it, with the ground truth of
+    /// [`crate::GpuImage::buffer`].
+    pub fn encode(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        render: &wgpu::Buffer,
+        gt: &wgpu::Buffer,
+    ) -> Result<(), GpuError> {
+        check_len("image error render", render, self.len())?;
+        check_len("image error gt", gt, self.len())?;
+        let params = Params {
+            len: self.len,
+            n_partials: self.n_partials,
+            weight: 0.0,
+            _pad: 0,
+        };
+        let kernel = ctx.kernel(&IMAGE_ERROR)?;
+        let uniform = uniform_from(ctx, "image error params", &params);
+        let bind = kernel.bind(
+            ctx,
+            &[&uniform, render, gt, &self.partial_sums, &self.result],
+        )?;
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("image error"),
+            timestamp_writes: None,
+        });
+        dispatch(ctx, &mut pass, &kernel, 0, &bind, self.n_partials);
+        dispatch(ctx, &mut pass, &kernel, 1, &bind, 1);
+        Ok(())
+    }
+
+    /// [`Self::encode`], submitted, waiting for the device.
+    pub fn run(
+        &self,
+        ctx: &GpuContext,
+        render: &wgpu::Buffer,
+        gt: &wgpu::Buffer,
+    ) -> Result<(), GpuError> {
+        let _span = tracing::trace_span!("gpu_image_error", len = self.len).entered();
+        let mut encoder = ctx.encoder("image error");
+        self.encode(ctx, &mut encoder, render, gt)?;
+        ctx.submit_and_wait("image error", encoder)
+    }
+
+    /// Reads the sum of squared errors of the last run back.
+    pub fn read(&self, ctx: &GpuContext) -> Result<f32, GpuError> {
+        let r: Vec<f32> = read_back(ctx, "image error result", &self.result, 1)?;
+        Ok(r[0])
+    }
+
+    /// Reads the last run back as a PSNR in dB ([`psnr_of`]).
+    pub fn read_psnr(&self, ctx: &GpuContext) -> Result<f64, GpuError> {
+        Ok(psnr_of(self.read(ctx)?, self.len()))
+    }
+}
+
+/// The PSNR (dB, peak 1) of a sum of squared errors over `len` values, with the formula of
+/// `train::losses::psnr`: `-10 log10(sum / len)` in f64; `+inf` for identical images, NaN for
+/// `len == 0` (the CPU's value for empty images).
+pub fn psnr_of(sum: f32, len: usize) -> f64 {
+    if len == 0 {
+        return f64::NAN;
+    }
+    let mse = f64::from(sum) / len as f64;
+    -10.0 * mse.log10()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::{test_context, Rng};
+    use splat::{RenderOutput, SurfelGrads};
+    use train::losses::scale::{min_axis, scale_loss};
+    use train::step::accumulate_density_stats;
+    use train::Model;
+
+    /// Radii with about a fifth zero (culled), the rest in 1..=40.
+    fn random_radii(rng: &mut Rng, n: usize) -> Vec<u32> {
+        (0..n)
+            .map(|_| {
+                if rng.next_u32().is_multiple_of(5) {
+                    0
+                } else {
+                    1 + rng.next_u32() % 40
+                }
+            })
+            .collect()
+    }
+
+    /// Packed records with every slot random in `[-scale, scale]`.
+    fn random_packed(rng: &mut Rng, n: usize, scale: f32) -> Vec<f32> {
+        (0..GRAD_STRIDE * n)
+            .map(|_| rng.uniform(-scale, scale))
+            .collect()
+    }
+
+    /// The CPU's view of the packed records: only the fields `accumulate_density_stats` reads.
+    fn surfel_grads(packed: &[f32]) -> SurfelGrads {
+        let n = packed.len() / GRAD_STRIDE;
+        let mut g = SurfelGrads::zeros(n);
+        for (i, r) in packed.chunks_exact(GRAD_STRIDE).enumerate() {
+            g.mean2d[i] = [r[11], r[12]];
+            g.mean2d_abs[i] = [r[13], r[14]];
+        }
+        g
+    }
+
+    fn rel_err(a: &[f32], b: &[f32]) -> f64 {
+        assert_eq!(a.len(), b.len());
+        assert!(a.iter().all(|x| x.is_finite()), "non-finite GPU values");
+        a.iter().zip(b).fold(0.0f64, |m, (&x, &y)| {
+            let (x, y) = (f64::from(x), f64::from(y));
+            m.max((x - y).abs() / y.abs().max(1e-30))
+        })
+    }
+
+    #[test]
+    fn density_stats_match_train() {
+        let Some(ctx) = test_context() else { return };
+        let n = 3001;
+        let mut rng = Rng(11);
+        // Nonzero starting accumulators, as after a few views.
+        let start = DensityStatsHost {
+            grad_accum: (0..n).map(|_| rng.uniform(0.0, 0.01)).collect(),
+            abs_grad_accum: (0..n).map(|_| rng.uniform(0.0, 0.02)).collect(),
+            denom: (0..n).map(|_| rng.next_u32() % 7).collect(),
+            max_radii: (0..n).map(|_| (rng.next_u32() % 30) as f32).collect(),
+        };
+        let mut model = Model {
+            grad_accum: start.grad_accum.clone(),
+            abs_grad_accum: start.abs_grad_accum.clone(),
+            denom: start.denom.clone(),
+            max_radii: start.max_radii.clone(),
+            ..Model::default()
+        };
+        let stats = GpuDensityStats::upload(&ctx, &start).expect("upload");
+        // Two views, accumulated in one encoder each.
+        for _ in 0..2 {
+            let radii = random_radii(&mut rng, n);
+            let packed = random_packed(&mut rng, n, 1e-3);
+            let out = RenderOutput {
+                radii: radii.clone(),
+                ..RenderOutput::default()
+            };
+            accumulate_density_stats(&mut model, &out, &surfel_grads(&packed));
+            let radii_buf = storage_from(&ctx, "radii", &radii).expect("upload");
+            let grads_buf = storage_from(&ctx, "grads", &packed).expect("upload");
+            stats
+                .accumulate(&ctx, &radii_buf, &grads_buf)
+                .expect("accumulate");
+        }
+        let got = stats.download(&ctx).expect("download");
+        let e_grad = rel_err(&got.grad_accum, &model.grad_accum);
+        let e_abs = rel_err(&got.abs_grad_accum, &model.abs_grad_accum);
+        let bits_equal = |a: &[f32], b: &[f32]| {
+            a.iter()
+                .zip(b)
+                .filter(|(x, y)| x.to_bits() != y.to_bits())
+                .count()
+        };
+        eprintln!(
+            "density stats, {n} surfels, 2 views: grad_accum max rel err {e_grad:.2e} ({} of {n} \
+             differ in bits), abs_grad_accum {e_abs:.2e} ({} differ)",
+            bits_equal(&got.grad_accum, &model.grad_accum),
+            bits_equal(&got.abs_grad_accum, &model.abs_grad_accum),
+        );
+        assert!(e_grad < 1e-6, "grad_accum {e_grad:.3e}");
+        assert!(e_abs < 1e-6, "abs_grad_accum {e_abs:.3e}");
+        assert_eq!(got.denom, model.denom);
+        assert_eq!(got.max_radii, model.max_radii);
+    }
+
+    #[test]
+    fn density_stats_round_trip_and_check_lengths() {
+        let Some(ctx) = test_context() else { return };
+        let mut rng = Rng(5);
+        let n = 300;
+        let host = DensityStatsHost {
+            grad_accum: (0..n).map(|_| rng.uniform(0.0, 1.0)).collect(),
+            abs_grad_accum: (0..n).map(|_| rng.uniform(0.0, 1.0)).collect(),
+            denom: (0..n).map(|_| rng.next_u32()).collect(),
+            max_radii: (0..n).map(|_| rng.uniform(0.0, 100.0)).collect(),
+        };
+        let stats = GpuDensityStats::upload(&ctx, &host).expect("upload");
+        assert_eq!(stats.count, n);
+        assert_eq!(stats.download(&ctx).expect("download"), host);
+        // Empty stats round-trip too (zero-sized buffers are padded, the count is 0).
+        let empty = GpuDensityStats::upload(&ctx, &DensityStatsHost::default()).expect("upload");
+        assert_eq!(
+            empty.download(&ctx).expect("download"),
+            DensityStatsHost::default()
+        );
+        for bad in [
+            DensityStatsHost {
+                denom: vec![0; n - 1],
+                ..host.clone()
+            },
+            DensityStatsHost {
+                max_radii: vec![0.0; n + 1],
+                ..host.clone()
+            },
+            DensityStatsHost {
+                abs_grad_accum: Vec::new(),
+                ..host.clone()
+            },
+        ] {
+            assert!(matches!(
+                GpuDensityStats::upload(&ctx, &bad),
+                Err(GpuError::LengthMismatch { .. })
+            ));
+        }
+        // Short radii or gradients are refused before anything is recorded.
+        let radii = storage_zeroed::<u32>(&ctx, "radii", n).expect("alloc");
+        let short_radii = storage_zeroed::<u32>(&ctx, "radii", n - 1).expect("alloc");
+        let grads = storage_zeroed::<f32>(&ctx, "grads", GRAD_STRIDE * n).expect("alloc");
+        let short_grads = storage_zeroed::<f32>(&ctx, "grads", GRAD_STRIDE * n - 1).expect("alloc");
+        let length = |r: Result<(), GpuError>| matches!(r, Err(GpuError::LengthMismatch { .. }));
+        assert!(length(stats.accumulate(&ctx, &short_radii, &grads)));
+        assert!(length(stats.accumulate(&ctx, &radii, &short_grads)));
+        // All radii zero: nothing changes.
+        stats.accumulate(&ctx, &radii, &grads).expect("accumulate");
+        assert_eq!(stats.download(&ctx).expect("download"), host);
+    }
+
+    /// Log-scales in `[-5, 1]`, a few surfels with tied smallest components.
+    fn random_log_scales(rng: &mut Rng, n: usize) -> Vec<[f32; 3]> {
+        (0..n)
+            .map(|i| {
+                let mut s = [0; 3].map(|_| rng.uniform(-5.0, 1.0));
+                if i % 97 == 0 {
+                    s[2] = s[0].min(s[1]);
+                }
+                s
+            })
+            .collect()
+    }
+
+    #[test]
+    fn scale_loss_matches_train() {
+        let Some(ctx) = test_context() else { return };
+        let n = 4099;
+        let weight = 0.5f32;
+        let mut rng = Rng(21);
+        let log_scales = random_log_scales(&mut rng, n);
+        let radii = random_radii(&mut rng, n);
+        // A nonzero packed buffer the gradient is added into (a render backward's output), at
+        // about the size of the added gradients so the comparison sees the addition.
+        let packed = random_packed(&mut rng, n, 1e-3);
+        let visible: Vec<bool> = radii.iter().map(|&r| r > 0).collect();
+        let count = visible.iter().filter(|v| **v).count();
+
+        let grad_of = |p: &[f32]| -> Vec<[f32; 3]> {
+            p.chunks_exact(GRAD_STRIDE)
+                .map(|r| [r[7], r[8], r[9]])
+                .collect()
+        };
+        let mut cpu32 = grad_of(&packed);
+        let v32 = scale_loss(&log_scales, &visible, weight, &mut cpu32);
+        let s64: Vec<[f64; 3]> = log_scales.iter().map(|s| s.map(f64::from)).collect();
+        let mut g64 = vec![[0.0f64; 3]; n];
+        let v64 = scale_loss(&s64, &visible, f64::from(weight), &mut g64);
+
+        let ls = storage_from(&ctx, "log scales", &log_scales).expect("upload");
+        let rb = storage_from(&ctx, "radii", &radii).expect("upload");
+        let gb = storage_from(&ctx, "grads", &packed).expect("upload");
+        let loss = GpuScaleLoss::new(&ctx, n).expect("alloc");
+        loss.run(&ctx, &ls, &rb, &gb, weight).expect("run");
+        let value = loss.read(&ctx).expect("read");
+        assert_eq!(loss.read_visible(&ctx).expect("read"), count);
+        let after: Vec<f32> = read_back(&ctx, "grads", &gb, GRAD_STRIDE * n).expect("read");
+
+        // Untouched slots bit for bit: everything but the smallest log-scale of visible surfels.
+        for i in 0..n {
+            let touched = visible[i].then(|| 7 + min_axis(&log_scales[i]));
+            for j in 0..GRAD_STRIDE {
+                if Some(j) != touched {
+                    let at = i * GRAD_STRIDE + j;
+                    assert_eq!(
+                        after[at].to_bits(),
+                        packed[at].to_bits(),
+                        "surfel {i} slot {j}"
+                    );
+                }
+            }
+        }
+        let e_v32 = (f64::from(value) - f64::from(v32)).abs() / f64::from(v32).abs();
+        let e_v64 = (f64::from(value) - v64).abs() / v64.abs();
+        // Slots against the CPU's f32 result (same start, same addition): per value (which
+        // cancellation between the start and the addition can inflate, so only reported) and
+        // relative to the largest gradient.
+        let gpu = grad_of(&after);
+        let e_g32_each = rel_err(gpu.as_flattened(), cpu32.as_flattened());
+        let top32 = cpu32
+            .as_flattened()
+            .iter()
+            .fold(0.0f64, |m, v| m.max(f64::from(*v).abs()));
+        let e_g32 = gpu
+            .as_flattened()
+            .iter()
+            .zip(cpu32.as_flattened())
+            .fold(0.0f64, |m, (&a, &b)| {
+                m.max((f64::from(a) - f64::from(b)).abs())
+            })
+            / top32;
+        // And the GPU's added amount against the f64 gradient, relative to the largest one.
+        let top = g64
+            .as_flattened()
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        let start = grad_of(&packed);
+        let e_g64 = gpu
+            .as_flattened()
+            .iter()
+            .zip(start.as_flattened())
+            .zip(g64.as_flattened())
+            .fold(0.0f64, |m, ((&a, &s), &g)| {
+                m.max((f64::from(a) - f64::from(s) - g).abs())
+            })
+            / top;
+        eprintln!(
+            "scale loss, {n} surfels ({count} visible), weight {weight}: value {value:.6e} vs \
+             f32 {e_v32:.2e}, vs f64 {e_v64:.2e}; log-scale grads vs f32 (max abs err / max |grad|) \
+             {e_g32:.2e}, per value {e_g32_each:.2e}; added amount vs f64 (max abs err / max \
+             |grad|) {e_g64:.2e}"
+        );
+        assert!(e_v32 < 1e-5, "value vs f32 {e_v32:.3e}");
+        assert!(e_v64 < 1e-5, "value vs f64 {e_v64:.3e}");
+        assert!(e_g32 < 1e-5, "grads vs f32 {e_g32:.3e}");
+        assert!(e_g64 < 1e-5, "grads vs f64 {e_g64:.3e}");
+
+        // Deterministic: a second run adds the same amounts again and gives the same bits.
+        loss.run(&ctx, &ls, &rb, &gb, weight).expect("run");
+        assert_eq!(loss.read(&ctx).expect("read").to_bits(), value.to_bits());
+    }
+
+    #[test]
+    fn scale_loss_without_visible_surfels_or_weight_is_zero() {
+        let Some(ctx) = test_context() else { return };
+        let n = 700;
+        let mut rng = Rng(3);
+        let log_scales = random_log_scales(&mut rng, n);
+        let packed = random_packed(&mut rng, n, 1.0);
+        let ls = storage_from(&ctx, "log scales", &log_scales).expect("upload");
+        let gb = storage_from(&ctx, "grads", &packed).expect("upload");
+        let loss = GpuScaleLoss::new(&ctx, n).expect("alloc");
+        let unchanged = |what: &str| {
+            let after: Vec<f32> = read_back(&ctx, "grads", &gb, GRAD_STRIDE * n).expect("read");
+            assert!(
+                after
+                    .iter()
+                    .zip(&packed)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{what}: grads changed"
+            );
+        };
+        // Some visible first, so the zero below is written, not left over.
+        let visible_radii = random_radii(&mut rng, n);
+        let rb = storage_from(&ctx, "radii", &visible_radii).expect("upload");
+        let scratch = storage_from(&ctx, "grads", &packed).expect("upload");
+        loss.run(&ctx, &ls, &rb, &scratch, 1.0).expect("run");
+        assert!(loss.read(&ctx).expect("read") > 0.0);
+
+        let zero = storage_zeroed::<u32>(&ctx, "radii", n).expect("alloc");
+        loss.run(&ctx, &ls, &zero, &gb, 1.0).expect("run");
+        assert_eq!(loss.read(&ctx).expect("read"), 0.0);
+        assert_eq!(loss.read_visible(&ctx).expect("read"), 0);
+        unchanged("no visible surfel");
+        let mut sink = vec![[0.0f32; 3]; n];
+        assert_eq!(
+            scale_loss(&log_scales, &vec![false; n], 1.0, &mut sink),
+            0.0
+        );
+
+        // Visible surfels but weight 0: nothing recorded but the cleared value.
+        loss.run(&ctx, &ls, &rb, &scratch, 1.0).expect("run");
+        loss.run(&ctx, &ls, &rb, &gb, 0.0).expect("run");
+        assert_eq!(loss.read(&ctx).expect("read"), 0.0);
+        unchanged("zero weight");
+
+        // Zero surfels: a valid, empty loss.
+        let none = GpuScaleLoss::new(&ctx, 0).expect("alloc");
+        none.run(&ctx, &ls, &zero, &gb, 1.0).expect("run");
+        assert_eq!(none.read(&ctx).expect("read"), 0.0);
+
+        // Short inputs are errors.
+        let short = storage_zeroed::<f32>(&ctx, "short", 3 * n - 1).expect("alloc");
+        let length = |r: Result<(), GpuError>| matches!(r, Err(GpuError::LengthMismatch { .. }));
+        assert!(length(loss.run(&ctx, &short, &zero, &gb, 1.0)));
+        assert!(length(loss.run(&ctx, &ls, &ls, &short, 1.0)));
+        let short_radii = storage_zeroed::<u32>(&ctx, "short radii", n - 1).expect("alloc");
+        assert!(length(loss.run(&ctx, &ls, &short_radii, &gb, 1.0)));
+        unchanged("refused runs");
+    }
+
+    #[test]
+    fn image_error_psnr_matches_train() {
+        let Some(ctx) = test_context() else { return };
+        let (w, h) = (37usize, 23usize);
+        let n = w * h;
+        let len = 3 * n;
+        let mut rng = Rng(8);
+        // The render as the compositor leaves it: RGB first, then the other planes (9 n values
+        // as GpuImages::pixels), which must not enter the error.
+        let pixels: Vec<f32> = (0..10 * n).map(|_| rng.uniform(0.0, 1.0)).collect();
+        let gt: Vec<f32> = pixels[..len]
+            .iter()
+            .map(|&v| (v + rng.uniform(-0.1, 0.1)).clamp(0.0, 1.0))
+            .collect();
+        let want = train::psnr(&pixels[..len], &gt);
+        let pb = storage_from(&ctx, "render", &pixels).expect("upload");
+        let gb = storage_from(&ctx, "gt", &gt).expect("upload");
+        let err = GpuImageError::new(&ctx, len).expect("alloc");
+        err.run(&ctx, &pb, &gb).expect("run");
+        let sum = err.read(&ctx).expect("read");
+        let got = err.read_psnr(&ctx).expect("read");
+        let sse: f64 = pixels[..len]
+            .iter()
+            .zip(&gt)
+            .map(|(&a, &b)| (f64::from(a) - f64::from(b)).powi(2))
+            .sum();
+        let e_sum = (f64::from(sum) - sse).abs() / sse;
+        eprintln!(
+            "image error {w}x{h}x3: sum rel err {e_sum:.2e}, psnr {got:.6} dB vs {want:.6} dB \
+             (diff {:.2e} dB)",
+            (got - want).abs()
+        );
+        assert!((got - want).abs() < 1e-4, "{got} vs {want}");
+        assert_eq!(got, psnr_of(sum, len));
+
+        // Identical images: +inf, as the CPU.
+        err.run(&ctx, &gb, &gb).expect("run");
+        assert!(err.read_psnr(&ctx).expect("read").is_infinite());
+        assert!(train::psnr(&gt, &gt).is_infinite());
+        assert!(psnr_of(1.0, 0).is_nan());
+
+        // Sizes.
+        assert!(matches!(
+            GpuImageError::new(&ctx, 0),
+            Err(GpuError::Invalid { .. })
+        ));
+        let short = storage_zeroed::<f32>(&ctx, "short", len - 1).expect("alloc");
+        let length = |r: Result<(), GpuError>| matches!(r, Err(GpuError::LengthMismatch { .. }));
+        assert!(length(err.run(&ctx, &short, &gb)));
+        assert!(length(err.run(&ctx, &pb, &short)));
+    }
+}
