@@ -104,6 +104,7 @@ pub mod surfel_terms;
 #[cfg(test)]
 mod test_scenes;
 pub mod tsdf;
+pub mod warmup;
 
 pub use backward::{render_backward, render_backward_device, GpuSurfelGrads};
 pub use context::{testing, GpuContext};

@@ -87,6 +87,48 @@ impl GroupRates {
     }
 }
 
+impl From<&train::step::LearningRates> for GroupRates {
+    fn from(lr: &train::step::LearningRates) -> Self {
+        Self {
+            position: lr.position,
+            sh_dc: lr.sh_dc,
+            sh_rest: lr.sh_rest,
+            opacity: lr.opacity,
+            scaling: lr.scaling,
+            rotation: lr.rotation,
+        }
+    }
+}
+
+/// Records one Adam step of every group of `model` at `rates` from the backward's packed
+/// per-surfel records `grads`, at the model's step counter (incremented by the caller first).
+pub(crate) fn encode_adam_groups(
+    ctx: &GpuContext,
+    encoder: &mut wgpu::CommandEncoder,
+    model: &GpuModel,
+    grads: &wgpu::Buffer,
+    rates: &GroupRates,
+) -> Result<(), GpuError> {
+    let n = model.count();
+    let adam = AdamSettings::default();
+    for (g, lr) in rates.per_group().into_iter().enumerate() {
+        let group = AdamGroup {
+            params: model.params(GROUPS[g]),
+            grads,
+            layout: GradLayout::packed(
+                WIDTHS[g] as u32,
+                GRAD_STRIDE as u32,
+                GRAD_OFFSETS[g] as u32,
+            ),
+            m: &model.moments[g].m,
+            v: &model.moments[g].v,
+            len: WIDTHS[g] * n,
+        };
+        encode_adam_step(ctx, encoder, &group, model.step, &adam, lr)?;
+    }
+    Ok(())
+}
+
 /// What one step reports without reading anything back.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct StepStats {
@@ -249,24 +291,8 @@ pub fn photometric_step(
     let grads = render_backward_device(ctx, &model.surfels, &frame, &upstream, false)?;
 
     model.step += 1;
-    let n = model.count();
-    let adam = AdamSettings::default();
     let mut encoder = ctx.encoder("optimiser step");
-    for (g, lr) in rates.per_group().into_iter().enumerate() {
-        let group = AdamGroup {
-            params: model.params(GROUPS[g]),
-            grads: &grads.grads,
-            layout: GradLayout::packed(
-                WIDTHS[g] as u32,
-                GRAD_STRIDE as u32,
-                GRAD_OFFSETS[g] as u32,
-            ),
-            m: &model.moments[g].m,
-            v: &model.moments[g].v,
-            len: WIDTHS[g] * n,
-        };
-        encode_adam_step(ctx, &mut encoder, &group, model.step, &adam, lr)?;
-    }
+    encode_adam_groups(ctx, &mut encoder, model, &grads.grads, rates)?;
     ctx.submit_and_wait("optimiser step", encoder)?;
     Ok(StepStats {
         step: model.step,
@@ -299,14 +325,7 @@ mod tests {
     }
 
     fn rates(lr: &LearningRates) -> GroupRates {
-        GroupRates {
-            position: lr.position,
-            sh_dc: lr.sh_dc,
-            sh_rest: lr.sh_rest,
-            opacity: lr.opacity,
-            scaling: lr.scaling,
-            rotation: lr.rotation,
-        }
+        GroupRates::from(lr)
     }
 
     /// `max |a - b|`.

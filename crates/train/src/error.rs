@@ -29,6 +29,8 @@ pub enum TrainError {
     Scene(String),
     #[error("mesh extraction failed: {0}")]
     Mesh(String),
+    #[error("device backend: {0}")]
+    Device(String),
 }
 
 impl TrainError {

@@ -10,6 +10,7 @@ pub mod adam;
 pub mod checkpoint;
 pub mod config;
 pub mod density;
+pub mod device;
 pub mod error;
 pub mod exposure;
 pub mod extract;
@@ -23,6 +24,7 @@ pub mod trainer;
 pub mod warmup;
 
 pub use config::{MeshConfig, Preset, TrainConfig};
+pub use device::{DeviceBackend, DeviceFactory, DeviceJob, DeviceOutcome};
 pub use error::TrainError;
 pub use model::Model;
 pub use trainer::{StepHook, StepReport, Trainer, TrainerState};

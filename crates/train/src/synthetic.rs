@@ -128,3 +128,35 @@ pub fn sphere_scene(views: usize, size: u32, points: usize, seed: u64) -> (Scene
     };
     (scene, truth)
 }
+
+/// Symmetric Chamfer distance of `m` to the unit sphere: mean of the accuracy (exact distance of
+/// each vertex to the sphere of radius 1, [`SPHERE_RADIUS`]) and the completeness (exact distance of 2000 Fibonacci sphere
+/// points to the mesh surface).
+pub fn sphere_chamfer(m: &mesh::Mesh) -> (f64, f64) {
+    let acc = m
+        .positions
+        .iter()
+        .map(|p| (f64::from(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - 1.0).abs())
+        .sum::<f64>()
+        / m.vertex_count().max(1) as f64;
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    let gt: Vec<[f32; 3]> = (0..2000)
+        .map(|i| {
+            let y = 1.0 - 2.0 * (f64::from(i) + 0.5) / 2000.0;
+            let r = (1.0 - y * y).sqrt();
+            let a = golden * f64::from(i);
+            [(r * a.cos()) as f32, y as f32, (r * a.sin()) as f32]
+        })
+        .collect();
+    // An empty mesh covers nothing.
+    let Some(faces) = mesh::spatial::FaceIndex::new(m) else {
+        return (acc, f64::INFINITY);
+    };
+    let comp = faces
+        .nearest_faces(&gt, true)
+        .iter()
+        .map(|f| f.distance)
+        .sum::<f64>()
+        / gt.len() as f64;
+    (acc, comp)
+}

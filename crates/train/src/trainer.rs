@@ -8,6 +8,7 @@
 
 use crate::config::TrainConfig;
 use crate::density::{densify_and_prune, reset_opacity, trim_by_views, DensifyStats};
+use crate::device::{unsupported, DeviceBackend, DeviceJob};
 use crate::error::TrainError;
 use crate::exposure::Exposure;
 use crate::init;
@@ -101,6 +102,10 @@ pub struct Trainer<'a> {
     greys: Vec<Option<Vec<f32>>>,
     neighbour_state: RenderState,
     multi_view: MultiViewGrads,
+    /// The device running the iterations (`None`: this host, [`Self::step_with`]'s CPU path).
+    device: Option<Box<dyn DeviceBackend>>,
+    /// Whether the device's model has moved on since `state.model` was last downloaded.
+    host_stale: bool,
 }
 
 /// Makes sure `greys[i]` holds view `i`'s grey image at `ncc_scale`.
@@ -120,6 +125,25 @@ fn ensure_grey(
         .map_err(|e| TrainError::Scene(format!("view '{}': {e}", view.camera.name)))?;
     greys[i] = Some(grey);
     Ok(())
+}
+
+/// The density-control operations due after an iteration.
+struct DensityDue {
+    densify: bool,
+    reset: bool,
+    trim: bool,
+}
+
+impl DensityDue {
+    fn at(c: &TrainConfig, iteration: usize) -> Self {
+        let every = |interval: usize| interval > 0 && iteration % interval == 0;
+        let densifying = iteration < c.densify_until;
+        Self {
+            densify: densifying && iteration > c.densify_from && every(c.densify_interval),
+            reset: densifying && every(c.opacity_reset_interval),
+            trim: iteration < c.trim_until && every(c.trim_interval),
+        }
+    }
 }
 
 fn render_settings_of(config: &TrainConfig, sh_degree: usize) -> RenderSettings {
@@ -192,7 +216,48 @@ impl<'a> Trainer<'a> {
             state,
             render_state: RenderState::default(),
             grads: OutputGrads::default(),
+            device: None,
+            host_stale: false,
         }
+    }
+
+    /// Runs the iterations on `device` from now on (the model is uploaded to it). Settings the
+    /// device does not run are refused by name (see [`crate::device::unsupported`]).
+    pub fn with_device(mut self, mut device: Box<dyn DeviceBackend>) -> Result<Self, TrainError> {
+        let multi_view_active = self.neighbours.iter().any(|n| !n.is_empty());
+        if let Some(why) = unsupported(&self.config, multi_view_active) {
+            return Err(TrainError::Config(why));
+        }
+        self.sync()?;
+        device.upload(&self.state.model)?;
+        self.device = Some(device);
+        Ok(self)
+    }
+
+    /// The backend running the iterations, for logs.
+    pub fn backend(&self) -> String {
+        match &self.device {
+            Some(d) => d.describe(),
+            None => "cpu".into(),
+        }
+    }
+
+    /// Brings `state` up to date with the device's model (nothing to do on the CPU). Call before
+    /// reading [`Self::model`] or `state` after device steps.
+    pub fn sync(&mut self) -> Result<(), TrainError> {
+        if let (Some(device), true) = (self.device.as_mut(), self.host_stale) {
+            device.download(&mut self.state.model)?;
+            self.host_stale = false;
+            self.state.model.check_finite(self.state.iteration)?;
+        }
+        Ok(())
+    }
+
+    /// Moves the device off this trainer (its final state synced to the host first), so that a
+    /// later stage can run with it.
+    pub fn take_device(&mut self) -> Result<Option<Box<dyn DeviceBackend>>, TrainError> {
+        self.sync()?;
+        Ok(self.device.take())
     }
 
     /// The configuration.
@@ -200,7 +265,7 @@ impl<'a> Trainer<'a> {
         &self.config
     }
 
-    /// The current model.
+    /// The current model (on a device backend: as of the last [`Self::sync`]).
     pub fn model(&self) -> &Model {
         &self.state.model
     }
@@ -247,6 +312,14 @@ impl<'a> Trainer<'a> {
             && self.state.model.sh_degree < config.sh_degree
         {
             self.state.model.sh_degree += 1;
+        }
+        if self.device.is_some() {
+            if hook.is_some() {
+                return Err(TrainError::Config(
+                    "the stage-2 mesh losses do not run on the device backend".into(),
+                ));
+            }
+            return self.device_step(iteration);
         }
         let v = self.next_view();
         let view = &self.scene.train[v];
@@ -432,19 +505,17 @@ impl<'a> Trainer<'a> {
         let model = &mut self.state.model;
         let mut densify = None;
         let mut trimmed = 0;
+        let due = DensityDue::at(c, iteration);
         if iteration < c.densify_until {
             accumulate_density_stats(model, &out, &grads);
-            if iteration > c.densify_from
-                && c.densify_interval > 0
-                && iteration % c.densify_interval == 0
-            {
-                densify = Some(densify_and_prune(model, c, extent, &mut self.state.rng));
-            }
-            if c.opacity_reset_interval > 0 && iteration % c.opacity_reset_interval == 0 {
-                reset_opacity(model);
-            }
         }
-        if c.trim_interval > 0 && iteration < c.trim_until && iteration % c.trim_interval == 0 {
+        if due.densify {
+            densify = Some(densify_and_prune(model, c, extent, &mut self.state.rng));
+        }
+        if due.reset {
+            reset_opacity(model);
+        }
+        if due.trim {
             let trim_settings = render_settings_of(c, model.sh_degree);
             let mut observe = Vec::with_capacity(self.scene.train.len());
             for view in &self.scene.train {
@@ -467,6 +538,94 @@ impl<'a> Trainer<'a> {
             losses,
             psnr,
             surfels: model.count(),
+            densify,
+            trimmed,
+            times,
+        })
+    }
+
+    /// [`Self::step_with`] on the device: the numerics of the iteration in one
+    /// [`DeviceBackend::step`], density control on the host around a download and an upload.
+    /// Non-finite gradients are not scanned on the device: they surface as a non-finite loss
+    /// (checked every step) or parameter (checked at every sync).
+    fn device_step(&mut self, iteration: usize) -> Result<StepReport, TrainError> {
+        let v = self.next_view();
+        let c = &self.config;
+        let extent = self.scene.extent;
+        let view = &self.scene.train[v];
+        let single_view = iteration >= c.single_view_from && c.single_view_weight > 0.0;
+        let job = DeviceJob {
+            iteration,
+            view: v,
+            camera: &view.camera,
+            image: &view.image.data,
+            settings: render_settings_of(c, self.state.model.sh_degree),
+            lambda_dssim: c.lambda_dssim as f32,
+            single_view_weight: if single_view {
+                c.single_view_weight as f32
+            } else {
+                0.0
+            },
+            scale_loss_weight: c.scale_loss_weight as f32,
+            rates: LearningRates::at(c, iteration, extent),
+            accumulate_density: iteration < c.densify_until,
+        };
+        let device = self
+            .device
+            .as_mut()
+            .ok_or_else(|| TrainError::Config("no device".into()))?;
+        let mut times = PhaseTimes::default();
+        let t = Instant::now();
+        let outcome = device.step(&job)?;
+        // The device does not split its phases: the whole step is counted as the render.
+        times.render = t.elapsed().as_secs_f64();
+        self.host_stale = true;
+        if !outcome.losses.total.is_finite() {
+            let name = &view.camera.name;
+            return Err(non_finite(iteration, "loss", outcome.losses.total, name));
+        }
+
+        let t = Instant::now();
+        let mut densify = None;
+        let mut trimmed = 0;
+        let DensityDue {
+            densify: densify_due,
+            reset: reset_due,
+            trim: trim_due,
+        } = DensityDue::at(c, iteration);
+        if densify_due || reset_due || trim_due {
+            device.download(&mut self.state.model)?;
+            self.host_stale = false;
+            self.state.model.check_finite(iteration)?;
+        }
+        // The CPU's order: densify, reset, then trim by renders of the densified model.
+        let model = &mut self.state.model;
+        if densify_due || reset_due {
+            if densify_due {
+                densify = Some(densify_and_prune(model, c, extent, &mut self.state.rng));
+            }
+            if reset_due {
+                reset_opacity(model);
+            }
+            device.upload(model)?;
+        }
+        if trim_due {
+            let settings = render_settings_of(c, model.sh_degree);
+            let mut observe = Vec::with_capacity(self.scene.train.len());
+            for view in &self.scene.train {
+                observe.push(device.observe(&view.camera, &settings)?);
+            }
+            trimmed = trim_by_views(model, &observe, c.trim_min_views);
+            device.upload(model)?;
+        }
+        times.density = t.elapsed().as_secs_f64();
+        self.state.iteration = iteration;
+        Ok(StepReport {
+            iteration,
+            view: v,
+            losses: outcome.losses,
+            psnr: outcome.psnr,
+            surfels: self.state.model.count(),
             densify,
             trimmed,
             times,

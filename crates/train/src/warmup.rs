@@ -37,6 +37,9 @@ pub struct RunOptions {
     pub stop_after: Option<usize>,
     /// Skip the final TSDF mesh.
     pub no_mesh: bool,
+    /// Run the warm-up's iterations on this device (`None`: the CPU). Stage 2, the final mesh
+    /// and the evaluation run on the CPU from the synced model.
+    pub device: Option<crate::device::DeviceFactory>,
 }
 
 /// Final numbers of a run.
@@ -53,6 +56,8 @@ pub struct RunSummary {
     pub mesh_vertices: usize,
     pub mesh_faces: usize,
     pub finished: bool,
+    /// Where the warm-up's iterations ran (`cpu`, or the device backend and its adapter).
+    pub warmup_backend: String,
     /// Stage 2 (absent with `--no-mesh-loop` or before it ran).
     pub stage2: Option<crate::stage2::Stage2Summary>,
 }
@@ -229,7 +234,13 @@ fn run<'a>(
         .map_err(|e| TrainError::io(&log_path, e))?;
     let start = Instant::now();
     let total = trainer.config().iterations;
-    let save = |trainer: &Trainer| -> Result<(), TrainError> {
+    let warmup_left = !trainer.finished() && !trainer.config().stage2.no_warmup;
+    if let (Some(make), true) = (options.device, warmup_left) {
+        trainer = trainer.with_device(make()?)?;
+    }
+    let warmup_backend = trainer.backend();
+    let save = |trainer: &mut Trainer| -> Result<(), TrainError> {
+        trainer.sync()?;
         checkpoint::save(
             &out.join("checkpoint.bin"),
             trainer.config(),
@@ -239,8 +250,10 @@ fn run<'a>(
     };
     while !trainer.finished() && !trainer.config().stage2.no_warmup {
         if options.stop_after.is_some_and(|s| trainer.iteration() >= s) {
-            save(&trainer)?;
-            return Ok(summary(&trainer, None, false, 0.0));
+            save(&mut trainer)?;
+            let mut s = summary(&trainer, None, false, 0.0);
+            s.warmup_backend = warmup_backend;
+            return Ok(s);
         }
         let r = trainer.step()?;
         progress.step(&r, total);
@@ -257,10 +270,12 @@ fn run<'a>(
             writeln!(log, "{line}").map_err(|e| TrainError::io(&log_path, e))?;
         }
         if c.checkpoint_interval > 0 && r.iteration % c.checkpoint_interval == 0 {
-            save(&trainer)?;
+            save(&mut trainer)?;
         }
     }
-    save(&trainer)?;
+    save(&mut trainer)?;
+    // Later stages run on the CPU from the synced state.
+    drop(trainer.take_device()?);
     let (mut final_proxy, mut stage2) = (None, None);
     let warmup_iterations = trainer.iteration();
     if !trainer.config().stage2.no_mesh_loop {
@@ -270,6 +285,7 @@ fn run<'a>(
         let done = crate::stage2::run(&trainer, scene, out, progress, &mut log, &log_path, stop)?;
         if done.stopped {
             let mut s = summary(&done.trainer, None, false, 0.0);
+            s.warmup_backend = warmup_backend;
             s.iterations = warmup_iterations + done.trainer.iteration();
             return Ok(s);
         }
@@ -301,6 +317,7 @@ fn run<'a>(
     let mut s = summary(&trainer, mesh_path, true, train_seconds);
     s.mesh_vertices = nv;
     s.mesh_faces = nf;
+    s.warmup_backend = warmup_backend;
     s.iterations = warmup_iterations + stage2.as_ref().map_or(0, |x| x.iterations);
     s.stage2 = stage2;
     if let Some((p, q)) = evaluate(&trainer, &scene.test)? {
@@ -339,6 +356,7 @@ fn summary(
         mesh_vertices: 0,
         mesh_faces: 0,
         finished,
+        warmup_backend: "cpu".into(),
         stage2: None,
     }
 }

@@ -7,7 +7,7 @@ use mesh::raster::{rasterize, shade, shade_backward, NO_FACE};
 use train::stage2::mesh_loss::{mesh_losses, MeshLossGrads, MeshLossInputs};
 use train::stage2::proxy::{ProxyChain, ProxyInputs};
 use train::stage2::{MeshDepthLoss, Stage2Config};
-use train::synthetic::{look_at, quaternion_from_z, sphere_scene};
+use train::synthetic::{look_at, quaternion_from_z, sphere_chamfer, sphere_scene};
 use train::{warmup, RunOptions, TrainConfig};
 
 struct Lcg(u64);
@@ -182,35 +182,6 @@ fn mesh_loss_gradient_reaching_the_surfels_matches_finite_differences() {
             "{checked} checked, {nonzero} nonzero"
         );
     }
-}
-
-/// Symmetric Chamfer distance of `m` to the unit sphere: mean of the accuracy (exact distance of
-/// each vertex to the sphere) and the completeness (exact distance of 2000 Fibonacci sphere
-/// points to the mesh surface).
-fn sphere_chamfer(m: &mesh::Mesh) -> (f64, f64) {
-    let acc = m
-        .positions
-        .iter()
-        .map(|p| (f64::from(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - 1.0).abs())
-        .sum::<f64>()
-        / m.vertex_count().max(1) as f64;
-    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
-    let gt: Vec<[f32; 3]> = (0..2000)
-        .map(|i| {
-            let y = 1.0 - 2.0 * (f64::from(i) + 0.5) / 2000.0;
-            let r = (1.0 - y * y).sqrt();
-            let a = golden * f64::from(i);
-            [(r * a.cos()) as f32, y as f32, (r * a.sin()) as f32]
-        })
-        .collect();
-    let faces = mesh::spatial::FaceIndex::new(m).expect("faces");
-    let comp = faces
-        .nearest_faces(&gt, true)
-        .iter()
-        .map(|f| f.distance)
-        .sum::<f64>()
-        / gt.len() as f64;
-    (acc, comp)
 }
 
 fn base_config(iterations: usize) -> TrainConfig {

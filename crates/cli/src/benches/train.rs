@@ -1,11 +1,24 @@
 //! Training benchmarks: one warm-up iteration (render, losses incl. multi-view, backward, Adam,
 //! density bookkeeping) on the synthetic surfel sphere of `train::synthetic` at 256^2 and 400^2,
-//! 24 training views, initialised from 3,000 noisy surface points, `fast` preset values.
+//! 24 training views, initialised from 3,000 noisy surface points, `fast` preset values. The
+//! `_cpu` / `_wgpu` pairs run the same iteration without the multi-view losses (which the wgpu
+//! trainer does not have) on each backend, side by side.
 
 use eval::bench::Benchmark;
 use train::{Preset, TrainConfig, Trainer};
 
-fn warmup_step(size: u32) -> Box<dyn FnMut()> {
+/// Which trainer a benchmark steps.
+#[derive(Clone, Copy, PartialEq)]
+enum Backend {
+    /// The CPU trainer with the preset's multi-view losses.
+    Cpu,
+    /// The CPU trainer, multi-view losses off.
+    CpuSingleView,
+    /// The wgpu trainer (multi-view losses off).
+    Wgpu,
+}
+
+fn warmup_step(size: u32, backend: Backend) -> Box<dyn FnMut()> {
     let (scene, _) = train::synthetic::sphere_scene(30, size, 3000, 7);
     // The trainer borrows its scene for as long as the benchmark closure lives: leak it (once
     // per benchmark process).
@@ -13,7 +26,19 @@ fn warmup_step(size: u32) -> Box<dyn FnMut()> {
     let mut config = TrainConfig::resolve(Some(Preset::Fast), &TrainConfig::default(), &[]);
     config.resolution = i32::try_from(size).unwrap_or(256);
     config.white_background = true;
-    match Trainer::new(scene, config) {
+    if backend != Backend::Cpu {
+        config.multi_view_geo_weight = 0.0;
+        config.multi_view_ncc_weight = 0.0;
+    }
+    let trainer = Trainer::new(scene, config).and_then(|t| match backend {
+        Backend::Wgpu => {
+            let device = gpu::warmup::GpuWarmup::open()?;
+            eprintln!("{}", device.describe());
+            t.with_device(device)
+        }
+        _ => Ok(t),
+    });
+    match trainer {
         Ok(mut trainer) => Box::new(move || {
             if let Err(e) = trainer.step() {
                 eprintln!("train step failed: {e}");
@@ -31,12 +56,24 @@ pub fn register(list: &mut Vec<Benchmark>) {
         name: "train_warmup_step_256",
         size: "256x256, 24 views, ~3k surfels",
         repeats: 20,
-        setup: Box::new(|| warmup_step(256)),
+        setup: Box::new(|| warmup_step(256, Backend::Cpu)),
     });
     list.push(Benchmark {
         name: "train_warmup_step_400",
         size: "400x400, 24 views, ~3k surfels",
         repeats: 20,
-        setup: Box::new(|| warmup_step(400)),
+        setup: Box::new(|| warmup_step(400, Backend::Cpu)),
+    });
+    list.push(Benchmark {
+        name: "train_step_sv_256_cpu",
+        size: "256x256, 24 views, ~3k surfels",
+        repeats: 20,
+        setup: Box::new(|| warmup_step(256, Backend::CpuSingleView)),
+    });
+    list.push(Benchmark {
+        name: "train_step_sv_256_wgpu",
+        size: "256x256, 24 views, ~3k surfels",
+        repeats: 20,
+        setup: Box::new(|| warmup_step(256, Backend::Wgpu)),
     });
 }

@@ -1,5 +1,6 @@
 //! One module per subcommand: its flags (`Args`) and its `run`.
 
+pub mod backend;
 pub mod bench;
 pub mod eval;
 pub mod extract;

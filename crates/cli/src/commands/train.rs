@@ -34,6 +34,10 @@ pub struct Args {
     /// Skip the final TSDF mesh.
     #[arg(long)]
     no_mesh: bool,
+    /// Where the warm-up's iterations run: auto = wgpu on a hardware GPU when the settings are
+    /// supported there, else cpu (the choice and its reason are printed).
+    #[arg(long, value_enum, default_value_t = super::backend::Backend::Auto)]
+    backend: super::backend::Backend,
     #[command(flatten)]
     config: TrainConfig,
 }
@@ -90,7 +94,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         }
     };
-    let options = RunOptions {
+    let mut options = RunOptions {
         no_mesh: args.no_mesh,
         ..RunOptions::default()
     };
@@ -98,6 +102,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let config = train::warmup::checkpoint_config(out)?;
         let source = super::run_source::resolve(out, args.source.as_deref())?;
         let scene = load(&source, &config)?;
+        options.device = super::backend::choose(args.backend, &scene, &config)?;
         train::resume(&scene, out, &options, &mut progress)?
     } else {
         let out = args.output.as_deref().context("--output is required")?;
@@ -108,6 +113,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let neighbours = train::neighbour_report::NeighbourReport::new(&scene, &config);
         if let Some(w) = neighbours.warning(&config) {
             eprintln!("warning: {w}");
+        }
+        if args.warmup_from.is_none() {
+            options.device = super::backend::choose(args.backend, &scene, &config)?;
         }
         super::run_source::record(out, source)?;
         match &args.warmup_from {

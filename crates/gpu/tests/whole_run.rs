@@ -1,0 +1,110 @@
+//! A whole warm-up on the wgpu backend against the same run on the CPU, on the tiny synthetic
+//! sphere (16 views at 48 px): densification, opacity reset, trimming, the single-view and scale
+//! losses all run, the model crossing to the host and back at each. The two runs differ only by
+//! float rounding (the kernels match their CPU twins within 1e-5 or so), which training
+//! amplifies, so the comparison is of the results: test PSNR, surfel count, final-mesh Chamfer.
+
+use gpu::testing::test_context;
+use gpu::warmup::GpuWarmup;
+use train::stage2::Stage2Config;
+use train::synthetic::{sphere_chamfer, sphere_scene};
+use train::{warmup, RunOptions, RunSummary, TrainConfig, Trainer};
+
+fn config() -> TrainConfig {
+    TrainConfig {
+        iterations: 600,
+        white_background: true,
+        densify_from: 50,
+        densify_until: 450,
+        densify_interval: 50,
+        opacity_reset_interval: 300,
+        single_view_from: 100,
+        trim_interval: 200,
+        trim_until: 500,
+        sh_degree_interval: 100,
+        multi_view_geo_weight: 0.0,
+        multi_view_ncc_weight: 0.0,
+        max_surfels: 20_000,
+        checkpoint_interval: 0,
+        log_interval: 50,
+        mesh: train::MeshConfig {
+            voxel_size: 0.03,
+            mask_depth: true,
+            ..train::MeshConfig::default()
+        },
+        stage2: Stage2Config {
+            no_mesh_loop: true,
+            ..Stage2Config::default()
+        },
+        ..TrainConfig::default()
+    }
+}
+
+fn run(scene: &scene::Scene, device: bool) -> (RunSummary, f64, f64) {
+    let dir = tempfile::tempdir().expect("tmp");
+    let options = RunOptions {
+        device: device.then_some(GpuWarmup::open as train::DeviceFactory),
+        ..RunOptions::default()
+    };
+    let mut quiet = |_: &train::StepReport, _: usize| {};
+    let t = std::time::Instant::now();
+    let s = warmup(scene, config(), dir.path(), &options, &mut quiet).expect("run");
+    let seconds = t.elapsed().as_secs_f64();
+    let m = mesh::io::read_mesh(&dir.path().join("mesh/final.ply")).expect("final mesh");
+    let (acc, comp) = sphere_chamfer(&m);
+    (s, 0.5 * (acc + comp), seconds)
+}
+
+#[test]
+fn a_warmup_on_wgpu_matches_the_cpu_run() {
+    let Some(ctx) = test_context() else { return };
+    drop(ctx);
+    let (scene, _) = sphere_scene(16, 48, 400, 4);
+    let (cpu, cpu_chamfer, cpu_s) = run(&scene, false);
+    let (gpu, gpu_chamfer, gpu_s) = run(&scene, true);
+    let psnr = |s: &RunSummary| s.test_psnr.expect("test views");
+    eprintln!(
+        "cpu: test PSNR {:.3}, {} surfels, chamfer {cpu_chamfer:.5}, {cpu_s:.1} s ({})\n\
+         gpu: test PSNR {:.3}, {} surfels, chamfer {gpu_chamfer:.5}, {gpu_s:.1} s ({})",
+        psnr(&cpu),
+        cpu.surfels,
+        cpu.warmup_backend,
+        psnr(&gpu),
+        gpu.surfels,
+        gpu.warmup_backend,
+    );
+    assert_eq!(cpu.warmup_backend, "cpu");
+    assert!(
+        gpu.warmup_backend.starts_with("wgpu"),
+        "{}",
+        gpu.warmup_backend
+    );
+    assert!(gpu.finished && gpu.iterations == 600);
+    // Measured on lavapipe: test PSNR 23.91 (cpu) / 23.68 (gpu), 8388 / 8312 surfels, Chamfer
+    // 0.0262 / 0.0267; the cpu run took 3.4 s, the gpu run 80 s (lavapipe).
+    assert!(psnr(&cpu) > 20.0 && psnr(&gpu) > 20.0);
+    assert!((psnr(&gpu) - psnr(&cpu)).abs() < 0.5);
+    let count_ratio = gpu.surfels as f64 / cpu.surfels as f64;
+    assert!((0.9..1.1).contains(&count_ratio), "surfels {count_ratio}");
+    assert!(
+        (gpu_chamfer - cpu_chamfer).abs() < 0.1 * cpu_chamfer,
+        "{gpu_chamfer} vs {cpu_chamfer}"
+    );
+}
+
+#[test]
+fn settings_the_wgpu_trainer_lacks_are_refused_by_name() {
+    let Some(ctx) = test_context() else { return };
+    drop(ctx);
+    let (scene, _) = sphere_scene(4, 16, 50, 1);
+    let exposure = TrainConfig {
+        exposure: true,
+        ..config()
+    };
+    let trainer = Trainer::new(&scene, exposure).expect("trainer");
+    let device = GpuWarmup::open().expect("device");
+    let Err(e) = trainer.with_device(device) else {
+        panic!("exposure accepted")
+    };
+    assert!(e.to_string().contains("--exposure"), "{e}");
+}
