@@ -108,3 +108,42 @@ fn settings_the_wgpu_trainer_lacks_are_refused_by_name() {
     };
     assert!(e.to_string().contains("--exposure"), "{e}");
 }
+
+#[test]
+fn a_resumed_wgpu_warmup_equals_the_uninterrupted_one() {
+    let Some(ctx) = test_context() else { return };
+    drop(ctx);
+    let (scene, _) = sphere_scene(8, 32, 300, 2);
+    // Densification at 50 and 100 (the model crosses to the host and back) and a stop between.
+    let config = TrainConfig {
+        iterations: 120,
+        densify_from: 40,
+        densify_interval: 50,
+        trim_interval: 0,
+        single_view_from: 60,
+        ..config()
+    };
+    let options = RunOptions {
+        no_mesh: true,
+        device: Some(GpuWarmup::open),
+        ..RunOptions::default()
+    };
+    let mut quiet = |_: &train::StepReport, _: usize| {};
+    let whole = tempfile::tempdir().expect("tmp");
+    let parts = tempfile::tempdir().expect("tmp");
+    warmup(&scene, config.clone(), whole.path(), &options, &mut quiet).expect("whole run");
+    let stop = RunOptions {
+        stop_after: Some(75),
+        ..options
+    };
+    let half = warmup(&scene, config, parts.path(), &stop, &mut quiet).expect("first half");
+    assert!(!half.finished && half.iterations == 75);
+    train::resume(&scene, parts.path(), &options, &mut quiet).expect("resume");
+    let read = |d: &std::path::Path| std::fs::read(d.join("checkpoint.bin")).expect("checkpoint");
+    // Same bytes: the device's sums have a fixed order, so the run is deterministic, and the
+    // checkpoint holds everything the device state is rebuilt from.
+    assert!(
+        read(whole.path()) == read(parts.path()),
+        "resumed run differs"
+    );
+}

@@ -1,0 +1,88 @@
+//! `train --backend`: the choice is printed, `wgpu` trains and says where, unsupported settings
+//! are refused with the flag's name (exit 1, no panic).
+
+use std::process::Command;
+
+fn run(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_toposurfel"))
+        .args(args)
+        .output()
+        .expect("the binary runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn the_backend_is_chosen_aloud_and_wgpu_refuses_what_it_lacks() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = dir.path().join("scene");
+    let s = scene.to_string_lossy().into_owned();
+    let synth = [
+        "synth",
+        "--shape",
+        "sphere",
+        "-o",
+        &s,
+        "--views",
+        "6",
+        "--test-views",
+        "2",
+        "--res",
+        "24",
+    ];
+    let (code, _, err) = run(&synth);
+    assert_eq!(code, 0, "{err}");
+    let train = |out: &str, extra: &[&str]| {
+        let o = dir.path().join(out).to_string_lossy().into_owned();
+        let mut args = vec![
+            "train",
+            "-s",
+            &s,
+            "-o",
+            &o,
+            "--iterations",
+            "20",
+            "--no-mesh-loop",
+            "--no-mesh",
+            "--white-background",
+        ];
+        args.extend_from_slice(extra);
+        let args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        run(&refs)
+    };
+
+    let (code, _, err) = train("cpu", &["--backend", "cpu"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("backend: cpu"), "{err}");
+    let (code, _, err) = train("auto", &[]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("backend: cpu (auto: ") || err.contains("backend: wgpu (auto: "),
+        "{err}"
+    );
+
+    let adapter = gpu::GpuContext::new().is_ok();
+    let (code, out, err) = train("wgpu", &["--backend", "wgpu"]);
+    if adapter {
+        assert_eq!(code, 0, "{err}");
+        let summary: serde_json::Value = serde_json::from_str(&out).expect("summary json");
+        let backend = summary["warmup_backend"].as_str().expect("warmup_backend");
+        assert!(backend.starts_with("wgpu on "), "{backend}");
+    } else {
+        assert_eq!(code, 1, "{err}");
+        assert!(
+            err.starts_with("error: ") && !err.contains("panicked"),
+            "{err}"
+        );
+    }
+    let (code, _, err) = train("exposure", &["--backend", "wgpu", "--exposure"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    if adapter {
+        assert!(err.contains("--exposure"), "{err}");
+    }
+}
