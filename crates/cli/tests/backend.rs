@@ -1,5 +1,5 @@
 //! `train --backend`: the choice is printed, `wgpu` trains and says where, unsupported settings
-//! are refused with the flag's name (exit 1, no panic).
+//! (the multi-view losses) are refused with the flag's name (exit 1, no panic).
 
 use std::process::Command;
 
@@ -79,10 +79,21 @@ fn the_backend_is_chosen_aloud_and_wgpu_refuses_what_it_lacks() {
             "{err}"
         );
     }
-    let (code, _, err) = train("exposure", &["--backend", "wgpu", "--exposure"]);
+    // Neighbour limits wide enough that the multi-view losses really run.
+    let wide = [
+        "--backend",
+        "wgpu",
+        "--multi-view-geo-weight",
+        "0.2",
+        "--multi-view-max-angle",
+        "180",
+        "--multi-view-max-distance",
+        "100",
+    ];
+    let (code, _, err) = train("multi_view", &wide);
     assert_eq!(code, 1, "{err}");
     assert!(!err.contains("panicked"), "{err}");
     if adapter {
-        assert!(err.contains("--exposure"), "{err}");
+        assert!(err.contains("--multi-view-geo-weight 0"), "{err}");
     }
 }

@@ -453,7 +453,8 @@ impl GpuDepthNormalLoss {
     }
 }
 
-/// The image losses of one view as `train::step::image_losses` without exposure: L1 + SSIM,
+/// The image losses of one view as `train::step::image_losses`: L1 (of the render compensated by
+/// the view's exposure `[a, b]`, `[0, 0]` for none) + SSIM,
 /// plus the single-view term when its weight is positive, with the render backward's upstream
 /// buffer they fill. A composition of [`GpuRgbLoss`] and [`GpuDepthNormalLoss`] for a
 /// geometric training step; [`crate::step::photometric_step`] does not use it.
@@ -488,6 +489,7 @@ impl GpuImageLosses {
         gt: &GpuImage,
         weight: &GpuEdgeWeight,
         lambda_dssim: f32,
+        exposure: [f32; 2],
         single_view_weight: f32,
     ) -> Result<bool, GpuError> {
         let (w, h) = (frame.camera.width, frame.camera.height);
@@ -506,7 +508,7 @@ impl GpuImageLosses {
             &frame.images.pixels,
             &gt.buffer,
             lambda_dssim,
-            [0.0, 0.0],
+            exposure,
         )?;
         let rgb_bytes = (self.rgb.len() * 4) as u64;
         encoder.copy_buffer_to_buffer(&self.rgb.grad, 0, &self.upstream, 0, rgb_bytes);
@@ -952,7 +954,16 @@ mod tests {
         );
         let mut encoder = ctx.encoder("image losses");
         let has_depth = losses
-            .encode(&ctx, &mut encoder, &frame, &gt, &weight, lambda, sv_weight)
+            .encode(
+                &ctx,
+                &mut encoder,
+                &frame,
+                &gt,
+                &weight,
+                lambda,
+                [0.0; 2],
+                sv_weight,
+            )
             .expect("encode");
         ctx.submit_and_wait("image losses", encoder)
             .expect("submit");

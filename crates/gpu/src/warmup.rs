@@ -1,7 +1,8 @@
 //! The warm-up trainer's device backend, [`GpuWarmup`]: `train::DeviceBackend` over this
 //! crate's kernels, so `train --backend wgpu` runs each iteration on the GPU with the model,
 //! its Adam moments and the density accumulators resident there. One step is the CPU step's
-//! numerics in the same order: render, L1 + SSIM (+ PGSR's single-view term), the render
+//! numerics in the same order: render, L1 (with the view's exposure) + SSIM (+ PGSR's
+//! single-view term), the render
 //! backward, the scale loss, the density accumulators, Adam per group; one small read-back of
 //! the loss values and PSNR per step. Ground truth and its edge weight are uploaded once per
 //! view. Density control stays on the host (`train::Trainer` downloads and re-uploads around it).
@@ -147,6 +148,7 @@ impl GpuWarmup {
             &view.image,
             &view.weight,
             job.lambda_dssim,
+            job.exposure.unwrap_or([0.0; 2]),
             job.single_view_weight,
         )?;
         sized
@@ -217,6 +219,11 @@ impl GpuWarmup {
                 ..LossValues::default()
             },
             psnr: psnr_of(r[REPORT_ERROR], 3 * w * h),
+            d_exposure: if job.exposure.is_some() {
+                [r[3], r[4]]
+            } else {
+                [0.0; 2]
+            },
         })
     }
 }

@@ -2,7 +2,8 @@
 //! sphere (16 views at 48 px): densification, opacity reset, trimming, the single-view and scale
 //! losses all run, the model crossing to the host and back at each. The two runs differ only by
 //! float rounding (the kernels match their CPU twins within 1e-5 or so), which training
-//! amplifies, so the comparison is of the results: test PSNR, surfel count, final-mesh Chamfer.
+//! amplifies, so the comparison is of the results: test PSNR, surfel count, final-mesh Chamfer;
+//! and, step by step over a short run with `--exposure`, of the losses and learnt exposures.
 
 use gpu::testing::test_context;
 use gpu::warmup::GpuWarmup;
@@ -97,16 +98,69 @@ fn settings_the_wgpu_trainer_lacks_are_refused_by_name() {
     let Some(ctx) = test_context() else { return };
     drop(ctx);
     let (scene, _) = sphere_scene(4, 16, 50, 1);
-    let exposure = TrainConfig {
-        exposure: true,
+    // Neighbour limits wide enough that every view has one: the losses would really run.
+    let multi_view = TrainConfig {
+        multi_view_geo_weight: 0.2,
+        multi_view_max_angle: 180.0,
+        multi_view_min_distance: 0.0,
+        multi_view_max_distance: 100.0,
         ..config()
     };
-    let trainer = Trainer::new(&scene, exposure).expect("trainer");
+    let trainer = Trainer::new(&scene, multi_view).expect("trainer");
     let device = GpuWarmup::open().expect("device");
     let Err(e) = trainer.with_device(device) else {
-        panic!("exposure accepted")
+        panic!("multi-view losses accepted")
     };
-    assert!(e.to_string().contains("--exposure"), "{e}");
+    assert!(e.to_string().contains("--multi-view-geo-weight 0"), "{e}");
+}
+
+#[test]
+fn device_steps_with_exposure_follow_the_cpu_steps() {
+    let Some(ctx) = test_context() else { return };
+    drop(ctx);
+    let (scene, _) = sphere_scene(8, 32, 300, 3);
+    let config = TrainConfig {
+        iterations: 40,
+        exposure: true,
+        densify_from: 20,
+        densify_interval: 20,
+        trim_interval: 0,
+        single_view_from: 10,
+        ..config()
+    };
+    let mut cpu = Trainer::new(&scene, config.clone()).expect("cpu trainer");
+    let device = GpuWarmup::open().expect("device");
+    let mut gpu = Trainer::new(&scene, config)
+        .expect("trainer")
+        .with_device(device)
+        .expect("device trainer");
+    let mut worst = 0.0f64;
+    while !cpu.finished() {
+        let a = cpu.step().expect("cpu step");
+        let b = gpu.step().expect("gpu step");
+        assert_eq!(a.view, b.view);
+        let rel = (a.losses.total - b.losses.total).abs() / a.losses.total;
+        worst = worst.max(rel);
+        assert!(
+            (a.losses.l1 - b.losses.l1).abs() < 1e-2 * a.losses.l1,
+            "{a:?} {b:?}"
+        );
+        assert!((a.psnr - b.psnr).abs() < 0.1, "{a:?} {b:?}");
+    }
+    gpu.sync().expect("sync");
+    let (ea, eb) = (&cpu.state.exposure, &gpu.state.exposure);
+    assert_eq!(ea.step, eb.step);
+    let moved = ea.ab.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+    let diff = ea
+        .ab
+        .iter()
+        .zip(&eb.ab)
+        .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+    eprintln!("loss: worst relative difference {worst:.2e}; exposure moved {moved:.2e}, differs by {diff:.2e}");
+    // Measured on lavapipe: losses within 1.3e-5, exposures within 1.6e-5 of a 5.9e-3 move.
+    assert!(moved > 1e-3, "the exposures did not move: {moved}");
+    assert!(diff < 0.01 * moved, "exposure {diff} of {moved}");
+    assert!(worst < 1e-3, "{worst}");
 }
 
 #[test]

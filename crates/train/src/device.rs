@@ -26,6 +26,8 @@ pub struct DeviceJob<'a> {
     pub image: &'a [f32],
     pub settings: RenderSettings,
     pub lambda_dssim: f32,
+    /// The view's exposure `[a, b]` (`--exposure`): the L1 term compares `exp(a) render + b`.
+    pub exposure: Option<[f32; 2]>,
     /// Weight of PGSR's single-view term, 0 when it is off at this iteration.
     pub single_view_weight: f32,
     pub scale_loss_weight: f32,
@@ -39,8 +41,10 @@ pub struct DeviceJob<'a> {
 pub struct DeviceOutcome {
     /// `total` includes the weighted single-view and scale terms, as on the CPU.
     pub losses: LossValues,
-    /// PSNR of the render against the view's image.
+    /// PSNR of the render (without exposure compensation) against the view's image.
     pub psnr: f64,
+    /// `dL/d[a, b]` of the view's exposure (zero without `exposure`).
+    pub d_exposure: [f32; 2],
 }
 
 /// A device that runs the warm-up's iterations with the model resident on it.
@@ -74,13 +78,6 @@ pub type DeviceFactory = fn() -> Result<Box<dyn DeviceBackend>, TrainError>;
 /// and what to pass instead; `multi_view_active` says whether the multi-view losses would
 /// really run on this scene (some view has a neighbour).
 pub fn unsupported(config: &TrainConfig, multi_view_active: bool) -> Option<String> {
-    if config.exposure {
-        return Some(
-            "--exposure (per-image exposure compensation) is not implemented on the wgpu \
-             backend yet; use --backend cpu"
-                .into(),
-        );
-    }
     let multi_view_weights =
         config.multi_view_geo_weight > 0.0 || config.multi_view_ncc_weight > 0.0;
     if multi_view_weights && multi_view_active && config.multi_view_from < config.iterations {
@@ -106,11 +103,6 @@ mod tests {
             ..TrainConfig::default()
         };
         assert_eq!(unsupported(&c, true), None);
-        let e = TrainConfig {
-            exposure: true,
-            ..c.clone()
-        };
-        assert!(unsupported(&e, false).is_some_and(|m| m.contains("--exposure")));
         let mv = TrainConfig {
             multi_view_geo_weight: 0.2,
             ..c.clone()

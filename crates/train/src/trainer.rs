@@ -554,6 +554,20 @@ impl<'a> Trainer<'a> {
         let extent = self.scene.extent;
         let view = &self.scene.train[v];
         let single_view = iteration >= c.single_view_from && c.single_view_weight > 0.0;
+        let exposure = if c.exposure {
+            let e = &self.state.exposure;
+            if e.len() != self.scene.train.len() || !e.is_consistent() {
+                return Err(TrainError::Scene(format!(
+                    "the exposure state has {} images, the scene {} training views",
+                    e.len(),
+                    self.scene.train.len()
+                )));
+            }
+            Some(e.get(v))
+        } else {
+            None
+        };
+        let rates = LearningRates::at(c, iteration, extent);
         let job = DeviceJob {
             iteration,
             view: v,
@@ -561,13 +575,14 @@ impl<'a> Trainer<'a> {
             image: &view.image.data,
             settings: render_settings_of(c, self.state.model.sh_degree),
             lambda_dssim: c.lambda_dssim as f32,
+            exposure,
             single_view_weight: if single_view {
                 c.single_view_weight as f32
             } else {
                 0.0
             },
             scale_loss_weight: c.scale_loss_weight as f32,
-            rates: LearningRates::at(c, iteration, extent),
+            rates,
             accumulate_density: iteration < c.densify_until,
         };
         let device = self
@@ -580,9 +595,25 @@ impl<'a> Trainer<'a> {
         // The device does not split its phases: the whole step is counted as the render.
         times.render = t.elapsed().as_secs_f64();
         self.host_stale = true;
+        let name = &view.camera.name;
         if !outcome.losses.total.is_finite() {
-            let name = &view.camera.name;
             return Err(non_finite(iteration, "loss", outcome.losses.total, name));
+        }
+        if exposure.is_some() {
+            if let Some(x) = outcome.d_exposure.iter().find(|x| !x.is_finite()) {
+                return Err(non_finite(
+                    iteration,
+                    "gradient of exposure",
+                    f64::from(*x),
+                    name,
+                ));
+            }
+            let e = &mut self.state.exposure;
+            e.optimiser_step(v, outcome.d_exposure, rates.exposure);
+            if let Some((i, x)) = e.first_non_finite() {
+                let name = &self.scene.train[i].camera.name;
+                return Err(non_finite(iteration, "exposure", f64::from(x), name));
+            }
         }
 
         let t = Instant::now();
