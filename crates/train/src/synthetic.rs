@@ -53,22 +53,37 @@ pub fn sphere_surfels(count: usize) -> Surfels {
     s
 }
 
-/// A camera at `centre` looking at the origin.
+/// A square camera at `centre` looking at the origin.
 pub fn look_at(name: &str, centre: DVec3, size: u32) -> Option<Camera> {
+    look_at_sized(name, centre, size, size)
+}
+
+/// A `width x height` camera at `centre` looking at the origin (focal length 1.1 width).
+pub fn look_at_sized(name: &str, centre: DVec3, width: u32, height: u32) -> Option<Camera> {
     let z = (-centre).normalize();
     let up = if z.y.abs() > 0.99 { DVec3::X } else { DVec3::Y };
     let x = z.cross(up).normalize();
     let y = z.cross(x);
     let rotation = DMat3::from_cols(x, y, z).transpose();
-    let f = f64::from(size) * 1.1;
-    let c = f64::from(size) / 2.0;
-    Camera::new(name, size, size, f, f, c, c, rotation, -(rotation * centre)).ok()
+    let f = f64::from(width) * 1.1;
+    let (cx, cy) = (f64::from(width) / 2.0, f64::from(height) / 2.0);
+    Camera::new(name, width, height, f, f, cx, cy, rotation, -(rotation * centre)).ok()
 }
 
 /// `views` training views (and `views / 4` test views) of the surfel sphere at `size` px,
 /// rendered over a white background, with object masks (alpha) and `points` noisy surface
 /// points. Returns the scene and the ground-truth surfels.
 pub fn sphere_scene(views: usize, size: u32, points: usize, seed: u64) -> (Scene, Surfels) {
+    sphere_scene_sized(views, [size, size], points, seed)
+}
+
+/// [`sphere_scene`] with `width x height` views.
+pub fn sphere_scene_sized(
+    views: usize,
+    [width, height]: [u32; 2],
+    points: usize,
+    seed: u64,
+) -> (Scene, Surfels) {
     let truth = sphere_surfels(3000);
     let mut rng = Rng::new(seed);
     let settings = RenderSettings {
@@ -84,16 +99,16 @@ pub fn sphere_scene(views: usize, size: u32, points: usize, seed: u64) -> (Scene
         let r = (1.0 - y * y).sqrt();
         let phi = golden * k as f64;
         let centre = DVec3::new(r * phi.cos(), y, r * phi.sin()) * 3.5;
-        let camera = look_at(&format!("view_{k:03}"), centre, size)?;
+        let camera = look_at_sized(&format!("view_{k:03}"), centre, width, height)?;
         let out = splat::render(&truth, &camera, &settings, &mut state).ok()?;
         let image = ImageRgb {
-            width: size,
-            height: size,
+            width,
+            height,
             data: out.rgb.iter().map(|v| v.clamp(0.0, 1.0)).collect(),
         };
         let mask = ImageGray {
-            width: size,
-            height: size,
+            width,
+            height,
             data: out.alpha.clone(),
         };
         Some(View {

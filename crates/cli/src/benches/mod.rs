@@ -5,6 +5,7 @@ use eval::bench::Benchmark;
 
 mod evaluation;
 mod gpu;
+mod gpu_proxy;
 mod proxy;
 mod raster;
 mod scene;
@@ -19,6 +20,7 @@ pub fn all() -> Vec<Benchmark> {
     gpu::register(&mut list);
     scene::register(&mut list);
     proxy::register(&mut list);
+    gpu_proxy::register(&mut list);
     raster::register(&mut list);
     tsdf::register(&mut list);
     evaluation::register(&mut list);

@@ -11,7 +11,7 @@ use mesh::isosurface::{marching_cubes_padded, vertex_positions_backward};
 const POINTS: usize = 500_000;
 
 /// Deterministic points on a bumpy sphere in the unit cube with outward normals.
-fn points() -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+pub(crate) fn points() -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
     let mut state = 0x2545_F491_4F6C_DD1Du64;
     let mut next = move || {
         state ^= state >> 12;
@@ -40,7 +40,7 @@ fn peak_memory_mib() -> Option<f64> {
 }
 
 /// Wraps a benchmark body so that it reports the peak memory once, after the warm-up.
-fn with_peak(name: &'static str, mut body: impl FnMut() + 'static) -> Box<dyn FnMut()> {
+pub(crate) fn with_peak(name: &'static str, mut body: impl FnMut() + 'static) -> Box<dyn FnMut()> {
     let mut first = true;
     Box::new(move || {
         body();

@@ -2,7 +2,8 @@
 //! density bookkeeping) on the synthetic surfel sphere of `train::synthetic` at 256^2 and 400^2,
 //! 24 training views, initialised from 3,000 noisy surface points, `fast` preset values. The
 //! `_cpu` / `_wgpu` pairs run the same iteration without the multi-view losses (which the wgpu
-//! trainer does not have) on each backend, side by side.
+//! trainer does not have) on each backend, side by side; `_800x600_300k` is the H100 size
+//! (49 training views, DTU's count).
 
 use eval::bench::Benchmark;
 use train::{Preset, TrainConfig, Trainer};
@@ -19,12 +20,22 @@ enum Backend {
 }
 
 fn warmup_step(size: u32, backend: Backend) -> Box<dyn FnMut()> {
-    let (scene, _) = train::synthetic::sphere_scene(30, size, 3000, 7);
+    warmup_step_sized([size, size], 30, 3000, backend)
+}
+
+/// One warm-up step on `views` views of `width x height` with `points` initial surfels.
+fn warmup_step_sized(
+    [width, height]: [u32; 2],
+    views: usize,
+    points: usize,
+    backend: Backend,
+) -> Box<dyn FnMut()> {
+    let (scene, _) = train::synthetic::sphere_scene_sized(views, [width, height], points, 7);
     // The trainer borrows its scene for as long as the benchmark closure lives: leak it (once
     // per benchmark process).
     let scene: &'static scene::Scene = Box::leak(Box::new(scene));
     let mut config = TrainConfig::resolve(Some(Preset::Fast), &TrainConfig::default(), &[]);
-    config.resolution = i32::try_from(size).unwrap_or(256);
+    config.resolution = i32::try_from(width).unwrap_or(256);
     config.white_background = true;
     if backend != Backend::Cpu {
         config.multi_view_geo_weight = 0.0;
@@ -75,5 +86,19 @@ pub fn register(list: &mut Vec<Benchmark>) {
         size: "256x256, 24 views, ~3k surfels",
         repeats: 20,
         setup: Box::new(|| warmup_step(256, Backend::Wgpu)),
+    });
+    // The H100 size: the warm-up step at 800x600 with 300k surfels (49 views, DTU's).
+    let big = "800x600, 49 views, 300k surfels";
+    list.push(Benchmark {
+        name: "train_step_sv_800x600_300k_cpu",
+        size: big,
+        repeats: 5,
+        setup: Box::new(|| warmup_step_sized([800, 600], 49, 300_000, Backend::CpuSingleView)),
+    });
+    list.push(Benchmark {
+        name: "train_step_sv_800x600_300k_wgpu",
+        size: big,
+        repeats: 20,
+        setup: Box::new(|| warmup_step_sized([800, 600], 49, 300_000, Backend::Wgpu)),
     });
 }
