@@ -70,6 +70,10 @@
 //!   accumulators (mean2D / AbsGS gradient norms, visibility count, largest radius) and the
 //!   image error behind the step's PSNR.
 //!
+//! - Stage 2's oriented points, [`points`] (`mesh::points::sample_points` and its backward after
+//!   the proxy chain's sigmoid and unit cube): kept surfels compacted by a prefix sum in the
+//!   CPU's order, both sample modes, the backward gathered per surfel into the packed gradients.
+//!
 //! - The warm-up trainer's device backend, [`warmup::GpuWarmup`] (`train::DeviceBackend`):
 //!   `train --backend wgpu` runs every warm-up iteration here (render, L1 + SSIM, single-view and
 //!   scale losses, backward, density accumulators, Adam) with the model resident; density
@@ -93,6 +97,7 @@ pub mod losses;
 pub mod mesh_loss;
 pub mod model;
 pub mod pipeline;
+pub mod points;
 pub mod project;
 pub mod raster;
 pub mod render;
