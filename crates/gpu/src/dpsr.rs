@@ -429,7 +429,80 @@ impl GpuDpsr {
             .write_buffer(&pb.points, 0, bytemuck::cast_slice(points));
         ctx.queue
             .write_buffer(&pb.vectors, 0, bytemuck::cast_slice(vectors));
+        self.solve(ctx, count, sums)
+    }
 
+    /// [`Self::forward`] of `count` points already on the device (3 f32 each in `points` and
+    /// `vectors`, e.g. `crate::points::GpuPointSampler`'s), with the per-channel `sum |v|` that
+    /// scales the fixed-point scatter. The host checks of [`Self::forward`] cannot see device
+    /// data: the points must be finite and inside the unit cube (the sampler guarantees the
+    /// cube; its `non_finite_vectors` must be 0).
+    pub fn forward_device(
+        &mut self,
+        ctx: &GpuContext,
+        points: &wgpu::Buffer,
+        vectors: &wgpu::Buffer,
+        count: usize,
+        abs_sums: [f64; 3],
+    ) -> Result<(), GpuError> {
+        let _span = tracing::trace_span!("gpu_dpsr_forward_device").entered();
+        self.saved = None;
+        self.raw_in_transform.store(false, Ordering::Relaxed);
+        self.unblended_saved = false;
+        if count == 0 {
+            return Err(dpsr_error(&DpsrError::EmptyPoints));
+        }
+        if count > MAX_POINTS {
+            return Err(GpuError::Invalid {
+                what: "dpsr",
+                reason: format!("{count} points exceed the fixed-point scatter's {MAX_POINTS}"),
+            });
+        }
+        let bytes = (3 * count * std::mem::size_of::<f32>()) as u64;
+        for (what, b) in [("dpsr device points", points), ("dpsr device vectors", vectors)] {
+            if b.size() < bytes {
+                return Err(GpuError::LengthMismatch {
+                    what,
+                    expected: 3 * count,
+                    got: (b.size() / 4) as usize,
+                });
+            }
+        }
+        if !abs_sums.iter().all(|s| s.is_finite() && *s >= 0.0) {
+            return Err(dpsr_error(&DpsrError::NonFinite { index: 0 }));
+        }
+        if abs_sums.iter().all(|&s| s == 0.0) {
+            return Err(dpsr_error(&DpsrError::Degenerate));
+        }
+        if let Some(keep) = self.pending_keep.take() {
+            self.keep = match keep {
+                Some(k) => Some(storage_from(ctx, "dpsr surface prior", &k)?),
+                None => None,
+            };
+        }
+        self.point_buffers(ctx, count)?;
+        let Some(pb) = self.points.as_ref() else {
+            return Err(GpuError::Invalid {
+                what: "dpsr",
+                reason: "no point buffers after allocation".into(),
+            });
+        };
+        let mut encoder = ctx.encoder("dpsr device points");
+        encoder.copy_buffer_to_buffer(points, 0, &pb.points, 0, bytes);
+        encoder.copy_buffer_to_buffer(vectors, 0, &pb.vectors, 0, bytes);
+        ctx.queue.submit([encoder.finish()]);
+        self.solve(ctx, count, abs_sums)
+    }
+
+    /// The solve of the `count` points in the point buffers (scatter, FFTs, spectral solve,
+    /// normalisation), `sums` the per-channel `sum |v|`.
+    fn solve(&mut self, ctx: &GpuContext, count: usize, sums: [f64; 3]) -> Result<(), GpuError> {
+        let Some(pb) = self.points.as_ref() else {
+            return Err(GpuError::Invalid {
+                what: "dpsr",
+                reason: "no point buffers".into(),
+            });
+        };
         let r = self.res;
         let n = r * r * r;
         // Both fit u32: checked in `new` and `check`.

@@ -197,6 +197,12 @@ impl GpuIsoMesh {
         })
     }
 
+    /// The grid the mesh was extracted from and its padding value: what a kernel needs to
+    /// decode the edge keys of [`Self::crossings`] (`crate::isosurface_backward`).
+    pub(crate) fn source_grid(&self) -> ([usize; 3], Option<f32>) {
+        (self.lattice.grid, self.lattice.pad)
+    }
+
     /// Reads the mesh back as the CPU's `IsoMesh` (crossings rebuilt from the edge keys).
     pub fn read(&self, ctx: &GpuContext) -> Result<IsoMesh, GpuError> {
         let _span = tracing::trace_span!("gpu_marching_cubes_read").entered();

@@ -74,6 +74,13 @@
 //!   the proxy chain's sigmoid and unit cube): kept surfels compacted by a prefix sum in the
 //!   CPU's order, both sample modes, the backward gathered per surfel into the packed gradients.
 //!
+//! - The proxy chain's vertex step, [`isosurface_backward`] (`train::stage2::proxy`): world
+//!   vertices of a device marching-cubes mesh and the adjoint into the field (one gather per grid
+//!   node over its six edges, no float atomics), bit-identical to the CPU on lavapipe; with
+//!   [`dpsr::GpuDpsr::forward_device`] the points, Poisson solve, marching cubes and their
+//!   backward chain stay on the device. [`orientation`]: the stage-2 view-direction accumulator
+//!   (`Orientation::accumulate`) and the normal signs the point sampling reads.
+//!
 //! - The warm-up trainer's device backend, [`warmup::GpuWarmup`] (`train::DeviceBackend`):
 //!   `train --backend wgpu` runs every warm-up iteration here (render, L1 + SSIM, single-view and
 //!   scale losses, backward, density accumulators, Adam) with the model resident; density
@@ -93,9 +100,11 @@ pub mod depth_normal;
 pub mod dpsr;
 pub mod error;
 pub mod isosurface;
+pub mod isosurface_backward;
 pub mod losses;
 pub mod mesh_loss;
 pub mod model;
+pub mod orientation;
 pub mod pipeline;
 pub mod points;
 pub mod project;

@@ -205,3 +205,40 @@ fn field_buffer_feeds_device_marching_cubes() {
     assert!(iso.triangle_count > 100);
     assert_eq!(iso.triangle_count, cpu.triangles.len());
 }
+
+#[test]
+fn forward_from_device_points_equals_forward_from_host_points() {
+    let Some(ctx) = test_context() else { return };
+    let mut rng = Rng(5);
+    let (p, n) = sphere(&mut rng, 2000);
+    let mut sums = [0.0f64; 3];
+    for v in &n {
+        for d in 0..3 {
+            sums[d] += f64::from(v[d].abs());
+        }
+    }
+    let mut host = GpuDpsr::new(&ctx, 24, 0.5).expect("dpsr");
+    host.forward(&ctx, &p, &n).expect("host forward");
+    let a = host.read_field(&ctx).expect("field");
+    let pb = storage_from(&ctx, "points", &p).expect("upload");
+    let vb = storage_from(&ctx, "vectors", &n).expect("upload");
+    let mut dev = GpuDpsr::new(&ctx, 24, 0.5).expect("dpsr");
+    dev.forward_device(&ctx, &pb, &vb, p.len(), sums)
+        .expect("device forward");
+    // Same points, same fixed-point scale: the same field, bit for bit.
+    assert_eq!(dev.read_field(&ctx).expect("field"), a);
+    assert_eq!(dev.shift_and_corner(), host.shift_and_corner());
+    // The backward runs from it too.
+    let g = vec![1e-3f32; 24 * 24 * 24];
+    let gh = host.backward(&ctx, &g).expect("host backward");
+    let gd = dev.backward(&ctx, &g).expect("device backward");
+    assert_eq!(gh, gd);
+    for bad in [
+        dev.forward_device(&ctx, &pb, &vb, 0, sums),
+        dev.forward_device(&ctx, &pb, &vb, p.len() + 1, sums),
+        dev.forward_device(&ctx, &pb, &vb, p.len(), [0.0; 3]),
+        dev.forward_device(&ctx, &pb, &vb, p.len(), [f64::NAN, 1.0, 1.0]),
+    ] {
+        assert!(bad.is_err());
+    }
+}
