@@ -81,6 +81,11 @@
 //!   backward chain stay on the device. [`orientation`]: the stage-2 view-direction accumulator
 //!   (`Orientation::accumulate`) and the normal signs the point sampling reads.
 //!
+//! - The whole proxy chain on the device, [`proxy::GpuProxyChain`] (`train::stage2::proxy::
+//!   ProxyChain`): points, DPSR, marching cubes, world vertices, and the backward from
+//!   world-vertex gradients into the packed surfel gradients; same topology and vertices within
+//!   3.3e-6 of the CPU chain on the test sphere.
+//!
 //! - The warm-up trainer's device backend, [`warmup::GpuWarmup`] (`train::DeviceBackend`):
 //!   `train --backend wgpu` runs every warm-up iteration here (render, L1 + SSIM, single-view and
 //!   scale losses, backward, density accumulators, Adam) with the model resident; density
@@ -108,6 +113,7 @@ pub mod orientation;
 pub mod pipeline;
 pub mod points;
 pub mod project;
+pub mod proxy;
 pub mod raster;
 pub mod render;
 pub mod scan;
