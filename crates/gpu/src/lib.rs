@@ -86,6 +86,15 @@
 //!   world-vertex gradients into the packed surfel gradients; same topology and vertices within
 //!   3.3e-6 of the CPU chain on the test sphere.
 //!
+//! - PGSR's multi-view losses, [`multiview`] (`train::step::multi_view_losses`): the geometric
+//!   forward-backward reprojection term (neighbour-depth scatter by 64-bit fixed-point integer
+//!   atomics: deterministic) and the NCC term on homography-warped grey patches, the samples
+//!   drawn on the host from the trainer's generator (one mask read-back per step), and the
+//!   neighbour's parameter gradients added into the reference's.
+//!
+//! - Stage 2's small terms, [`stage2_terms`]: the mesh losses' surfel-side gradients added where
+//!   the render's alpha is at least 0.1, and the rotation freeze.
+//!
 //! - The warm-up trainer's device backend, [`warmup::GpuWarmup`] (`train::DeviceBackend`):
 //!   `train --backend wgpu` runs every warm-up iteration here (render, L1 + SSIM, single-view and
 //!   scale losses, backward, density accumulators, Adam) with the model resident; density
@@ -109,6 +118,7 @@ pub mod isosurface_backward;
 pub mod losses;
 pub mod mesh_loss;
 pub mod model;
+pub mod multiview;
 pub mod orientation;
 pub mod pipeline;
 pub mod points;
@@ -119,6 +129,7 @@ pub mod render;
 pub mod scan;
 pub mod sh;
 pub mod sort;
+pub mod stage2_terms;
 pub mod step;
 pub mod surfel_terms;
 #[cfg(test)]

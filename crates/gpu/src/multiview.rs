@@ -1,0 +1,1518 @@
+//! PGSR's multi-view losses on the GPU, for one (reference, neighbour) pair of device renders.
+//! Twins: `train::step::multi_view_losses` ([`GpuMultiViewLoss::run`], with its
+//! `add_where_covered` and the neighbour's alpha gate), `train::losses::multiview::{
+//! geometric_loss, sample_pixels, ncc_loss, grey_image}` ([`GpuMultiViewLoss::encode_geometric`],
+//! [`GpuMultiViewLoss::sample`], [`GpuMultiViewLoss::encode_ncc`], [`GpuGreyImage`]) and
+//! `train::step::add_parameter_grads` ([`encode_add_parameter_grads`]).
+//!
+//! One step, as the CPU trainer's `step_with`:
+//! 1. Geometric term (`shaders/multiview_geometric.wgsl`), one submission: per reference pixel
+//!    the forward-backward reprojection through the neighbour's plane depth, the mask and its
+//!    weights ([`GpuMultiViewLoss::geo`], [`GpuMultiViewLoss::mask`]); the value by fixed-order
+//!    tree sums; `scale dL/d depth` added into the reference upstream's depth plane where the
+//!    reference alpha >= [`DEPTH_GRADIENT_MIN_ALPHA`], and the neighbour-depth gradient written
+//!    into [`GpuMultiViewLoss::neighbour_upstream`] (zero where the neighbour alpha is below the
+//!    same threshold). Several reference pixels feed one neighbour pixel through the bilinear
+//!    taps; that scatter uses integer atomics on 64-bit fixed point (deterministic; a pixel fed
+//!    by `m` terms is at most `m 2^-30 max |term|` from the exact sum, see the shader header),
+//!    everything else is a gather or a per-pixel write: no float atomics anywhere, and two runs
+//!    from the same inputs give the same bits.
+//! 2. The NCC samples are drawn on the host with the trainer's generator, so the device trainer
+//!    draws the same stream as the CPU one: the mask comes back as one bit per reference pixel
+//!    (`ceil(n / 32)` u32, 1/32 of a plane), is expanded to the `GeoPixel` list the CPU's
+//!    `sample_pixels` takes, and the chosen pixels go up again (4 bytes each). This is the one
+//!    read-back of a step (a wait for the geometric pass); with the NCC weight at 0 there is
+//!    none. The weights `exp(-e)` stay on the device (the NCC pass reads them by pixel).
+//! 3. NCC term (`shaders/multiview_ncc.wgsl`), one submission: per sample the 7x7 patch warped
+//!    by the reference render's plane, value by tree sums, `scale dL/d normal` and `dL/d
+//!    distance` added into the reference upstream where covered (samples are distinct pixels:
+//!    plain writes).
+//!
+//! Grey images are made on the host once per view with the CPU's own `grey_image` and uploaded
+//! ([`GpuGreyImage::from_rgb`]): they depend on the training image only, and the host function
+//! is then the reference by construction.
+//!
+//! The values stay in [`GpuMultiViewLoss::scalars`] (`[L_geo, L_ncc, mask pixels, NCC samples
+//! kept]`, the first [`RESULT_LEN`] f32) for a caller to copy or read ([`GpuMultiViewLoss::read`]).
+//! Afterwards the caller runs [`crate::render_backward_device`] on the reference frame with its
+//! upstream (`has_depth = true`) and on the neighbour frame with `neighbour_upstream` (only the
+//! depth plane is nonzero, `has_depth = true`), then adds the neighbour's parameter gradients
+//! into the reference's with [`encode_add_parameter_grads`].
+//!
+//! Measured on lavapipe against the CPU trainer on the same renders (see the tests): the same
+//! mask, samples and generator state; values within 4e-6 (relative); gradients within 3e-5 of
+//! their maximum, except at reference pixels whose error `e` is below 1e-3 px, where `|x' - x|`
+//! has its kink and the direction `(x' - x) / e` is set by rounding on either side (up to 5e-3
+//! of the maximum there and at the neighbour pixels their taps feed). Against the f64 CPU
+//! term, both f32 sides are within 3e-5 of the maximum elsewhere.
+
+use crate::backward::{upstream_len, GpuSurfelGrads, GRAD_OFFSETS, GRAD_STRIDE};
+use crate::buffers::{read_back, storage_zeroed, uniform_from};
+use crate::context::GpuContext;
+use crate::error::GpuError;
+use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::project::image_dims;
+use crate::render::GpuFrame;
+use train::losses::multiview::{
+    grey_image, grey_size, sample_pixels, GeoPixel, Pinhole, PixelSample, ViewPair,
+    MIN_NEIGHBOUR_Z, NCC_KEEP_BELOW,
+};
+use train::rng::Rng;
+use train::TrainConfig;
+
+const WORKGROUP: usize = 256;
+/// f32 values of the result at the start of [`GpuMultiViewLoss::scalars`]: `[L_geo, L_ncc,
+/// mask pixels, NCC samples kept]` (counts as f32, exact below 2^24).
+pub const RESULT_LEN: usize = 4;
+/// vec4 slots of [`GpuMultiViewLoss::scalars`] before the per-workgroup partials (result, then
+/// the state the gradient kernels read).
+const HEADER: usize = 2;
+/// u32 words per reference pixel of [`GpuMultiViewLoss::geo`] (the shader's `GeoRec`).
+pub const GEO_RECORD_WORDS: usize = 8;
+/// u32 words per sample of the NCC records.
+const NCC_RECORD_WORDS: usize = 8;
+/// Pixels with less alpha get no gradient from these losses, as `train::step`'s
+/// `DEPTH_GRADIENT_MIN_ALPHA`.
+pub const DEPTH_GRADIENT_MIN_ALPHA: f32 = crate::depth_normal::DEPTH_GRADIENT_MIN_ALPHA;
+/// `train::losses::multiview`'s (private) `MIN_Z` and `NCC_EPS`, converted as the CPU does.
+const MIN_Z: f32 = 1e-6f64 as f32;
+const NCC_EPS: f32 = 1e-8f64 as f32;
+
+/// Planes (in units of the pixel count) of [`crate::composite::GpuImages::pixels`]; the upstream
+/// buffer of [`crate::render_backward_device`] has its normal, distance and depth planes at the
+/// same offsets.
+const ALPHA_PLANE: usize = 3;
+const NORMAL_PLANE: usize = 4;
+const DISTANCE_PLANE: usize = 7;
+const DEPTH_PLANE: usize = 8;
+/// Planes of a render read here (up to the depth plane).
+const PLANES_READ: usize = 9;
+
+/// Entry points of `shaders/multiview_geometric.wgsl`, in [`GEOMETRIC`] order.
+const GEO_FORWARD: usize = 0;
+const GEO_FINISH: usize = 1;
+const GEO_GRADS: usize = 2;
+const GEO_NEIGHBOUR: usize = 3;
+/// Entry points of `shaders/multiview_ncc.wgsl`, in [`NCC`] order.
+const NCC_FORWARD: usize = 0;
+const NCC_FINISH: usize = 1;
+const NCC_GRADS: usize = 2;
+
+static GEOMETRIC: KernelSpec = KernelSpec {
+    label: "multiview_geometric",
+    source: concat!(
+        include_str!("shaders/common.wgsl"),
+        include_str!("shaders/workgroup_sum.wgsl"),
+        include_str!("shaders/multiview_common.wgsl"),
+        include_str!("shaders/multiview_geometric.wgsl")
+    ),
+    entry_points: &["geo_forward", "geo_finish", "geo_grads", "geo_neighbour"],
+    bindings: &[
+        Binding::Uniform,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+    ],
+};
+
+static NCC: KernelSpec = KernelSpec {
+    label: "multiview_ncc",
+    source: concat!(
+        include_str!("shaders/common.wgsl"),
+        include_str!("shaders/workgroup_sum.wgsl"),
+        include_str!("shaders/multiview_common.wgsl"),
+        include_str!("shaders/multiview_ncc.wgsl")
+    ),
+    entry_points: &["ncc_forward", "ncc_finish", "ncc_grads"],
+    bindings: &[
+        Binding::Uniform,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageRead,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+        Binding::StorageReadWrite,
+    ],
+};
+
+static ADD: KernelSpec = KernelSpec {
+    label: "multiview_add_parameter_grads",
+    source: concat!(
+        include_str!("shaders/workgroup_sum.wgsl"),
+        include_str!("shaders/multiview_add.wgsl")
+    ),
+    entry_points: &["add_parameter_grads"],
+    bindings: &[
+        Binding::Uniform,
+        Binding::StorageRead,
+        Binding::StorageReadWrite,
+    ],
+};
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct GeoParams {
+    rot: [[f32; 4]; 3],
+    trans: [f32; 4],
+    ref_cam: [f32; 4],
+    nb_cam: [f32; 4],
+    ref_width: u32,
+    ref_height: u32,
+    nb_width: u32,
+    nb_height: u32,
+    ref_len: u32,
+    nb_len: u32,
+    n_groups: u32,
+    n_words: u32,
+    ref_alpha_at: u32,
+    ref_depth_at: u32,
+    nb_alpha_at: u32,
+    nb_depth_at: u32,
+    up_depth_at: u32,
+    nb_up_depth_at: u32,
+    _pad0: [u32; 2],
+    max_error: f32,
+    scale: f32,
+    min_alpha: f32,
+    min_neighbour_z: f32,
+    min_z: f32,
+    _pad1: [f32; 3],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct NccParams {
+    rot: [[f32; 4]; 3],
+    trans: [f32; 4],
+    ref_cam: [f32; 4],
+    nb_cam: [f32; 4],
+    render_width: u32,
+    render_height: u32,
+    ref_grey_width: u32,
+    ref_grey_height: u32,
+    nb_grey_width: u32,
+    nb_grey_height: u32,
+    n_samples: u32,
+    n_groups: u32,
+    normal_at: u32,
+    distance_at: u32,
+    alpha_at: u32,
+    up_normal_at: u32,
+    up_distance_at: u32,
+    _pad0: [u32; 3],
+    sx: f32,
+    sy: f32,
+    scale: f32,
+    min_alpha: f32,
+    keep_below: f32,
+    min_z: f32,
+    eps: f32,
+    _pad1: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct AddParams {
+    len: u32,
+    stride: u32,
+    skip_from: u32,
+    skip_to: u32,
+}
+
+fn check_len(what: &'static str, buffer: &wgpu::Buffer, need: usize) -> Result<(), GpuError> {
+    let got = (buffer.size() / 4) as usize;
+    if got < need {
+        return Err(GpuError::LengthMismatch {
+            what,
+            expected: need,
+            got,
+        });
+    }
+    Ok(())
+}
+
+fn pass<'e>(encoder: &'e mut wgpu::CommandEncoder, label: &str) -> wgpu::ComputePass<'e> {
+    encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+        label: Some(label),
+        timestamp_writes: None,
+    })
+}
+
+/// `v` as u32 (every index here is below the image-size limit of [`image_dims`]).
+fn to_u32(what: &'static str, v: usize) -> Result<u32, GpuError> {
+    u32::try_from(v).map_err(|_| GpuError::Invalid {
+        what,
+        reason: format!("{v} exceeds u32 indexing"),
+    })
+}
+
+/// Workgroups covering `len` invocations.
+fn groups(what: &'static str, len: usize) -> Result<u32, GpuError> {
+    to_u32(what, len.div_ceil(WORKGROUP))
+}
+
+/// Pixel count of a `width x height` render, refusing empty ones and sizes the renderer
+/// cannot index.
+fn pixels_of(what: &'static str, (width, height): (usize, usize)) -> Result<usize, GpuError> {
+    let n = width.saturating_mul(height);
+    let fits = u32::try_from(n)
+        .ok()
+        .is_some_and(|n| u64::from(n) * 10 < u64::from(u32::MAX));
+    if n == 0 || !fits {
+        return Err(GpuError::Invalid {
+            what,
+            reason: format!("{width} x {height} pixels (empty or beyond u32 indexing)"),
+        });
+    }
+    Ok(n)
+}
+
+/// The relative pose as the shaders take it: rotation rows and translation, padded to vec4.
+fn pose(pair: &ViewPair<f32>) -> ([[f32; 4]; 3], [f32; 4]) {
+    let t = pair.translation;
+    (
+        pair.rotation.map(|r| [r[0], r[1], r[2], 0.0]),
+        [t[0], t[1], t[2], 0.0],
+    )
+}
+
+fn intrinsics(p: &Pinhole<f32>) -> [f32; 4] {
+    [p.fx, p.fy, p.px, p.py]
+}
+
+/// A grey image of one view on the device (`train::losses::multiview::grey_image`), made once
+/// per view.
+#[derive(Debug)]
+pub struct GpuGreyImage {
+    pub width: usize,
+    pub height: usize,
+    /// `width * height` f32, row-major.
+    pub buffer: wgpu::Buffer,
+}
+
+impl GpuGreyImage {
+    /// Uploads a row-major grey image.
+    pub fn upload(
+        ctx: &GpuContext,
+        grey: &[f32],
+        width: usize,
+        height: usize,
+    ) -> Result<Self, GpuError> {
+        let n = pixels_of("grey image", (width, height))?;
+        if grey.len() != n {
+            return Err(GpuError::LengthMismatch {
+                what: "grey image",
+                expected: n,
+                got: grey.len(),
+            });
+        }
+        Ok(Self {
+            width,
+            height,
+            buffer: crate::buffers::storage_from(ctx, "grey image", grey)?,
+        })
+    }
+
+    /// The grey image of an HWC RGB training image at `ncc_scale`, as the CPU trainer makes it
+    /// (`grey_size`, then `grey_image` on the host), uploaded.
+    pub fn from_rgb(
+        ctx: &GpuContext,
+        rgb: &[f32],
+        width: usize,
+        height: usize,
+        ncc_scale: f64,
+    ) -> Result<Self, GpuError> {
+        let (gw, gh) = grey_size(width, height, ncc_scale);
+        let mut grey = Vec::new();
+        grey_image(rgb, width, height, gw, gh, &mut grey).map_err(|e| GpuError::Invalid {
+            what: "grey image",
+            reason: e.to_string(),
+        })?;
+        Self::upload(ctx, &grey, gw, gh)
+    }
+}
+
+/// The settings of the multi-view losses, in the f32 the CPU trainer converts them to.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MultiViewSettings {
+    /// Weight of the geometric term (its gradients are scaled by it).
+    pub geo_weight: f32,
+    /// Weight of the NCC term; at or below 0 the term, its sampling and its read-back are off.
+    pub ncc_weight: f32,
+    /// Forward-backward error threshold in pixels.
+    pub max_error: f32,
+    /// Most NCC samples per step.
+    pub max_samples: usize,
+    /// Grey image scale (`grey_size`).
+    pub ncc_scale: f64,
+}
+
+impl MultiViewSettings {
+    /// The trainer's settings (`multi_view_geo_weight`, `multi_view_ncc_weight`,
+    /// `multi_view_max_error`, `multi_view_samples`, `ncc_scale`).
+    pub fn of_config(config: &TrainConfig) -> Self {
+        Self {
+            geo_weight: config.multi_view_geo_weight as f32,
+            ncc_weight: config.multi_view_ncc_weight as f32,
+            max_error: config.multi_view_max_error as f32,
+            max_samples: config.multi_view_samples,
+            ncc_scale: config.ncc_scale,
+        }
+    }
+}
+
+/// The two device renders of a step, their scene cameras (the renders' cameras) and the grey
+/// images of both views at [`MultiViewSettings::ncc_scale`].
+#[derive(Clone, Copy, Debug)]
+pub struct MultiViewFrames<'a> {
+    pub reference: &'a GpuFrame,
+    pub neighbour: &'a GpuFrame,
+    pub reference_camera: &'a scene::Camera,
+    pub neighbour_camera: &'a scene::Camera,
+    pub reference_grey: &'a GpuGreyImage,
+    pub neighbour_grey: &'a GpuGreyImage,
+}
+
+/// Values of one evaluation, as `train::step::LossValues::{geometric, ncc}` (unweighted).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MultiViewValues {
+    pub geometric: f64,
+    pub ncc: f64,
+    /// Reference pixels in the geometric mask.
+    pub mask_pixels: usize,
+    /// NCC samples kept (`ncc < 0.9`).
+    pub ncc_kept: usize,
+}
+
+/// Device scratch and results of the multi-view losses for one pair of render sizes, reused
+/// across steps.
+#[derive(Debug)]
+pub struct GpuMultiViewLoss {
+    /// Reference and neighbour render sizes (width, height).
+    pub reference_size: (usize, usize),
+    pub neighbour_size: (usize, usize),
+    /// Per reference pixel, [`GEO_RECORD_WORDS`] u32 (`GeoPixel`): valid (0/1), top-left tap
+    /// index in the neighbour depth, then f32 bits of `exp(-e)`, `e`, `de/dz_ref`, `de/dz_n`,
+    /// tap fractions x and y; all 0 outside the mask.
+    pub geo: wgpu::Buffer,
+    /// The geometric mask, bit `i % 32` of word `i / 32` for reference pixel `i`.
+    pub mask: wgpu::Buffer,
+    /// vec4 slots: the result (`[L_geo, L_ncc, mask pixels, kept]`, [`RESULT_LEN`] f32), the
+    /// kernels' state, then per-workgroup partials.
+    pub scalars: wgpu::Buffer,
+    /// The upstream gradients of the neighbour render's backward ([`upstream_len`] of its
+    /// pixels): the geometric term's `scale dL/d depth` in the depth plane, zeros elsewhere;
+    /// rewritten by each [`Self::encode_geometric`].
+    pub neighbour_upstream: wgpu::Buffer,
+    /// Fixed-point neighbour-depth sums, two u32 per neighbour pixel.
+    accumulator: wgpu::Buffer,
+    /// The chosen reference pixels and one NCC record per sample (grown on demand).
+    samples: wgpu::Buffer,
+    ncc_records: wgpu::Buffer,
+    sample_capacity: usize,
+    /// Host copy of the samples of the last [`Self::sample`].
+    chosen: Vec<u32>,
+    /// Host scratch for `sample_pixels`.
+    pixels: Vec<GeoPixel<f32>>,
+    drawn: Vec<PixelSample<f32>>,
+}
+
+impl GpuMultiViewLoss {
+    /// Allocates the scratch for `reference` and `neighbour` renders of the given (width,
+    /// height).
+    pub fn new(
+        ctx: &GpuContext,
+        reference: (usize, usize),
+        neighbour: (usize, usize),
+    ) -> Result<Self, GpuError> {
+        let n = pixels_of("multiview reference size", reference)?;
+        let nn = pixels_of("multiview neighbour size", neighbour)?;
+        let partials = n.div_ceil(WORKGROUP);
+        Ok(Self {
+            reference_size: reference,
+            neighbour_size: neighbour,
+            geo: storage_zeroed::<u32>(ctx, "multiview geo records", GEO_RECORD_WORDS * n)?,
+            mask: storage_zeroed::<u32>(ctx, "multiview mask", n.div_ceil(32))?,
+            scalars: storage_zeroed::<[f32; 4]>(ctx, "multiview scalars", HEADER + partials)?,
+            neighbour_upstream: storage_zeroed::<f32>(
+                ctx,
+                "multiview neighbour upstream",
+                upstream_len(nn),
+            )?,
+            accumulator: storage_zeroed::<u32>(ctx, "multiview neighbour accumulator", 2 * nn)?,
+            samples: storage_zeroed::<u32>(ctx, "multiview samples", 1)?,
+            ncc_records: storage_zeroed::<u32>(ctx, "multiview ncc records", NCC_RECORD_WORDS)?,
+            sample_capacity: 1,
+            chosen: Vec::new(),
+            pixels: Vec::new(),
+            drawn: Vec::new(),
+        })
+    }
+
+    fn reference_pixels(&self) -> usize {
+        self.reference_size.0 * self.reference_size.1
+    }
+
+    fn neighbour_pixels(&self) -> usize {
+        self.neighbour_size.0 * self.neighbour_size.1
+    }
+
+    /// The pair of `frames` after checking its sizes against the scratch and `upstream`
+    /// against the reference render.
+    fn check_frames(
+        &self,
+        frames: &MultiViewFrames<'_>,
+        upstream: &wgpu::Buffer,
+    ) -> Result<ViewPair<f32>, GpuError> {
+        let frame_size = |f: &GpuFrame| (f.camera.width, f.camera.height);
+        let camera_size = |c: &scene::Camera| (c.width as usize, c.height as usize);
+        for (what, got, want) in [
+            (
+                "multiview reference render",
+                frame_size(frames.reference),
+                self.reference_size,
+            ),
+            (
+                "multiview neighbour render",
+                frame_size(frames.neighbour),
+                self.neighbour_size,
+            ),
+            (
+                "multiview reference camera",
+                camera_size(frames.reference_camera),
+                self.reference_size,
+            ),
+            (
+                "multiview neighbour camera",
+                camera_size(frames.neighbour_camera),
+                self.neighbour_size,
+            ),
+        ] {
+            if got != want {
+                return Err(GpuError::Invalid {
+                    what,
+                    reason: format!(
+                        "{} x {} for a loss of {} x {}",
+                        got.0, got.1, want.0, want.1
+                    ),
+                });
+            }
+        }
+        image_dims(&frames.reference.camera)?;
+        image_dims(&frames.neighbour.camera)?;
+        let (n, nn) = (self.reference_pixels(), self.neighbour_pixels());
+        check_len(
+            "multiview reference render",
+            &frames.reference.images.pixels,
+            PLANES_READ * n,
+        )?;
+        check_len(
+            "multiview neighbour render",
+            &frames.neighbour.images.pixels,
+            PLANES_READ * nn,
+        )?;
+        check_len("multiview reference upstream", upstream, upstream_len(n))?;
+        // A buffer bound for reading and for writing in one dispatch fails wgpu's validation
+        // (a panic in a caller's plain submit): refuse it here.
+        if upstream == &frames.reference.images.pixels
+            || upstream == &frames.neighbour.images.pixels
+            || upstream == &self.neighbour_upstream
+        {
+            return Err(GpuError::Invalid {
+                what: "multiview reference upstream",
+                reason: "aliases a render or the neighbour upstream".into(),
+            });
+        }
+        Ok(ViewPair::new(
+            frames.reference_camera,
+            frames.neighbour_camera,
+        ))
+    }
+
+    /// The grey pair and checks of the grey images against `grey_size` of the renders.
+    fn check_greys(
+        &self,
+        frames: &MultiViewFrames<'_>,
+        pair: &ViewPair<f32>,
+        settings: &MultiViewSettings,
+    ) -> Result<ViewPair<f32>, GpuError> {
+        let (rw, rh) = self.reference_size;
+        let (nw, nh) = self.neighbour_size;
+        let ref_size = grey_size(rw, rh, settings.ncc_scale);
+        let nbr_size = grey_size(nw, nh, settings.ncc_scale);
+        for (what, grey, want) in [
+            ("multiview reference grey", frames.reference_grey, ref_size),
+            ("multiview neighbour grey", frames.neighbour_grey, nbr_size),
+        ] {
+            if (grey.width, grey.height) != want {
+                return Err(GpuError::Invalid {
+                    what,
+                    reason: format!(
+                        "{} x {} where ncc_scale {} needs {} x {}",
+                        grey.width, grey.height, settings.ncc_scale, want.0, want.1
+                    ),
+                });
+            }
+            pixels_of(what, want)?;
+            check_len(what, &grey.buffer, want.0 * want.1)?;
+        }
+        Ok(pair.resized(ref_size, nbr_size))
+    }
+
+    /// Records the geometric term of `frames` into `encoder`: the mask and per-pixel records,
+    /// `L_geo` into the result, `settings.geo_weight dL/d depth` added into the depth plane of
+    /// `reference_upstream` (the reference render backward's buffer, at least [`upstream_len`]
+    /// f32; other planes untouched) where the reference alpha >= [`DEPTH_GRADIENT_MIN_ALPHA`],
+    /// and [`Self::neighbour_upstream`] rewritten. Clears the NCC fields of the result.
+    pub fn encode_geometric(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        frames: &MultiViewFrames<'_>,
+        settings: &MultiViewSettings,
+        reference_upstream: &wgpu::Buffer,
+    ) -> Result<(), GpuError> {
+        let pair = self.check_frames(frames, reference_upstream)?;
+        let (n, nn) = (self.reference_pixels(), self.neighbour_pixels());
+        let (rot, trans) = pose(&pair);
+        let what = "multiview geometric";
+        let n_groups = groups(what, n)?;
+        let params = GeoParams {
+            rot,
+            trans,
+            ref_cam: intrinsics(&pair.reference),
+            nb_cam: intrinsics(&pair.neighbour),
+            ref_width: to_u32(what, self.reference_size.0)?,
+            ref_height: to_u32(what, self.reference_size.1)?,
+            nb_width: to_u32(what, self.neighbour_size.0)?,
+            nb_height: to_u32(what, self.neighbour_size.1)?,
+            ref_len: to_u32(what, n)?,
+            nb_len: to_u32(what, nn)?,
+            n_groups,
+            n_words: to_u32(what, n.div_ceil(32))?,
+            ref_alpha_at: to_u32(what, ALPHA_PLANE * n)?,
+            ref_depth_at: to_u32(what, DEPTH_PLANE * n)?,
+            nb_alpha_at: to_u32(what, ALPHA_PLANE * nn)?,
+            nb_depth_at: to_u32(what, DEPTH_PLANE * nn)?,
+            up_depth_at: to_u32(what, DEPTH_PLANE * n)?,
+            nb_up_depth_at: to_u32(what, DEPTH_PLANE * nn)?,
+            _pad0: [0; 2],
+            max_error: settings.max_error,
+            scale: settings.geo_weight,
+            min_alpha: DEPTH_GRADIENT_MIN_ALPHA,
+            min_neighbour_z: MIN_NEIGHBOUR_Z as f32,
+            min_z: MIN_Z,
+            _pad1: [0.0; 3],
+        };
+        let kernel = ctx.kernel(&GEOMETRIC)?;
+        // A fresh uniform per call, so two encodes before one submit keep their own settings.
+        let uniform = uniform_from(ctx, "multiview geometric params", &params);
+        let bind = kernel.bind(
+            ctx,
+            &[
+                &uniform,
+                &frames.reference.images.pixels,
+                &frames.neighbour.images.pixels,
+                &self.geo,
+                &self.scalars,
+                reference_upstream,
+                &self.accumulator,
+                &self.mask,
+                &self.neighbour_upstream,
+            ],
+        )?;
+        encoder.clear_buffer(&self.accumulator, 0, None);
+        encoder.clear_buffer(&self.neighbour_upstream, 0, None);
+        let mut pass = pass(encoder, what);
+        dispatch(ctx, &mut pass, &kernel, GEO_FORWARD, &bind, n_groups);
+        dispatch(ctx, &mut pass, &kernel, GEO_FINISH, &bind, 1);
+        dispatch(ctx, &mut pass, &kernel, GEO_GRADS, &bind, n_groups);
+        dispatch(
+            ctx,
+            &mut pass,
+            &kernel,
+            GEO_NEIGHBOUR,
+            &bind,
+            groups(what, nn)?,
+        );
+        Ok(())
+    }
+
+    /// Draws the NCC samples of the last geometric pass (which must have been submitted) as
+    /// the CPU trainer does: nothing when `settings.ncc_weight <= 0` (no read-back, `rng`
+    /// untouched) or the mask is empty; otherwise reads the mask back (the step's one
+    /// read-back, `ceil(n / 32)` u32, waiting for the device), calls `sample_pixels` with
+    /// `rng` and uploads the chosen pixels for [`Self::encode_ncc`]. Returns their number.
+    pub fn sample(
+        &mut self,
+        ctx: &GpuContext,
+        settings: &MultiViewSettings,
+        rng: &mut Rng,
+    ) -> Result<usize, GpuError> {
+        self.chosen.clear();
+        // The CPU's test (a NaN weight is off too).
+        let ncc_on = settings.ncc_weight > 0.0;
+        if !ncc_on {
+            return Ok(0);
+        }
+        let n = self.reference_pixels();
+        let words: Vec<u32> = read_back(ctx, "multiview mask", &self.mask, n.div_ceil(32))?;
+        if words.iter().all(|w| *w == 0) {
+            return Ok(0);
+        }
+        // The CPU's input: one GeoPixel per reference pixel, of which only `valid` matters to
+        // the choice (the weights the samples carry stay on the device).
+        self.pixels.clear();
+        self.pixels.resize(n, GeoPixel::default());
+        for (j, &word) in words.iter().enumerate() {
+            let mut bits = word;
+            while bits != 0 {
+                let i = 32 * j + bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                if let Some(p) = self.pixels.get_mut(i) {
+                    p.valid = true;
+                }
+            }
+        }
+        sample_pixels(&self.pixels, settings.max_samples, rng, &mut self.drawn);
+        self.chosen.extend(self.drawn.iter().map(|s| s.pixel));
+        if self.chosen.len() > self.sample_capacity {
+            // Grown to the largest count seen so far (at most the reference pixel count).
+            let cap = self.chosen.len().next_power_of_two().min(n);
+            self.samples = storage_zeroed::<u32>(ctx, "multiview samples", cap)?;
+            self.ncc_records =
+                storage_zeroed::<u32>(ctx, "multiview ncc records", NCC_RECORD_WORDS * cap)?;
+            self.sample_capacity = cap;
+        }
+        ctx.queue
+            .write_buffer(&self.samples, 0, bytemuck::cast_slice(&self.chosen));
+        Ok(self.chosen.len())
+    }
+
+    /// The reference pixels chosen by the last [`Self::sample`], increasing.
+    pub fn samples(&self) -> &[u32] {
+        &self.chosen
+    }
+
+    /// Records the NCC term over the samples of the last [`Self::sample`] (nothing without
+    /// samples, leaving `L_ncc = 0` from the geometric pass): `L_ncc` and the kept count into
+    /// the result, `settings.ncc_weight dL/d normal` and `dL/d distance` added into the
+    /// normal and distance planes of `reference_upstream` where the reference alpha >=
+    /// [`DEPTH_GRADIENT_MIN_ALPHA`]. Must follow the geometric pass it samples (its weights).
+    pub fn encode_ncc(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        frames: &MultiViewFrames<'_>,
+        settings: &MultiViewSettings,
+        reference_upstream: &wgpu::Buffer,
+    ) -> Result<(), GpuError> {
+        let pair = self.check_frames(frames, reference_upstream)?;
+        let grey_pair = self.check_greys(frames, &pair, settings)?;
+        let count = self.chosen.len();
+        if count == 0 {
+            return Ok(());
+        }
+        let n = self.reference_pixels();
+        let (rw, rh) = self.reference_size;
+        let (rp, np) = (&grey_pair.reference, &grey_pair.neighbour);
+        let (rot, trans) = pose(&grey_pair);
+        let what = "multiview ncc";
+        let n_groups = groups(what, count)?;
+        let params = NccParams {
+            rot,
+            trans,
+            ref_cam: intrinsics(rp),
+            nb_cam: intrinsics(np),
+            render_width: to_u32(what, rw)?,
+            render_height: to_u32(what, rh)?,
+            ref_grey_width: to_u32(what, rp.width)?,
+            ref_grey_height: to_u32(what, rp.height)?,
+            nb_grey_width: to_u32(what, np.width)?,
+            nb_grey_height: to_u32(what, np.height)?,
+            n_samples: to_u32(what, count)?,
+            n_groups,
+            normal_at: to_u32(what, NORMAL_PLANE * n)?,
+            distance_at: to_u32(what, DISTANCE_PLANE * n)?,
+            alpha_at: to_u32(what, ALPHA_PLANE * n)?,
+            up_normal_at: to_u32(what, NORMAL_PLANE * n)?,
+            up_distance_at: to_u32(what, DISTANCE_PLANE * n)?,
+            _pad0: [0; 3],
+            // The CPU's f32 ratio of the grey size to the render size.
+            sx: rp.width as f32 / rw as f32,
+            sy: rp.height as f32 / rh as f32,
+            scale: settings.ncc_weight,
+            min_alpha: DEPTH_GRADIENT_MIN_ALPHA,
+            keep_below: NCC_KEEP_BELOW as f32,
+            min_z: MIN_Z,
+            eps: NCC_EPS,
+            _pad1: 0.0,
+        };
+        let kernel = ctx.kernel(&NCC)?;
+        let uniform = uniform_from(ctx, "multiview ncc params", &params);
+        let bind = kernel.bind(
+            ctx,
+            &[
+                &uniform,
+                &frames.reference.images.pixels,
+                &frames.reference_grey.buffer,
+                &frames.neighbour_grey.buffer,
+                &self.samples,
+                &self.geo,
+                &self.ncc_records,
+                &self.scalars,
+                reference_upstream,
+            ],
+        )?;
+        let mut pass = pass(encoder, what);
+        dispatch(ctx, &mut pass, &kernel, NCC_FORWARD, &bind, n_groups);
+        dispatch(ctx, &mut pass, &kernel, NCC_FINISH, &bind, 1);
+        dispatch(ctx, &mut pass, &kernel, NCC_GRADS, &bind, n_groups);
+        Ok(())
+    }
+
+    /// One step's multi-view losses, `train::step::multi_view_losses` on the device: the
+    /// geometric pass, the sampling with `rng` (one read-back when the NCC term is on), the
+    /// NCC pass; the gradients added into `reference_upstream` (see [`Self::encode_geometric`]
+    /// and [`Self::encode_ncc`]) and [`Self::neighbour_upstream`] rewritten. Waits for the
+    /// device and reads the values back (a second small read-back; [`Self::scalars`] holds
+    /// them for callers that batch). Every input is checked before `rng` is drawn from.
+    pub fn run(
+        &mut self,
+        ctx: &GpuContext,
+        frames: &MultiViewFrames<'_>,
+        settings: &MultiViewSettings,
+        rng: &mut Rng,
+        reference_upstream: &wgpu::Buffer,
+    ) -> Result<MultiViewValues, GpuError> {
+        let _span = tracing::trace_span!("gpu_multi_view_losses").entered();
+        let pair = self.check_frames(frames, reference_upstream)?;
+        if settings.ncc_weight > 0.0 {
+            self.check_greys(frames, &pair, settings)?;
+        }
+        let mut encoder = ctx.encoder("multiview geometric");
+        self.encode_geometric(ctx, &mut encoder, frames, settings, reference_upstream)?;
+        ctx.submit_and_wait("multiview geometric", encoder)?;
+        if self.sample(ctx, settings, rng)? > 0 {
+            let mut encoder = ctx.encoder("multiview ncc");
+            self.encode_ncc(ctx, &mut encoder, frames, settings, reference_upstream)?;
+            ctx.submit_and_wait("multiview ncc", encoder)?;
+        }
+        self.read(ctx)
+    }
+
+    /// Reads the values of the last evaluation back.
+    pub fn read(&self, ctx: &GpuContext) -> Result<MultiViewValues, GpuError> {
+        let r: Vec<f32> = read_back(ctx, "multiview result", &self.scalars, RESULT_LEN)?;
+        // Counts are exact integers in f32 (below 2^24); `as` saturates anything else.
+        Ok(MultiViewValues {
+            geometric: f64::from(r[0]),
+            ncc: f64::from(r[1]),
+            mask_pixels: r[2] as usize,
+            ncc_kept: r[3] as usize,
+        })
+    }
+
+    /// Reads the geometric mask of the last evaluation back, one flag per reference pixel.
+    pub fn read_mask(&self, ctx: &GpuContext) -> Result<Vec<bool>, GpuError> {
+        let n = self.reference_pixels();
+        let words: Vec<u32> = read_back(ctx, "multiview mask", &self.mask, n.div_ceil(32))?;
+        Ok((0..n).map(|i| words[i / 32] >> (i % 32) & 1 == 1).collect())
+    }
+}
+
+/// Records `dst += src` for the parameter gradients of two packed gradient buffers of the same
+/// surfels (`train::step::add_parameter_grads`): means, rotations, log-scales, opacity logit
+/// and SH; the mean2D / AbsGS slots (and the padding after them) stay `dst`'s. Bit-exact: one
+/// f32 addition per value.
+pub fn encode_add_parameter_grads(
+    ctx: &GpuContext,
+    encoder: &mut wgpu::CommandEncoder,
+    dst: &GpuSurfelGrads,
+    src: &GpuSurfelGrads,
+) -> Result<(), GpuError> {
+    let what = "add parameter grads";
+    if dst.count != src.count {
+        return Err(GpuError::Invalid {
+            what,
+            reason: format!("{} surfels plus {} surfels", dst.count, src.count),
+        });
+    }
+    if dst.grads == src.grads {
+        return Err(GpuError::Invalid {
+            what,
+            reason: "source and destination are one buffer".into(),
+        });
+    }
+    let len = dst
+        .count
+        .checked_mul(GRAD_STRIDE)
+        .ok_or_else(|| GpuError::Invalid {
+            what,
+            reason: format!("{} surfels overflow", dst.count),
+        })?;
+    check_len("add parameter grads dst", &dst.grads, len)?;
+    check_len("add parameter grads src", &src.grads, len)?;
+    if len == 0 {
+        return Ok(());
+    }
+    // The opacity logit is the last slot before the screen-space signals; SH starts after them.
+    let params = AddParams {
+        len: to_u32(what, len)?,
+        stride: to_u32(what, GRAD_STRIDE)?,
+        skip_from: to_u32(what, GRAD_OFFSETS[3] + 1)?,
+        skip_to: to_u32(what, GRAD_OFFSETS[4])?,
+    };
+    let kernel = ctx.kernel(&ADD)?;
+    let uniform = uniform_from(ctx, "add parameter grads params", &params);
+    let bind = kernel.bind(ctx, &[&uniform, &src.grads, &dst.grads])?;
+    let mut pass = pass(encoder, what);
+    dispatch(ctx, &mut pass, &kernel, 0, &bind, groups(what, len)?);
+    Ok(())
+}
+
+/// [`encode_add_parameter_grads`], submitted, waiting for the device.
+pub fn add_parameter_grads(
+    ctx: &GpuContext,
+    dst: &GpuSurfelGrads,
+    src: &GpuSurfelGrads,
+) -> Result<(), GpuError> {
+    let mut encoder = ctx.encoder("add parameter grads");
+    encode_add_parameter_grads(ctx, &mut encoder, dst, src)?;
+    ctx.submit_and_wait("add parameter grads", encoder)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::buffers::storage_from;
+    use crate::project::GpuSurfels;
+    use crate::testing::{test_context, Rng as TestRng};
+    use glam::{DMat3, DVec3};
+    use scene::Camera;
+    use splat::{CameraF, RenderOutput, RenderSettings, RenderState, SurfelGrads, Surfels};
+    use train::losses::multiview::geometric_loss;
+    use train::step::{
+        multi_view_losses, LossValues, MultiViewGrads, MultiViewInputs, OutputGrads,
+    };
+
+    /// A `width x height` camera at `centre` looking at `target` (OpenCV axes), focal 1.1 w,
+    /// principal point a little off centre.
+    fn look_at(name: &str, centre: DVec3, target: DVec3, width: u32, height: u32) -> Camera {
+        let z = (target - centre).normalize();
+        let x = z.cross(DVec3::Y).normalize();
+        let y = z.cross(x);
+        let rotation = DMat3::from_cols(x, y, z).transpose();
+        let (w, h) = (f64::from(width), f64::from(height));
+        Camera::new(
+            name,
+            width,
+            height,
+            1.1 * w,
+            1.1 * w,
+            w / 2.0 + 0.7,
+            h / 2.0 - 0.4,
+            rotation,
+            -(rotation * centre),
+        )
+        .expect("test camera")
+    }
+
+    fn render_settings() -> RenderSettings {
+        RenderSettings {
+            background: [1.0; 3],
+            sh_degree: 0,
+            near: 0.2,
+        }
+    }
+
+    /// The synthetic sphere with its surfels moved off the surface (radially, up to 2%) and
+    /// tilted, so both terms see real errors.
+    fn model_surfels(seed: u64) -> Surfels {
+        let mut s = train::synthetic::sphere_surfels(3000);
+        let mut rng = TestRng(seed);
+        for m in &mut s.means {
+            let k = 1.0 + rng.uniform(-0.02, 0.02);
+            *m = m.map(|v| v * k);
+        }
+        for r in &mut s.rotations {
+            for c in r.iter_mut() {
+                *c += rng.uniform(-0.1, 0.1);
+            }
+        }
+        s
+    }
+
+    /// One view: the GPU render of the model, read back, and the grey image of the truth's CPU
+    /// render (the "training image") on both sides.
+    struct View {
+        camera: Camera,
+        frame: GpuFrame,
+        out: RenderOutput,
+        grey: Vec<f32>,
+        gpu_grey: GpuGreyImage,
+    }
+
+    fn view(ctx: &GpuContext, surfels: &GpuSurfels, camera: Camera, ncc_scale: f64) -> View {
+        let truth = train::synthetic::sphere_surfels(3000);
+        let image = splat::render(
+            &truth,
+            &camera,
+            &render_settings(),
+            &mut RenderState::default(),
+        )
+        .expect("truth render");
+        let (w, h) = (camera.width as usize, camera.height as usize);
+        let (gw, gh) = grey_size(w, h, ncc_scale);
+        let mut grey = Vec::new();
+        grey_image(&image.rgb, w, h, gw, gh, &mut grey).expect("grey");
+        let gpu_grey = GpuGreyImage::from_rgb(ctx, &image.rgb, w, h, ncc_scale).expect("grey");
+        let frame = crate::render(ctx, surfels, &CameraF::new(&camera), &render_settings())
+            .expect("gpu render");
+        let out = frame.read_output(ctx).expect("read");
+        View {
+            camera,
+            frame,
+            out,
+            grey,
+            gpu_grey,
+        }
+    }
+
+    fn frames<'a>(r: &'a View, nb: &'a View) -> MultiViewFrames<'a> {
+        MultiViewFrames {
+            reference: &r.frame,
+            neighbour: &nb.frame,
+            reference_camera: &r.camera,
+            neighbour_camera: &nb.camera,
+            reference_grey: &r.gpu_grey,
+            neighbour_grey: &nb.gpu_grey,
+        }
+    }
+
+    fn config(geo: f64, ncc: f64, max_error: f64, samples: usize, ncc_scale: f64) -> TrainConfig {
+        TrainConfig {
+            multi_view_geo_weight: geo,
+            multi_view_ncc_weight: ncc,
+            multi_view_max_error: max_error,
+            multi_view_samples: samples,
+            ncc_scale,
+            ..TrainConfig::default()
+        }
+    }
+
+    /// Forward-backward errors below this (pixels) are at the kink of |x' - x|.
+    const KINK: f32 = 1e-3;
+
+    fn to64(v: &[f32]) -> Vec<f64> {
+        v.iter().map(|&x| f64::from(x)).collect()
+    }
+
+    /// `max |a - b| / max |b|` over the indices `keep` accepts (the maximum of |b| over all).
+    fn rel_err_where(a: &[f32], b: &[f64], keep: impl Fn(usize) -> bool) -> f64 {
+        assert_eq!(a.len(), b.len());
+        assert!(a.iter().all(|x| x.is_finite()), "non-finite GPU values");
+        let top = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let err = (0..a.len())
+            .filter(|&i| keep(i))
+            .fold(0.0f64, |m, i| m.max((f64::from(a[i]) - b[i]).abs()));
+        err / top.max(1e-30)
+    }
+
+    /// The geometric term of the trainer in f64 on the renders of `r` and `nb`: mask count,
+    /// gated reference and neighbour depth gradients.
+    fn geometric_f64(r: &View, nb: &View, s: &MultiViewSettings) -> (usize, Vec<f64>, Vec<f64>) {
+        let pair = ViewPair::<f64>::new(&r.camera, &nb.camera);
+        let mut depth = vec![0.0; r.out.depth.len()];
+        let mut neighbour = vec![0.0; nb.out.depth.len()];
+        let geo = geometric_loss(
+            &pair,
+            &to64(&r.out.depth),
+            &to64(&nb.out.depth),
+            f64::from(s.max_error),
+            f64::from(s.geo_weight),
+            &mut depth,
+            &mut neighbour,
+            &mut Vec::new(),
+        )
+        .expect("f64 geometric");
+        let gate = |g: &mut [f64], alpha: &[f32]| {
+            for (v, a) in g.iter_mut().zip(alpha) {
+                if *a < DEPTH_GRADIENT_MIN_ALPHA {
+                    *v = 0.0;
+                }
+            }
+        };
+        gate(&mut depth, &r.out.alpha);
+        gate(&mut neighbour, &nb.out.alpha);
+        (geo.count, depth, neighbour)
+    }
+
+    fn rel(a: f64, b: f64) -> f64 {
+        (a - b).abs() / b.abs().max(1e-30)
+    }
+
+    fn minus(a: &[f32], b: &[f32]) -> Vec<f32> {
+        a.iter().zip(b).map(|(x, y)| x - y).collect()
+    }
+
+    /// The CPU trainer's multi-view step on the GPU's renders: (values, reference upstream
+    /// planes after it, neighbour depth gradient, the generator afterwards).
+    fn cpu_step(
+        r: &View,
+        nb: &View,
+        config: &TrainConfig,
+        initial: &[f32],
+        seed: u64,
+    ) -> (LossValues, Vec<f32>, Vec<f32>, Rng) {
+        let n = r.out.width * r.out.height;
+        // The single-view loss's gradients before this one (private fields: no literal).
+        let mut grads = OutputGrads::default();
+        grads.d_normal = initial[4 * n..7 * n].to_vec();
+        grads.d_distance = initial[7 * n..8 * n].to_vec();
+        grads.d_depth = initial[8 * n..9 * n].to_vec();
+        let mut mv = MultiViewGrads::default();
+        let mut values = LossValues::default();
+        let mut rng = Rng::new(seed);
+        let inputs = MultiViewInputs {
+            reference: &r.camera,
+            neighbour: &nb.camera,
+            neighbour_out: &nb.out,
+            reference_grey: &r.grey,
+            neighbour_grey: &nb.grey,
+        };
+        multi_view_losses(
+            &r.out,
+            &inputs,
+            config,
+            &mut rng,
+            &mut grads,
+            &mut mv,
+            &mut values,
+        )
+        .expect("cpu multi-view losses");
+        let mut planes = initial.to_vec();
+        planes[4 * n..7 * n].copy_from_slice(&grads.d_normal);
+        planes[7 * n..8 * n].copy_from_slice(&grads.d_distance);
+        planes[8 * n..9 * n].copy_from_slice(&grads.d_depth);
+        (values, planes, mv.d_depth, rng)
+    }
+
+    #[test]
+    fn multi_view_losses_match_the_trainer() {
+        let Some(ctx) = test_context() else { return };
+        let surfels = model_surfels(41);
+        let gs = GpuSurfels::upload(&ctx, &surfels.params()).expect("surfels");
+        let origin = DVec3::ZERO;
+        // (reference size, neighbour size, neighbour centre, config, seed): neighbours of
+        // another size, grey images at the render size with fewer samples than mask pixels
+        // (the generator draws), then at twice the size with all of them.
+        let cases = [
+            (
+                (96u32, 80u32),
+                (88u32, 72u32),
+                DVec3::new(0.75, 0.35, 3.3),
+                config(0.4, 0.6, 1.0, 700, 1.0),
+                5u64,
+            ),
+            (
+                (80, 80),
+                (80, 80),
+                DVec3::new(0.55, 0.05, 3.45),
+                config(0.03, 0.15, 0.5, 102_400, 0.5),
+                6,
+            ),
+        ];
+        for (ref_size, nb_size, nb_centre, config, seed) in cases {
+            let settings = MultiViewSettings::of_config(&config);
+            let ref_cam = look_at(
+                "reference",
+                DVec3::new(0.3, 0.2, 3.4),
+                origin,
+                ref_size.0,
+                ref_size.1,
+            );
+            let nb_cam = look_at("neighbour", nb_centre, origin, nb_size.0, nb_size.1);
+            let r = view(&ctx, &gs, ref_cam, config.ncc_scale);
+            let nb = view(&ctx, &gs, nb_cam, config.ncc_scale);
+            let (n, nn) = (r.out.width * r.out.height, nb.out.width * nb.out.height);
+
+            // The CPU's mask and samples, for the intermediate checks.
+            let pair = ViewPair::<f32>::new(&r.camera, &nb.camera);
+            let mut pixels = Vec::new();
+            let geo = geometric_loss(
+                &pair,
+                &r.out.depth,
+                &nb.out.depth,
+                settings.max_error,
+                settings.geo_weight,
+                &mut vec![0.0; n],
+                &mut vec![0.0; nn],
+                &mut pixels,
+            )
+            .expect("cpu geometric");
+            let mut cpu_samples = Vec::new();
+            sample_pixels(
+                &pixels,
+                settings.max_samples,
+                &mut Rng::new(seed),
+                &mut cpu_samples,
+            );
+
+            let mut init_rng = TestRng(seed + 10);
+            let initial: Vec<f32> = (0..upstream_len(n))
+                .map(|_| init_rng.uniform(-1e-4, 1e-4))
+                .collect();
+            let (values, cpu_planes, cpu_nb_depth, mut cpu_rng) =
+                cpu_step(&r, &nb, &config, &initial, seed);
+
+            let mut loss = GpuMultiViewLoss::new(
+                &ctx,
+                (r.out.width, r.out.height),
+                (nb.out.width, nb.out.height),
+            )
+            .expect("scratch");
+            // Poisoned: the geometric pass must rewrite all of it.
+            ctx.queue.write_buffer(
+                &loss.neighbour_upstream,
+                0,
+                bytemuck::cast_slice(&vec![f32::NAN; upstream_len(nn)]),
+            );
+            let upstream = storage_from(&ctx, "upstream", &initial).expect("upload");
+            let mut rng = Rng::new(seed);
+            let got = loss
+                .run(&ctx, &frames(&r, &nb), &settings, &mut rng, &upstream)
+                .expect("gpu multi-view losses");
+            let after: Vec<f32> =
+                read_back(&ctx, "upstream", &upstream, upstream_len(n)).expect("read");
+            let nb_up: Vec<f32> = read_back(
+                &ctx,
+                "nb upstream",
+                &loss.neighbour_upstream,
+                upstream_len(nn),
+            )
+            .expect("read");
+
+            let mask = loss.read_mask(&ctx).expect("mask");
+            let flips = mask
+                .iter()
+                .zip(&pixels)
+                .filter(|(g, c)| **g != c.valid)
+                .count();
+            let chosen: Vec<u32> = cpu_samples.iter().map(|s| s.pixel).collect();
+            let next = (rng.next_u64(), cpu_rng.next_u64());
+            // |x' - x| has a kink at 0: where e is within a few hundred roundings of a
+            // reprojected coordinate (ulp(64 px) = 4e-6 px), its direction (ex, ey) / e, and
+            // with it the depth gradient, is set by rounding on either side. Those reference
+            // pixels and the neighbour pixels their taps feed are compared separately.
+            let recs: Vec<u32> =
+                read_back(&ctx, "geo", &loss.geo, GEO_RECORD_WORDS * n).expect("read");
+            let kink: Vec<bool> = pixels.iter().map(|p| p.valid && p.error < KINK).collect();
+            let mut near_kink = vec![false; nn];
+            let nw = nb.out.width;
+            for p in (0..n).filter(|&p| kink[p]) {
+                let tap = recs[GEO_RECORD_WORDS * p + 1] as usize;
+                for q in [tap, tap + 1, tap + nw, tap + nw + 1] {
+                    near_kink[q] = true;
+                }
+            }
+            let plane =
+                |v: &[f32], at: usize, len: usize| minus(&v[at..at + len], &initial[at..at + len]);
+            let (g_depth, c_depth) = (plane(&after, 8 * n, n), to64(&plane(&cpu_planes, 8 * n, n)));
+            let (g_normal, c_normal) = (
+                plane(&after, 4 * n, 3 * n),
+                to64(&plane(&cpu_planes, 4 * n, 3 * n)),
+            );
+            let (g_dist, c_dist) = (plane(&after, 7 * n, n), to64(&plane(&cpu_planes, 7 * n, n)));
+            let g_nb = &nb_up[8 * nn..9 * nn];
+            let c_nb = to64(&cpu_nb_depth);
+            let all = |_: usize| true;
+            let smooth = |p: usize| !kink[p];
+            let nb_smooth = |q: usize| !near_kink[q];
+            let errs = [
+                ("geometric", rel(got.geometric, values.geometric), 1e-5),
+                ("ncc", rel(got.ncc, values.ncc), 1e-5),
+                ("d depth", rel_err_where(&g_depth, &c_depth, smooth), 5e-5),
+                ("d depth, all", rel_err_where(&g_depth, &c_depth, all), 1e-2),
+                ("d normal", rel_err_where(&g_normal, &c_normal, all), 3e-5),
+                ("d distance", rel_err_where(&g_dist, &c_dist, all), 3e-5),
+                (
+                    "neighbour d depth",
+                    rel_err_where(g_nb, &c_nb, nb_smooth),
+                    5e-5,
+                ),
+                (
+                    "neighbour d depth, all",
+                    rel_err_where(g_nb, &c_nb, all),
+                    1e-2,
+                ),
+            ];
+            // The geometric term in f64 on the same inputs: both f32 sides are about as far
+            // from it.
+            let (count64, depth64, nb64) = geometric_f64(&r, &nb, &settings);
+            let cpu_depth = plane(&cpu_planes, 8 * n, n);
+            let vs64 = [
+                ("gpu d depth", rel_err_where(&g_depth, &depth64, smooth)),
+                ("cpu d depth", rel_err_where(&cpu_depth, &depth64, smooth)),
+                ("gpu neighbour", rel_err_where(g_nb, &nb64, nb_smooth)),
+                (
+                    "cpu neighbour",
+                    rel_err_where(&cpu_nb_depth, &nb64, nb_smooth),
+                ),
+            ];
+            eprintln!(
+                "multi-view {}x{} / {}x{} (ncc_scale {}): mask {} px (cpu {}, f64 {count64}, \
+                 {flips} differ, {} at the kink e < {KINK} px), {} samples, {} kept; geometric \
+                 {} (cpu {}), ncc {} (cpu {}); relative errors vs the cpu (values; gradients: \
+                 max error / max |cpu|, tolerance) {errs:?}; vs f64 (smooth pixels) {vs64:?}",
+                ref_size.0,
+                ref_size.1,
+                nb_size.0,
+                nb_size.1,
+                config.ncc_scale,
+                got.mask_pixels,
+                geo.count,
+                kink.iter().filter(|k| **k).count(),
+                loss.samples().len(),
+                got.ncc_kept,
+                got.geometric,
+                values.geometric,
+                got.ncc,
+                values.ncc,
+            );
+            assert!(geo.count > 100, "{} mask pixels", geo.count);
+            assert_eq!(flips, 0);
+            assert_eq!(got.mask_pixels, geo.count);
+            assert_eq!(loss.samples(), &chosen[..]);
+            assert!(got.ncc_kept > 50, "{got:?}");
+            assert_eq!(next.0, next.1, "the generators diverged");
+            for (name, e, tol) in errs {
+                assert!(e < tol, "{name}: {e:.2e}");
+            }
+            for (name, e) in vs64 {
+                assert!(e < 5e-5, "{name} vs f64: {e:.2e}");
+            }
+            // The planes without gradients are untouched; the neighbour's are zero.
+            assert!(after[..4 * n]
+                .iter()
+                .zip(&initial)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert!(nb_up[..8 * nn].iter().all(|v| *v == 0.0));
+
+            // Deterministic: the same start gives the same bits.
+            let upstream2 = storage_from(&ctx, "upstream", &initial).expect("upload");
+            let again = loss
+                .run(
+                    &ctx,
+                    &frames(&r, &nb),
+                    &settings,
+                    &mut Rng::new(seed),
+                    &upstream2,
+                )
+                .expect("gpu");
+            let after2: Vec<f32> =
+                read_back(&ctx, "upstream", &upstream2, upstream_len(n)).expect("read");
+            let nb_up2: Vec<f32> = read_back(
+                &ctx,
+                "nb upstream",
+                &loss.neighbour_upstream,
+                upstream_len(nn),
+            )
+            .expect("read");
+            assert_eq!(again, got);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert!(bits(&after2) == bits(&after) && bits(&nb_up2) == bits(&nb_up));
+        }
+    }
+
+    #[test]
+    fn views_without_overlap_give_zero_losses_and_leave_the_upstream_alone() {
+        let Some(ctx) = test_context() else { return };
+        let gs = GpuSurfels::upload(&ctx, &model_surfels(42).params()).expect("surfels");
+        let centre = DVec3::new(0.3, 0.2, 3.4);
+        let r = view(
+            &ctx,
+            &gs,
+            look_at("reference", centre, DVec3::ZERO, 64, 48),
+            1.0,
+        );
+        // The neighbour looks away from the sphere: every reference point is behind it.
+        let nb = view(
+            &ctx,
+            &gs,
+            look_at("neighbour", centre, 2.0 * centre, 64, 48),
+            1.0,
+        );
+        let n = 64 * 48;
+        let config = config(0.5, 0.5, 1.0, 10, 1.0);
+        let settings = MultiViewSettings::of_config(&config);
+        let mut init_rng = TestRng(3);
+        let initial: Vec<f32> = (0..upstream_len(n))
+            .map(|_| init_rng.uniform(-1.0, 1.0))
+            .collect();
+        let (values, _, cpu_nb, mut cpu_rng) = cpu_step(&r, &nb, &config, &initial, 9);
+        let mut loss = GpuMultiViewLoss::new(&ctx, (64, 48), (64, 48)).expect("scratch");
+        ctx.queue.write_buffer(
+            &loss.neighbour_upstream,
+            0,
+            bytemuck::cast_slice(&vec![f32::NAN; upstream_len(n)]),
+        );
+        let upstream = storage_from(&ctx, "upstream", &initial).expect("upload");
+        let mut rng = Rng::new(9);
+        let got = loss
+            .run(&ctx, &frames(&r, &nb), &settings, &mut rng, &upstream)
+            .expect("gpu");
+        let after: Vec<f32> =
+            read_back(&ctx, "upstream", &upstream, upstream_len(n)).expect("read");
+        let nb_up: Vec<f32> =
+            read_back(&ctx, "nb", &loss.neighbour_upstream, upstream_len(n)).expect("read");
+        eprintln!("no overlap: gpu {got:?}, cpu {values:?}");
+        assert_eq!(got, MultiViewValues::default());
+        assert_eq!((values.geometric, values.ncc), (0.0, 0.0));
+        assert!(loss.samples().is_empty());
+        assert!(after
+            .iter()
+            .zip(&initial)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(nb_up.iter().all(|v| *v == 0.0));
+        assert!(cpu_nb.iter().all(|v| *v == 0.0));
+        assert_eq!(rng.next_u64(), Rng::new(9).next_u64());
+        assert_eq!(cpu_rng.next_u64(), Rng::new(9).next_u64());
+    }
+
+    /// Random packed records of `count` surfels (every slot, padding included).
+    fn packed(ctx: &GpuContext, count: usize, seed: u64) -> (Vec<f32>, GpuSurfelGrads) {
+        let mut rng = TestRng(seed);
+        let raw: Vec<f32> = (0..count * GRAD_STRIDE)
+            .map(|_| rng.uniform(-1.0, 1.0))
+            .collect();
+        let grads = storage_from(ctx, "packed grads", &raw).expect("upload");
+        (raw, GpuSurfelGrads { grads, count })
+    }
+
+    fn grad_bits(g: &SurfelGrads<f32>) -> Vec<u32> {
+        g.means
+            .as_flattened()
+            .iter()
+            .chain(g.rotations.as_flattened())
+            .chain(g.log_scales.as_flattened())
+            .chain(&g.opacity_logits)
+            .chain(g.sh.as_flattened())
+            .chain(g.mean2d.as_flattened())
+            .chain(g.mean2d_abs.as_flattened())
+            .map(|v| v.to_bits())
+            .collect()
+    }
+
+    #[test]
+    fn parameter_grads_add_as_the_trainer() {
+        let Some(ctx) = test_context() else { return };
+        let count = 777;
+        let (dst_raw, dst) = packed(&ctx, count, 1);
+        let (_, src) = packed(&ctx, count, 2);
+        let mut cpu = dst.read(&ctx).expect("read");
+        train::step::add_parameter_grads(&mut cpu, &src.read(&ctx).expect("read"));
+        add_parameter_grads(&ctx, &dst, &src).expect("gpu add");
+        let gpu = dst.read(&ctx).expect("read");
+        assert_eq!(grad_bits(&gpu), grad_bits(&cpu));
+        // The screen-space slots and the padding keep the destination's bits.
+        let raw: Vec<f32> =
+            read_back(&ctx, "packed", &dst.grads, count * GRAD_STRIDE).expect("read");
+        for i in 0..count {
+            for slot in GRAD_OFFSETS[3] + 1..GRAD_OFFSETS[4] {
+                let k = i * GRAD_STRIDE + slot;
+                assert_eq!(
+                    raw[k].to_bits(),
+                    dst_raw[k].to_bits(),
+                    "surfel {i} slot {slot}"
+                );
+            }
+        }
+        let (_, other) = packed(&ctx, count + 1, 3);
+        assert!(matches!(
+            add_parameter_grads(&ctx, &dst, &other),
+            Err(GpuError::Invalid { .. })
+        ));
+        assert!(matches!(
+            add_parameter_grads(&ctx, &dst, &dst),
+            Err(GpuError::Invalid { .. })
+        ));
+        let empty = GpuSurfelGrads {
+            grads: storage_zeroed::<f32>(&ctx, "empty", 1).expect("alloc"),
+            count: 0,
+        };
+        let empty2 = GpuSurfelGrads {
+            grads: storage_zeroed::<f32>(&ctx, "empty", 1).expect("alloc"),
+            count: 0,
+        };
+        add_parameter_grads(&ctx, &empty, &empty2).expect("nothing to add");
+    }
+
+    #[test]
+    fn bad_inputs_are_errors_and_leave_the_generator_alone() {
+        let Some(ctx) = test_context() else { return };
+        assert!(GpuMultiViewLoss::new(&ctx, (0, 5), (5, 5)).is_err());
+        assert!(GpuGreyImage::upload(&ctx, &[0.5; 5], 2, 3).is_err());
+        let gs = GpuSurfels::upload(&ctx, &model_surfels(43).params()).expect("surfels");
+        let (w, h) = (40u32, 32u32);
+        let r = view(
+            &ctx,
+            &gs,
+            look_at("reference", DVec3::new(0.3, 0.2, 3.4), DVec3::ZERO, w, h),
+            1.0,
+        );
+        let nb = view(
+            &ctx,
+            &gs,
+            look_at("neighbour", DVec3::new(0.6, 0.3, 3.3), DVec3::ZERO, w, h),
+            1.0,
+        );
+        let n = (w * h) as usize;
+        let settings = MultiViewSettings::of_config(&config(0.5, 0.5, 1.0, 10, 1.0));
+        let upstream = storage_zeroed::<f32>(&ctx, "upstream", upstream_len(n)).expect("alloc");
+        let mut rng = Rng::new(1);
+        let mut loss = GpuMultiViewLoss::new(&ctx, (w as usize, h as usize), (w as usize, 31))
+            .expect("scratch");
+        let e = loss.run(&ctx, &frames(&r, &nb), &settings, &mut rng, &upstream);
+        assert!(matches!(e, Err(GpuError::Invalid { .. })), "{e:?}");
+        let mut loss =
+            GpuMultiViewLoss::new(&ctx, (w as usize, h as usize), (w as usize, h as usize))
+                .expect("scratch");
+        let short = storage_zeroed::<f32>(&ctx, "short", upstream_len(n) - 1).expect("alloc");
+        let e = loss.run(&ctx, &frames(&r, &nb), &settings, &mut rng, &short);
+        assert!(matches!(e, Err(GpuError::LengthMismatch { .. })), "{e:?}");
+        let e = loss.run(
+            &ctx,
+            &frames(&r, &nb),
+            &settings,
+            &mut rng,
+            &r.frame.images.pixels,
+        );
+        assert!(matches!(e, Err(GpuError::Invalid { .. })), "{e:?}");
+        // Grey images of another scale than the settings'.
+        let half = MultiViewSettings {
+            ncc_scale: 0.5,
+            ..settings
+        };
+        let e = loss.run(&ctx, &frames(&r, &nb), &half, &mut rng, &upstream);
+        assert!(matches!(e, Err(GpuError::Invalid { .. })), "{e:?}");
+        assert_eq!(rng, Rng::new(1));
+        // Without the NCC term the grey images are not used, as on the CPU.
+        let off = MultiViewSettings {
+            ncc_weight: 0.0,
+            ..half
+        };
+        let v = loss
+            .run(&ctx, &frames(&r, &nb), &off, &mut rng, &upstream)
+            .expect("geometric only");
+        assert!(v.mask_pixels > 0 && v.ncc == 0.0, "{v:?}");
+        assert_eq!(rng, Rng::new(1));
+    }
+}
