@@ -1,5 +1,5 @@
-//! `train --backend`: the choice is printed, `wgpu` trains and says where, unsupported settings
-//! (the multi-view losses) are refused with the flag's name (exit 1, no panic).
+//! `train --backend`: the choice is printed, `wgpu` trains (the multi-view losses too) and says
+//! where, and without an adapter it fails with a message, not a panic.
 
 use std::process::Command;
 
@@ -16,7 +16,7 @@ fn run(args: &[&str]) -> (i32, String, String) {
 }
 
 #[test]
-fn the_backend_is_chosen_aloud_and_wgpu_refuses_what_it_lacks() {
+fn the_backend_is_chosen_aloud_and_wgpu_trains() {
     let dir = tempfile::tempdir().expect("temp dir");
     let scene = dir.path().join("scene");
     let s = scene.to_string_lossy().into_owned();
@@ -91,9 +91,6 @@ fn the_backend_is_chosen_aloud_and_wgpu_refuses_what_it_lacks() {
         "100",
     ];
     let (code, _, err) = train("multi_view", &wide);
-    assert_eq!(code, 1, "{err}");
+    assert_eq!(code, if adapter { 0 } else { 1 }, "{err}");
     assert!(!err.contains("panicked"), "{err}");
-    if adapter {
-        assert!(err.contains("--multi-view-geo-weight 0"), "{err}");
-    }
 }

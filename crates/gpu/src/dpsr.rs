@@ -459,7 +459,10 @@ impl GpuDpsr {
             });
         }
         let bytes = (3 * count * std::mem::size_of::<f32>()) as u64;
-        for (what, b) in [("dpsr device points", points), ("dpsr device vectors", vectors)] {
+        for (what, b) in [
+            ("dpsr device points", points),
+            ("dpsr device vectors", vectors),
+        ] {
             if b.size() < bytes {
                 return Err(GpuError::LengthMismatch {
                     what,

@@ -108,6 +108,7 @@ pub mod adam;
 pub mod backward;
 pub mod bins;
 pub mod buffers;
+pub mod coevolution;
 pub mod composite;
 pub mod context;
 pub mod depth_normal;

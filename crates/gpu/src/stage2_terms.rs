@@ -92,7 +92,14 @@ pub fn encode_masked_add(
         label: Some("masked add"),
         timestamp_writes: None,
     });
-    dispatch(ctx, &mut pass, &kernel, 0, &bind, params.count.div_ceil(WORKGROUP));
+    dispatch(
+        ctx,
+        &mut pass,
+        &kernel,
+        0,
+        &bind,
+        params.count.div_ceil(WORKGROUP),
+    );
     Ok(())
 }
 
@@ -124,7 +131,14 @@ pub fn encode_zero_rotations(
         label: Some("rotation freeze"),
         timestamp_writes: None,
     });
-    dispatch(ctx, &mut pass, &kernel, 1, &bind, params.count.div_ceil(WORKGROUP));
+    dispatch(
+        ctx,
+        &mut pass,
+        &kernel,
+        1,
+        &bind,
+        params.count.div_ceil(WORKGROUP),
+    );
     Ok(())
 }
 

@@ -1,19 +1,26 @@
-//! The warm-up trainer's device backend, [`GpuWarmup`]: `train::DeviceBackend` over this
-//! crate's kernels, so `train --backend wgpu` runs each iteration on the GPU with the model,
-//! its Adam moments and the density accumulators resident there. One step is the CPU step's
-//! numerics in the same order: render, L1 (with the view's exposure) + SSIM (+ PGSR's
-//! single-view term), the render
-//! backward, the scale loss, the density accumulators, Adam per group; one small read-back of
-//! the loss values and PSNR per step. Ground truth and its edge weight are uploaded once per
-//! view. Density control stays on the host (`train::Trainer` downloads and re-uploads around it).
+//! The trainer's device backend, [`GpuWarmup`]: `train::DeviceBackend` over this crate's
+//! kernels, so `train --backend wgpu` runs every iteration of both stages on the GPU with the
+//! model, its Adam moments and the density accumulators resident there. One step is the CPU
+//! step's numerics in the same order: render; L1 (with the view's exposure) + SSIM, PGSR's
+//! single-view term; the multi-view losses against a neighbour render; stage 2's co-evolution
+//! terms ([`crate::coevolution`]); the render backward(s), the mesh-side chain, the scale loss,
+//! the density accumulators, Adam per group. Per step one small read-back of the loss values and
+//! PSNR (plus the multi-view mask and the mesh-loss values when those run). Ground truth, its
+//! edge weight and its grey image are uploaded once per view. Density control, the orientation
+//! refresh and the mesh-guided density stay on the host (`train` downloads and re-uploads around
+//! them).
 
 use crate::backward::render_backward_device;
 use crate::buffers::{read_back, storage_zeroed};
+use crate::coevolution::GpuCoEvolution;
 use crate::context::GpuContext;
 use crate::depth_normal::{GpuEdgeWeight, GpuImageLosses};
 use crate::error::GpuError;
 use crate::losses::RESULT_LEN;
 use crate::model::{GpuModel, GroupMoments, ModelMoments};
+use crate::multiview::{
+    add_parameter_grads, GpuGreyImage, GpuMultiViewLoss, MultiViewFrames, MultiViewSettings,
+};
 use crate::render::render;
 use crate::step::{encode_adam_groups, GpuImage, GroupRates};
 use crate::surfel_terms::{
@@ -21,6 +28,8 @@ use crate::surfel_terms::{
 };
 use splat::{CameraF, RenderSettings};
 use train::adam::Moments;
+use train::device::MeshLoopSetup;
+use train::rng::Rng;
 use train::step::LossValues;
 use train::{DeviceBackend, DeviceJob, DeviceOutcome, Model, TrainError};
 
@@ -39,6 +48,9 @@ fn device_error(e: GpuError) -> TrainError {
 struct DeviceView {
     image: GpuImage,
     weight: GpuEdgeWeight,
+    /// Its grey image for the NCC term, at `grey_scale` (made on first use).
+    grey: Option<GpuGreyImage>,
+    grey_scale: f64,
 }
 
 /// Scratch for one image size.
@@ -63,6 +75,8 @@ pub struct GpuWarmup {
     views: Vec<Option<DeviceView>>,
     sized: Option<Sized>,
     report: wgpu::Buffer,
+    multi_view: Option<GpuMultiViewLoss>,
+    coevolution: Option<GpuCoEvolution>,
 }
 
 impl GpuWarmup {
@@ -75,6 +89,8 @@ impl GpuWarmup {
             views: Vec::new(),
             sized: None,
             report,
+            multi_view: None,
+            coevolution: None,
         })
     }
 
@@ -101,7 +117,47 @@ impl GpuWarmup {
         if !fits {
             let image = GpuImage::upload(&self.ctx, image, w, h)?;
             let weight = GpuEdgeWeight::new(&self.ctx, &image)?;
-            self.views[v] = Some(DeviceView { image, weight });
+            self.views[v] = Some(DeviceView {
+                image,
+                weight,
+                grey: None,
+                grey_scale: 0.0,
+            });
+        }
+        Ok(())
+    }
+
+    /// Makes view `v`'s grey image at `scale` (its RGB image uploaded by [`Self::ensure_view`]).
+    fn ensure_grey(
+        &mut self,
+        v: usize,
+        image: &[f32],
+        w: usize,
+        h: usize,
+        scale: f64,
+    ) -> Result<(), GpuError> {
+        self.ensure_view(v, image, w, h)?;
+        if let Some(d) = self.views[v].as_mut() {
+            if d.grey.is_none() || d.grey_scale != scale {
+                d.grey = Some(GpuGreyImage::from_rgb(&self.ctx, image, w, h, scale)?);
+                d.grey_scale = scale;
+            }
+        }
+        Ok(())
+    }
+
+    fn ensure_multi_view(
+        &mut self,
+        reference: (usize, usize),
+        neighbour: (usize, usize),
+    ) -> Result<(), GpuError> {
+        let fits = self
+            .multi_view
+            .as_ref()
+            .is_some_and(|m| m.reference_size == reference && m.neighbour_size == neighbour);
+        if !fits {
+            self.multi_view = None;
+            self.multi_view = Some(GpuMultiViewLoss::new(&self.ctx, reference, neighbour)?);
         }
         Ok(())
     }
@@ -123,13 +179,24 @@ impl GpuWarmup {
         Ok(())
     }
 
-    fn step_on_device(&mut self, job: &DeviceJob<'_>) -> Result<DeviceOutcome, GpuError> {
+    fn step_on_device(
+        &mut self,
+        job: &DeviceJob<'_>,
+        rng: &mut Rng,
+    ) -> Result<DeviceOutcome, GpuError> {
         let camera = CameraF::<f32>::new(job.camera);
         let (w, h) = (camera.width, camera.height);
         self.ensure_view(job.view, job.image, w, h)?;
         self.ensure_sized(w, h)?;
+        let neighbour_camera = job.multi_view.map(|mv| CameraF::<f32>::new(mv.camera));
+        if let (Some(mv), Some(nc)) = (&job.multi_view, &neighbour_camera) {
+            let (nw, nh) = (nc.width, nc.height);
+            self.ensure_grey(job.view, job.image, w, h, mv.ncc_scale)?;
+            self.ensure_grey(mv.view, mv.image, nw, nh, mv.ncc_scale)?;
+            self.ensure_multi_view((w, h), (nw, nh))?;
+        }
         let missing = |what: &str| GpuError::Invalid {
-            what: "gpu warm-up step",
+            what: "gpu training step",
             reason: format!("{what} missing"),
         };
         let ctx = &self.ctx;
@@ -138,10 +205,11 @@ impl GpuWarmup {
             .as_ref()
             .ok_or_else(|| missing("view"))?;
         let sized = self.sized.as_ref().ok_or_else(|| missing("scratch"))?;
+        let upstream = &sized.losses.upstream;
 
         let frame = render(ctx, &res.model.surfels, &camera, &job.settings)?;
-        let mut encoder = ctx.encoder("warm-up losses");
-        let has_depth = sized.losses.encode(
+        let mut encoder = ctx.encoder("image losses");
+        let mut has_depth = sized.losses.encode(
             ctx,
             &mut encoder,
             &frame,
@@ -154,17 +222,82 @@ impl GpuWarmup {
         sized
             .error
             .encode(ctx, &mut encoder, &frame.images.pixels, &view.image.buffer)?;
-        ctx.submit_and_wait("warm-up losses", encoder)?;
+        ctx.submit_and_wait("image losses", encoder)?;
 
-        let grads = render_backward_device(
-            ctx,
-            &res.model.surfels,
-            &frame,
-            &sized.losses.upstream,
-            has_depth,
-        )?;
+        // The multi-view losses against the neighbour's render (added into the upstream).
+        let mut neighbour = None;
+        let (mut geometric, mut ncc) = (0.0, 0.0);
+        if let (Some(mv), Some(nc)) = (&job.multi_view, &neighbour_camera) {
+            let loss = self
+                .multi_view
+                .as_mut()
+                .ok_or_else(|| missing("multi-view"))?;
+            let grey = |v: usize| {
+                self.views
+                    .get(v)
+                    .and_then(|d| d.as_ref())
+                    .and_then(|d| d.grey.as_ref())
+                    .ok_or_else(|| missing("grey image"))
+            };
+            let nframe = render(ctx, &res.model.surfels, nc, &job.settings)?;
+            let frames = MultiViewFrames {
+                reference: &frame,
+                neighbour: &nframe,
+                reference_camera: job.camera,
+                neighbour_camera: mv.camera,
+                reference_grey: grey(job.view)?,
+                neighbour_grey: grey(mv.view)?,
+            };
+            let settings = MultiViewSettings {
+                geo_weight: mv.geo_weight,
+                ncc_weight: mv.ncc_weight,
+                max_error: mv.max_error,
+                max_samples: mv.max_samples,
+                ncc_scale: mv.ncc_scale,
+            };
+            let v = loss.run(ctx, &frames, &settings, rng, upstream)?;
+            (geometric, ncc) = (v.geometric, v.ncc);
+            has_depth = true;
+            neighbour = Some(nframe);
+        }
+
+        // Stage 2's terms after the image losses, as the CPU's hook.
+        let mut mesh = train::stage2::mesh_loss::MeshLossValues::default();
+        if let Some(terms) = &job.mesh {
+            let co = self
+                .coevolution
+                .as_mut()
+                .ok_or_else(|| missing("mesh loop"))?;
+            mesh = co.forward(ctx, &frame, job.camera, &res.model.surfels, terms, upstream)?;
+            has_depth |= mesh.count > 0 && !terms.detach_surfel_side;
+        }
+
+        let grads = render_backward_device(ctx, &res.model.surfels, &frame, upstream, has_depth)?;
+        if let (Some(mv), Some(nframe)) = (&job.multi_view, &neighbour) {
+            if mv.geo_weight > 0.0 {
+                let loss = self
+                    .multi_view
+                    .as_ref()
+                    .ok_or_else(|| missing("multi-view"))?;
+                let ng = render_backward_device(
+                    ctx,
+                    &res.model.surfels,
+                    nframe,
+                    &loss.neighbour_upstream,
+                    true,
+                )?;
+                add_parameter_grads(ctx, &grads, &ng)?;
+            }
+        }
+        if let Some(terms) = &job.mesh {
+            let co = self
+                .coevolution
+                .as_mut()
+                .ok_or_else(|| missing("mesh loop"))?;
+            co.backward(ctx, terms, &grads)?;
+        }
         let radii = &frame.splats.radii;
-        let mut encoder = ctx.encoder("warm-up update");
+        let mut encoder = ctx.encoder("optimiser step");
         if job.scale_loss_weight > 0.0 {
             res.scale.encode(
                 ctx,
@@ -192,7 +325,7 @@ impl GpuWarmup {
         encoder.clear_buffer(report, 0, None);
         let rgb = (RESULT_LEN * 4) as u64;
         encoder.copy_buffer_to_buffer(&sized.losses.rgb.result, 0, report, 0, rgb);
-        if has_depth {
+        if job.single_view_weight > 0.0 {
             let sv = &sized.losses.single_view.result;
             encoder.copy_buffer_to_buffer(sv, 0, report, REPORT_SV as u64 * f, f);
         }
@@ -202,13 +335,20 @@ impl GpuWarmup {
         }
         let at = REPORT_ERROR as u64 * f;
         encoder.copy_buffer_to_buffer(&sized.error.result, 0, report, at, f);
-        ctx.submit_and_wait("warm-up update", encoder)?;
+        ctx.submit_and_wait("optimiser step", encoder)?;
 
         let r: Vec<f32> = read_back(ctx, "step report", report, REPORT_LEN)?;
         let (sv, scale) = (f64::from(r[REPORT_SV]), f64::from(r[REPORT_SCALE]));
-        let total = f64::from(r[0])
+        let mut total = f64::from(r[0])
             + f64::from(job.single_view_weight * r[REPORT_SV])
             + f64::from(job.scale_loss_weight) * scale;
+        if let Some(mv) = &job.multi_view {
+            total += f64::from(mv.geo_weight) * geometric + f64::from(mv.ncc_weight) * ncc;
+        }
+        if let Some(t) = &job.mesh {
+            total +=
+                f64::from(t.depth_weight) * mesh.depth + f64::from(t.normal_weight) * mesh.normal;
+        }
         Ok(DeviceOutcome {
             losses: LossValues {
                 total,
@@ -216,7 +356,8 @@ impl GpuWarmup {
                 ssim: f64::from(r[2]),
                 scale,
                 single_view: sv,
-                ..LossValues::default()
+                geometric,
+                ncc,
             },
             psnr: psnr_of(r[REPORT_ERROR], 3 * w * h),
             d_exposure: if job.exposure.is_some() {
@@ -224,6 +365,7 @@ impl GpuWarmup {
             } else {
                 [0.0; 2]
             },
+            mesh,
         })
     }
 }
@@ -301,10 +443,10 @@ impl DeviceBackend for GpuWarmup {
         Ok(())
     }
 
-    fn step(&mut self, job: &DeviceJob<'_>) -> Result<DeviceOutcome, TrainError> {
+    fn step(&mut self, job: &DeviceJob<'_>, rng: &mut Rng) -> Result<DeviceOutcome, TrainError> {
         self.resident()?;
         let _span = tracing::trace_span!("gpu_warmup_step", iteration = job.iteration).entered();
-        self.step_on_device(job).map_err(|e| {
+        self.step_on_device(job, rng).map_err(|e| {
             TrainError::Device(format!(
                 "iteration {}, view '{}': {e}",
                 job.iteration, job.camera.name
@@ -326,5 +468,45 @@ impl DeviceBackend for GpuWarmup {
         let frame = render(ctx, &res.model.surfels, &cam, settings).map_err(device_error)?;
         let n = frame.images.count;
         read_back(ctx, "observe", &frame.images.observe, n).map_err(device_error)
+    }
+
+    fn start_mesh_loop(&mut self, setup: &MeshLoopSetup<'_>) -> Result<(), TrainError> {
+        self.coevolution = None;
+        self.coevolution = Some(GpuCoEvolution::new(&self.ctx, setup).map_err(device_error)?);
+        Ok(())
+    }
+
+    fn upload_orientation(
+        &mut self,
+        signs: &[f32],
+        view_acc: &[[f32; 3]],
+    ) -> Result<(), TrainError> {
+        let co = self
+            .coevolution
+            .as_mut()
+            .ok_or_else(|| TrainError::Device("no mesh loop on the device".into()))?;
+        co.set_orientation(&self.ctx, signs, view_acc)
+            .map_err(device_error)
+    }
+
+    fn download_view_acc(&mut self) -> Result<Vec<[f32; 3]>, TrainError> {
+        let co = self
+            .coevolution
+            .as_ref()
+            .ok_or_else(|| TrainError::Device("no mesh loop on the device".into()))?;
+        co.view_acc(&self.ctx).map_err(device_error)
+    }
+
+    fn proxy_mesh(&mut self) -> Result<Option<mesh::Mesh>, TrainError> {
+        let res = self
+            .resident
+            .as_ref()
+            .ok_or_else(|| TrainError::Device("no model on the device".into()))?;
+        let co = self
+            .coevolution
+            .as_mut()
+            .ok_or_else(|| TrainError::Device("no mesh loop on the device".into()))?;
+        co.proxy_mesh(&self.ctx, &res.model.surfels)
+            .map_err(device_error)
     }
 }

@@ -3,7 +3,8 @@
 //! losses all run, the model crossing to the host and back at each. The two runs differ only by
 //! float rounding (the kernels match their CPU twins within 1e-5 or so), which training
 //! amplifies, so the comparison is of the results: test PSNR, surfel count, final-mesh Chamfer;
-//! and, step by step over a short run with `--exposure`, of the losses and learnt exposures.
+//! and, step by step over short runs with `--exposure` and with the multi-view losses, of the
+//! losses and learnt exposures; and a whole run with stage 2 on the device.
 
 use gpu::testing::test_context;
 use gpu::warmup::GpuWarmup;
@@ -94,24 +95,54 @@ fn a_warmup_on_wgpu_matches_the_cpu_run() {
 }
 
 #[test]
-fn settings_the_wgpu_trainer_lacks_are_refused_by_name() {
+fn device_steps_with_the_multi_view_losses_follow_the_cpu_steps() {
     let Some(ctx) = test_context() else { return };
     drop(ctx);
-    let (scene, _) = sphere_scene(4, 16, 50, 1);
-    // Neighbour limits wide enough that every view has one: the losses would really run.
-    let multi_view = TrainConfig {
+    let (scene, _) = sphere_scene(8, 32, 300, 5);
+    // Neighbour limits wide enough that every view has one.
+    let config = TrainConfig {
+        iterations: 12,
         multi_view_geo_weight: 0.2,
+        multi_view_ncc_weight: 0.15,
         multi_view_max_angle: 180.0,
         multi_view_min_distance: 0.0,
         multi_view_max_distance: 100.0,
+        densify_from: 100,
+        trim_interval: 0,
+        single_view_from: 0,
         ..config()
     };
-    let trainer = Trainer::new(&scene, multi_view).expect("trainer");
+    let mut cpu = Trainer::new(&scene, config.clone()).expect("cpu trainer");
     let device = GpuWarmup::open().expect("device");
-    let Err(e) = trainer.with_device(device) else {
-        panic!("multi-view losses accepted")
-    };
-    assert!(e.to_string().contains("--multi-view-geo-weight 0"), "{e}");
+    let mut gpu = Trainer::new(&scene, config)
+        .expect("trainer")
+        .with_device(device)
+        .expect("device trainer");
+    let (mut geo, mut ncc, mut total) = (0.0f64, 0.0f64, 0.0f64);
+    let mut active = 0;
+    while !cpu.finished() {
+        let a = cpu.step().expect("cpu step");
+        let b = gpu.step().expect("gpu step");
+        // Same views and neighbours as long as both draw the same NCC samples.
+        assert_eq!(a.view, b.view);
+        let rel = |x: f64, y: f64| (x - y).abs() / x.abs().max(1e-12);
+        if a.losses.geometric > 0.0 {
+            active += 1;
+            geo = geo.max(rel(a.losses.geometric, b.losses.geometric));
+            ncc = ncc.max(rel(a.losses.ncc, b.losses.ncc));
+        }
+        total = total.max(rel(a.losses.total, b.losses.total));
+    }
+    eprintln!(
+        "{active} steps with multi-view terms; worst relative differences: geometric {geo:.2e}, \
+         ncc {ncc:.2e}, total {total:.2e}"
+    );
+    // Measured on lavapipe: 12 of 12 steps, geometric 3.7e-5, ncc 8.0e-5, total 6.6e-7.
+    assert!(active >= 8, "{active}");
+    assert!(
+        geo < 1e-3 && ncc < 1e-3 && total < 1e-4,
+        "{geo} {ncc} {total}"
+    );
 }
 
 #[test]
@@ -199,5 +230,77 @@ fn a_resumed_wgpu_warmup_equals_the_uninterrupted_one() {
     assert!(
         read(whole.path()) == read(parts.path()),
         "resumed run differs"
+    );
+}
+
+#[test]
+fn a_run_with_stage_2_on_wgpu_matches_the_cpu_run() {
+    let Some(ctx) = test_context() else { return };
+    drop(ctx);
+    let (scene, _) = sphere_scene(16, 48, 400, 4);
+    let config = TrainConfig {
+        iterations: 300,
+        densify_until: 250,
+        opacity_reset_interval: 0,
+        trim_interval: 0,
+        stage2: Stage2Config {
+            stage2_iterations: 300,
+            mesh_loss_from: 50,
+            stage2_densify_until: 150,
+            dpsr_res: 32,
+            geo_interval: 50,
+            freeze_rotation_for: 50,
+            proxy_snapshot_interval: 300,
+            ..Stage2Config::default()
+        },
+        ..config()
+    };
+    let go = |device: bool| {
+        let dir = tempfile::tempdir().expect("tmp");
+        let options = RunOptions {
+            device: device.then_some(GpuWarmup::open as train::DeviceFactory),
+            ..RunOptions::default()
+        };
+        let mut quiet = |_: &train::StepReport, _: usize| {};
+        let t = std::time::Instant::now();
+        let s = warmup(&scene, config.clone(), dir.path(), &options, &mut quiet).expect("run");
+        let seconds = t.elapsed().as_secs_f64();
+        let read = |f: &str| mesh::io::read_mesh(&dir.path().join(f)).expect(f);
+        let (acc, comp) = sphere_chamfer(&read("mesh/final.ply"));
+        let proxy = read("mesh/proxy_iteration_300.ply");
+        let watertight = mesh::cleanup::edge_manifold_report(&proxy).is_watertight();
+        (
+            s,
+            0.5 * (acc + comp),
+            proxy.face_count(),
+            watertight,
+            seconds,
+        )
+    };
+    let (cpu, cpu_chamfer, cpu_faces, cpu_tight, cpu_s) = go(false);
+    let (gpu, gpu_chamfer, gpu_faces, gpu_tight, gpu_s) = go(true);
+    let s2 = |s: &RunSummary| s.stage2.clone().expect("stage 2 ran");
+    let psnr = |s: &RunSummary| s.test_psnr.expect("test views");
+    eprintln!(
+        "cpu: PSNR {:.3}, chamfer {cpu_chamfer:.5}, {} surfels, proxy {cpu_faces} faces, {} mesh \
+         iterations, {cpu_s:.1} s\ngpu: PSNR {:.3}, chamfer {gpu_chamfer:.5}, {} surfels, proxy \
+         {gpu_faces} faces, {} mesh iterations, {gpu_s:.1} s",
+        psnr(&cpu),
+        cpu.surfels,
+        s2(&cpu).mesh_iterations,
+        psnr(&gpu),
+        gpu.surfels,
+        s2(&gpu).mesh_iterations,
+    );
+    // Measured on lavapipe: PSNR 22.06 (cpu) / 21.98 (gpu), Chamfer 0.02752 / 0.02767, both
+    // 20k surfels (the cap), proxies of 8180 / 8648 faces; 18 s on the cpu, 192 s on lavapipe.
+    assert!(gpu.finished && gpu.iterations == 600);
+    assert_eq!(s2(&gpu).mesh_iterations, s2(&cpu).mesh_iterations);
+    assert!(s2(&gpu).mesh_iterations >= 200);
+    assert!(cpu_tight && gpu_tight && gpu_faces > 100);
+    assert!((psnr(&gpu) - psnr(&cpu)).abs() < 0.5);
+    assert!(
+        (gpu_chamfer - cpu_chamfer).abs() < 0.1 * cpu_chamfer,
+        "{gpu_chamfer} vs {cpu_chamfer}"
     );
 }

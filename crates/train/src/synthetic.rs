@@ -67,7 +67,18 @@ pub fn look_at_sized(name: &str, centre: DVec3, width: u32, height: u32) -> Opti
     let rotation = DMat3::from_cols(x, y, z).transpose();
     let f = f64::from(width) * 1.1;
     let (cx, cy) = (f64::from(width) / 2.0, f64::from(height) / 2.0);
-    Camera::new(name, width, height, f, f, cx, cy, rotation, -(rotation * centre)).ok()
+    Camera::new(
+        name,
+        width,
+        height,
+        f,
+        f,
+        cx,
+        cy,
+        rotation,
+        -(rotation * centre),
+    )
+    .ok()
 }
 
 /// `views` training views (and `views / 4` test views) of the surfel sphere at `size` px,

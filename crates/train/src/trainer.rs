@@ -8,7 +8,7 @@
 
 use crate::config::TrainConfig;
 use crate::density::{densify_and_prune, reset_opacity, trim_by_views, DensifyStats};
-use crate::device::{unsupported, DeviceBackend, DeviceJob};
+use crate::device::{DeviceBackend, DeviceJob, MeshTerms, MultiViewJob};
 use crate::error::TrainError;
 use crate::exposure::Exposure;
 use crate::init;
@@ -71,6 +71,8 @@ pub struct StepReport {
     pub densify: Option<DensifyStats>,
     pub trimmed: usize,
     pub times: PhaseTimes,
+    /// Stage 2's mesh losses when a device ran them (the CPU's are in its hook).
+    pub mesh: crate::stage2::mesh_loss::MeshLossValues,
 }
 
 /// The resumable part of a trainer (everything but the scene and buffers).
@@ -106,6 +108,9 @@ pub struct Trainer<'a> {
     device: Option<Box<dyn DeviceBackend>>,
     /// Whether the device's model has moved on since `state.model` was last downloaded.
     host_stale: bool,
+    /// On a device, the means before the last step's density control changed the surfels (for
+    /// stage 2's orientation remap).
+    pre_density_means: Option<Vec<[f32; 3]>>,
 }
 
 /// Makes sure `greys[i]` holds view `i`'s grey image at `ncc_scale`.
@@ -218,16 +223,12 @@ impl<'a> Trainer<'a> {
             grads: OutputGrads::default(),
             device: None,
             host_stale: false,
+            pre_density_means: None,
         }
     }
 
-    /// Runs the iterations on `device` from now on (the model is uploaded to it). Settings the
-    /// device does not run are refused by name (see [`crate::device::unsupported`]).
+    /// Runs the iterations on `device` from now on (the model is uploaded to it).
     pub fn with_device(mut self, mut device: Box<dyn DeviceBackend>) -> Result<Self, TrainError> {
-        let multi_view_active = self.neighbours.iter().any(|n| !n.is_empty());
-        if let Some(why) = unsupported(&self.config, multi_view_active) {
-            return Err(TrainError::Config(why));
-        }
         self.sync()?;
         device.upload(&self.state.model)?;
         self.device = Some(device);
@@ -251,6 +252,48 @@ impl<'a> Trainer<'a> {
             self.state.model.check_finite(self.state.iteration)?;
         }
         Ok(())
+    }
+
+    /// The device running the iterations, if any.
+    pub fn device_mut(&mut self) -> Option<&mut (dyn DeviceBackend + 'static)> {
+        self.device.as_deref_mut()
+    }
+
+    /// Uploads `state.model` to the device after the host changed it (nothing on the CPU).
+    pub fn upload_model(&mut self) -> Result<(), TrainError> {
+        if let Some(d) = self.device.as_mut() {
+            d.upload(&self.state.model)?;
+            self.host_stale = false;
+        }
+        Ok(())
+    }
+
+    /// The means before the density control of the last device step that changed the surfels.
+    pub fn take_pre_density_means(&mut self) -> Option<Vec<[f32; 3]>> {
+        self.pre_density_means.take()
+    }
+
+    /// One stage-2 iteration on the device with the mesh `terms` (the device twin of
+    /// [`Self::step_with`] and the `CoEvolution` hook).
+    pub fn step_mesh(&mut self, terms: MeshTerms) -> Result<StepReport, TrainError> {
+        if self.device.is_none() {
+            return Err(TrainError::Config(
+                "step_mesh needs a device backend (the CPU runs the CoEvolution hook)".into(),
+            ));
+        }
+        let iteration = self.state.iteration + 1;
+        self.advance_sh_degree(iteration);
+        self.device_step(iteration, Some(terms))
+    }
+
+    fn advance_sh_degree(&mut self, iteration: usize) {
+        let c = &self.config;
+        if c.sh_degree_interval > 0
+            && iteration % c.sh_degree_interval == 0
+            && self.state.model.sh_degree < c.sh_degree
+        {
+            self.state.model.sh_degree += 1;
+        }
     }
 
     /// Moves the device off this trainer (its final state synced to the host first), so that a
@@ -304,22 +347,16 @@ impl<'a> Trainer<'a> {
         mut hook: Option<&mut dyn StepHook>,
     ) -> Result<StepReport, TrainError> {
         let iteration = self.state.iteration + 1;
-        let config = &self.config;
         let extent = self.scene.extent;
         let _span = tracing::trace_span!("train_step", iteration).entered();
-        if config.sh_degree_interval > 0
-            && iteration % config.sh_degree_interval == 0
-            && self.state.model.sh_degree < config.sh_degree
-        {
-            self.state.model.sh_degree += 1;
-        }
+        self.advance_sh_degree(iteration);
         if self.device.is_some() {
             if hook.is_some() {
                 return Err(TrainError::Config(
-                    "the stage-2 mesh losses do not run on the device backend".into(),
+                    "a step hook runs on the CPU: on a device, stage 2 calls step_mesh".into(),
                 ));
             }
-            return self.device_step(iteration);
+            return self.device_step(iteration, None);
         }
         let v = self.next_view();
         let view = &self.scene.train[v];
@@ -541,6 +578,7 @@ impl<'a> Trainer<'a> {
             densify,
             trimmed,
             times,
+            mesh: Default::default(),
         })
     }
 
@@ -548,7 +586,11 @@ impl<'a> Trainer<'a> {
     /// [`DeviceBackend::step`], density control on the host around a download and an upload.
     /// Non-finite gradients are not scanned on the device: they surface as a non-finite loss
     /// (checked every step) or parameter (checked at every sync).
-    fn device_step(&mut self, iteration: usize) -> Result<StepReport, TrainError> {
+    fn device_step(
+        &mut self,
+        iteration: usize,
+        mesh: Option<MeshTerms>,
+    ) -> Result<StepReport, TrainError> {
         let v = self.next_view();
         let c = &self.config;
         let extent = self.scene.extent;
@@ -568,6 +610,27 @@ impl<'a> Trainer<'a> {
             None
         };
         let rates = LearningRates::at(c, iteration, extent);
+        // The neighbour is drawn where the CPU draws it: after the view, before the NCC samples.
+        let multi_view_on = iteration >= c.multi_view_from
+            && (c.multi_view_geo_weight > 0.0 || c.multi_view_ncc_weight > 0.0)
+            && !self.neighbours[v].is_empty();
+        let multi_view = if multi_view_on {
+            let list = &self.neighbours[v];
+            let j = list[self.state.rng.below(list.len())];
+            let nview = &self.scene.train[j];
+            Some(MultiViewJob {
+                view: j,
+                camera: &nview.camera,
+                image: &nview.image.data,
+                geo_weight: c.multi_view_geo_weight as f32,
+                ncc_weight: c.multi_view_ncc_weight as f32,
+                max_error: c.multi_view_max_error as f32,
+                max_samples: c.multi_view_samples,
+                ncc_scale: c.ncc_scale,
+            })
+        } else {
+            None
+        };
         let job = DeviceJob {
             iteration,
             view: v,
@@ -584,6 +647,8 @@ impl<'a> Trainer<'a> {
             scale_loss_weight: c.scale_loss_weight as f32,
             rates,
             accumulate_density: iteration < c.densify_until,
+            mesh,
+            multi_view,
         };
         let device = self
             .device
@@ -591,13 +656,21 @@ impl<'a> Trainer<'a> {
             .ok_or_else(|| TrainError::Config("no device".into()))?;
         let mut times = PhaseTimes::default();
         let t = Instant::now();
-        let outcome = device.step(&job)?;
+        let outcome = device.step(&job, &mut self.state.rng)?;
         // The device does not split its phases: the whole step is counted as the render.
         times.render = t.elapsed().as_secs_f64();
         self.host_stale = true;
         let name = &view.camera.name;
         if !outcome.losses.total.is_finite() {
-            return Err(non_finite(iteration, "loss", outcome.losses.total, name));
+            let m = outcome.mesh;
+            let tensor = if !m.depth.is_finite() {
+                "mesh depth loss"
+            } else if !m.normal.is_finite() {
+                "mesh normal loss"
+            } else {
+                "loss"
+            };
+            return Err(non_finite(iteration, tensor, outcome.losses.total, name));
         }
         if exposure.is_some() {
             if let Some(x) = outcome.d_exposure.iter().find(|x| !x.is_finite()) {
@@ -630,6 +703,9 @@ impl<'a> Trainer<'a> {
             self.state.model.check_finite(iteration)?;
         }
         // The CPU's order: densify, reset, then trim by renders of the densified model.
+        if densify_due || trim_due {
+            self.pre_density_means = Some(self.state.model.surfels.means.clone());
+        }
         let model = &mut self.state.model;
         if densify_due || reset_due {
             if densify_due {
@@ -660,6 +736,7 @@ impl<'a> Trainer<'a> {
             densify,
             trimmed,
             times,
+            mesh: outcome.mesh,
         })
     }
 }

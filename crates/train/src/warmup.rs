@@ -274,15 +274,17 @@ fn run<'a>(
         }
     }
     save(&mut trainer)?;
-    // Later stages run on the CPU from the synced state.
-    drop(trainer.take_device()?);
+    // Stage 2 takes the device over; the final mesh and the evaluation run on the CPU.
+    let device = trainer.take_device()?;
     let (mut final_proxy, mut stage2) = (None, None);
     let warmup_iterations = trainer.iteration();
     if !trainer.config().stage2.no_mesh_loop {
         let stop = options
             .stop_after
             .map(|s| s.saturating_sub(warmup_iterations));
-        let done = crate::stage2::run(&trainer, scene, out, progress, &mut log, &log_path, stop)?;
+        let done = crate::stage2::run(
+            &trainer, scene, out, progress, &mut log, &log_path, stop, device,
+        )?;
         if done.stopped {
             let mut s = summary(&done.trainer, None, false, 0.0);
             s.warmup_backend = warmup_backend;

@@ -1,16 +1,13 @@
-//! `--backend auto|cpu|wgpu` of `train`: where the warm-up's iterations run. `auto` takes wgpu
-//! only on a hardware adapter and only for settings the wgpu trainer runs; otherwise the CPU,
-//! with the reason printed, so the choice is never silent. An explicit `wgpu` runs on whatever
-//! adapter exists (lavapipe included) and refuses unsupported settings by name.
+//! `--backend auto|cpu|wgpu` of `train`: where the training iterations run. `auto` takes wgpu
+//! only on a hardware adapter, otherwise the CPU, with the reason printed, so the choice is never
+//! silent. An explicit `wgpu` runs on whatever adapter exists (lavapipe included).
 
-use train::device::{unsupported, DeviceFactory};
-use train::neighbour_report::NeighbourReport;
-use train::TrainConfig;
+use train::device::DeviceFactory;
 
 /// Where the warm-up runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Backend {
-    /// wgpu on a hardware GPU when one exists and the settings are supported there, else cpu.
+    /// wgpu on a hardware GPU when one exists, else cpu.
     Auto,
     /// This machine's CPU cores (rayon).
     Cpu,
@@ -18,37 +15,27 @@ pub enum Backend {
     Wgpu,
 }
 
-/// The device factory for `backend` on `scene` with `config` (`None`: the CPU), after printing
-/// the choice on stderr.
-pub fn choose(
-    backend: Backend,
-    scene: &scene::Scene,
-    config: &TrainConfig,
-) -> anyhow::Result<Option<DeviceFactory>> {
+/// The device factory for `backend` (`None`: the CPU), after printing the choice on stderr.
+pub fn choose(backend: Backend) -> anyhow::Result<Option<DeviceFactory>> {
     let factory: DeviceFactory = gpu::warmup::GpuWarmup::open;
-    let stage2 = if config.stage2.no_mesh_loop {
-        ""
-    } else {
-        "; stage 2 (the mesh loop), the final mesh and the evaluation run on the cpu"
-    };
+    let rest = "; the final mesh and the evaluation run on the cpu";
     match backend {
         Backend::Cpu => {
             eprintln!("backend: cpu");
             Ok(None)
         }
         Backend::Wgpu => {
-            eprintln!("backend: wgpu for the warm-up{stage2}");
+            eprintln!("backend: wgpu{rest}");
             Ok(Some(factory))
         }
         Backend::Auto => {
-            let active = NeighbourReport::new(scene, config).views_with_neighbours > 0;
             let why_not = match gpu::GpuContext::new() {
                 Err(e) => Some(format!("no usable GPU adapter ({e})")),
                 Ok(ctx) if ctx.is_software() => Some(format!(
                     "the only adapter is a software one, {} (--backend wgpu runs on it anyway)",
                     ctx.describe()
                 )),
-                Ok(_) => unsupported(config, active),
+                Ok(_) => None,
             };
             match why_not {
                 Some(why) => {
@@ -56,9 +43,7 @@ pub fn choose(
                     Ok(None)
                 }
                 None => {
-                    eprintln!(
-                        "backend: wgpu (auto: hardware adapter found) for the warm-up{stage2}"
-                    );
+                    eprintln!("backend: wgpu (auto: hardware adapter found){rest}");
                     Ok(Some(factory))
                 }
             }

@@ -34,8 +34,8 @@ pub struct Args {
     /// Skip the final TSDF mesh.
     #[arg(long)]
     no_mesh: bool,
-    /// Where the warm-up's iterations run: auto = wgpu on a hardware GPU when the settings are
-    /// supported there, else cpu (the choice and its reason are printed).
+    /// Where the training iterations run: auto = wgpu on a hardware GPU, else cpu (the choice
+    /// and its reason are printed).
     #[arg(long, value_enum, default_value_t = super::backend::Backend::Auto)]
     backend: super::backend::Backend,
     #[command(flatten)]
@@ -102,7 +102,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let config = train::warmup::checkpoint_config(out)?;
         let source = super::run_source::resolve(out, args.source.as_deref())?;
         let scene = load(&source, &config)?;
-        options.device = super::backend::choose(args.backend, &scene, &config)?;
+        options.device = super::backend::choose(args.backend)?;
         train::resume(&scene, out, &options, &mut progress)?
     } else {
         let out = args.output.as_deref().context("--output is required")?;
@@ -115,7 +115,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             eprintln!("warning: {w}");
         }
         if args.warmup_from.is_none() {
-            options.device = super::backend::choose(args.backend, &scene, &config)?;
+            options.device = super::backend::choose(args.backend)?;
         }
         super::run_source::record(out, source)?;
         match &args.warmup_from {

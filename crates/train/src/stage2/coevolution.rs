@@ -19,10 +19,10 @@ use splat::RenderOutput;
 use std::time::Instant;
 
 /// Near plane of the mesh rasteriser (camera z).
-const MESH_NEAR: f64 = 0.01;
+pub const MESH_NEAR: f64 = 0.01;
 /// Surfel-side depth gradients are dropped where the render's alpha is below this (as for the
 /// other depth losses: the plane depth is near-singular there).
-const MIN_ALPHA: f32 = 0.1;
+pub const MIN_ALPHA: f32 = 0.1;
 
 /// Seconds spent in each part of the co-evolution terms of one iteration.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]

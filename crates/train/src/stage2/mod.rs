@@ -33,6 +33,7 @@ pub mod reinit;
 pub use config::{FinalMesh, Hybrid, MeshDepthLoss, NormalFlip, Stage2Config};
 
 use crate::config::TrainConfig;
+use crate::device::{DeviceBackend, MeshLoopSetup, MeshTerms};
 use crate::error::TrainError;
 use crate::extract::tsdf_mesh;
 use crate::model::Model;
@@ -336,6 +337,7 @@ pub fn run<'a>(
     log: &mut dyn Write,
     log_path: &Path,
     stop_after: Option<usize>,
+    device: Option<Box<dyn DeviceBackend>>,
 ) -> Result<Stage2Outcome<'a>, TrainError> {
     let begin = Instant::now();
     let config = warm.config().clone();
@@ -382,6 +384,21 @@ pub fn run<'a>(
     };
     let mut trainer = Trainer::from_state(scene, stage_config(&config), state);
     let mut co = CoEvolution::new(s2.clone(), e, make_chain(s2.dpsr_res)?, orientation);
+    let on_device = device.is_some();
+    if let Some(d) = device {
+        trainer = trainer.with_device(d)?;
+        let dev = device_of(&mut trainer)?;
+        dev.start_mesh_loop(&MeshLoopSetup {
+            res: s2.dpsr_res,
+            sigma: s2.dpsr_sigma,
+            cube,
+            mode: sample_mode(&s2),
+            min_opacity: s2.point_min_opacity,
+            prior,
+        })?;
+        dev.upload_orientation(&co.orientation.signs, &co.orientation.view_acc)?;
+    }
+    let mut proxy_faces = 0;
     let total = trainer.config().iterations;
     let mut old_means: Vec<[f32; 3]> = Vec::new();
     let mut sums = IterationTimes::default();
@@ -410,6 +427,9 @@ pub fn run<'a>(
     };
     while !trainer.finished() {
         if stop_after.is_some_and(|s| trainer.iteration() >= s) {
+            if on_device {
+                pull(&mut trainer, &mut co)?;
+            }
             save(&trainer, &co, &rng, &summary)?;
             return Ok(Stage2Outcome {
                 trainer,
@@ -418,16 +438,30 @@ pub fn run<'a>(
                 stopped: true,
             });
         }
-        old_means.clear();
-        old_means.extend_from_slice(&trainer.model().surfels.means);
         let t = Instant::now();
-        let r = trainer.step_with(Some(&mut co))?;
+        let r = if on_device {
+            let r = trainer.step_mesh(mesh_terms(&s2, e, trainer.iteration() + 1))?;
+            co.values = r.mesh;
+            if let Some(old) = trainer.take_pre_density_means() {
+                // The device accumulated this step's view directions over the old rows.
+                co.orientation.view_acc = device_of(&mut trainer)?.download_view_acc()?;
+                co.orientation.remap(&old, &trainer.model().surfels.means);
+                let o = &co.orientation;
+                device_of(&mut trainer)?.upload_orientation(&o.signs, &o.view_acc)?;
+            }
+            r
+        } else {
+            old_means.clear();
+            old_means.extend_from_slice(&trainer.model().surfels.means);
+            let r = trainer.step_with(Some(&mut co))?;
+            if r.densify.is_some() || r.trimmed > 0 || old_means.len() != trainer.model().count() {
+                co.orientation
+                    .remap(&old_means, &trainer.model().surfels.means);
+            }
+            r
+        };
         let step_seconds = t.elapsed().as_secs_f64();
         let k = r.iteration;
-        if r.densify.is_some() || r.trimmed > 0 || old_means.len() != trainer.model().count() {
-            co.orientation
-                .remap(&old_means, &trainer.model().surfels.means);
-        }
         if co.values.count > 0 {
             summary.mesh_iterations += 1;
             timed += 1;
@@ -440,22 +474,49 @@ pub fn run<'a>(
         let (mesh_depth, mesh_normal, mesh_pixels) =
             (co.values.depth, co.values.normal, co.values.count);
         if k % s2.geo_interval == 0 {
+            let camera = &scene.train[r.view].camera;
+            let proxy = if on_device {
+                pull(&mut trainer, &mut co)?;
+                device_proxy(&mut trainer, camera)?
+            } else if !s2.no_geo_density && co.build(k, trainer.model())? {
+                co.rasterize(k, camera)?;
+                let visible = co.raster.as_ref().map(|r| r.face_visible.clone());
+                Some((co.chain.mesh(), visible.unwrap_or_default()))
+            } else {
+                None
+            };
+            if let Some((m, _)) = &proxy {
+                proxy_faces = m.face_count();
+            }
             geo_step(
                 &mut trainer,
                 &mut co,
                 &reference,
                 scene,
-                r.view,
+                proxy,
                 &mut rng,
                 &mut summary,
             )?;
+            if on_device {
+                trainer.upload_model()?;
+                let o = &co.orientation;
+                device_of(&mut trainer)?.upload_orientation(&o.signs, &o.view_acc)?;
+            }
         }
         if s2.proxy_snapshot_interval > 0 && k % s2.proxy_snapshot_interval == 0 {
-            if co.built_at != k {
-                co.build(k, trainer.model())?;
-            }
+            let snapshot = if on_device {
+                device_of(&mut trainer)?.proxy_mesh()?.unwrap_or_default()
+            } else {
+                if co.built_at != k {
+                    co.build(k, trainer.model())?;
+                }
+                co.chain.mesh()
+            };
             let path = out.join("mesh").join(format!("proxy_iteration_{k}.ply"));
-            write_mesh(&path, &co.chain.mesh())?;
+            write_mesh(&path, &snapshot)?;
+        }
+        if !on_device {
+            proxy_faces = co.chain.triangles().len();
         }
         summary.max_surfels_seen = summary.max_surfels_seen.max(trainer.model().count());
         progress.step(&r, total);
@@ -466,15 +527,23 @@ pub fn run<'a>(
                 "single_view": r.losses.single_view, "multi_view_geo": r.losses.geometric,
                 "multi_view_ncc": r.losses.ncc, "mesh_depth": mesh_depth,
                 "mesh_normal": mesh_normal, "mesh_pixels": mesh_pixels, "psnr": r.psnr,
-                "surfels": trainer.model().count(), "proxy_faces": co.chain.triangles().len(),
+                "surfels": trainer.model().count(), "proxy_faces": proxy_faces,
                 "densify": r.densify.map(|d| json!({"cloned": d.cloned, "split": d.split, "pruned": d.pruned})),
                 "trimmed": r.trimmed, "seconds": r.times, "proxy_seconds": co.times,
             });
             writeln!(log, "{line}").map_err(|err| TrainError::io(log_path, err))?;
         }
         if (config.checkpoint_interval > 0 && k % config.checkpoint_interval == 0) || k == total {
+            if on_device {
+                pull(&mut trainer, &mut co)?;
+            }
             save(&trainer, &co, &rng, &summary)?;
         }
+    }
+    if on_device {
+        pull(&mut trainer, &mut co)?;
+        // The final mesh and the evaluation run on the CPU from the synced state.
+        drop(trainer.take_device()?);
     }
     let n = timed.max(1) as f64;
     summary.mean_times = IterationTimes {
@@ -515,7 +584,7 @@ pub fn run<'a>(
     };
     summary.iterations = trainer.iteration();
     summary.surfels = trainer.model().count();
-    summary.proxy_faces = co.chain.triangles().len();
+    summary.proxy_faces = proxy_faces;
     summary.seconds = seconds_before + begin.elapsed().as_secs_f64();
     Ok(Stage2Outcome {
         trainer,
@@ -525,25 +594,23 @@ pub fn run<'a>(
     })
 }
 
-/// One round of mesh-guided evolution on the current surfels: proxy, nearest faces, prune and
-/// densify (unless `--no-geo-density`), orientation refresh.
+/// One round of mesh-guided evolution on the current surfels: with `proxy` (the proxy mesh of
+/// the current surfels and the visibility of its faces in the last view), nearest faces, prune
+/// and densify (unless `--no-geo-density`); then the orientation refresh.
 fn geo_step(
     trainer: &mut Trainer,
     co: &mut CoEvolution,
     reference: &Option<Reference>,
     scene: &Scene,
-    view: usize,
+    proxy: Option<(Mesh, Vec<bool>)>,
     rng: &mut Rng,
     summary: &mut Stage2Summary,
 ) -> Result<(), TrainError> {
     let _span = tracing::trace_span!("stage2_geo_step").entered();
-    let k = trainer.iteration();
     let s2 = co.config.clone();
     let e = scene.extent;
     let max_surfels = trainer.config().max_surfels;
-    if !s2.no_geo_density && co.build(k, trainer.model())? {
-        co.rasterize(k, &scene.train[view].camera)?;
-        let proxy = co.chain.mesh();
+    if let (false, Some((proxy, visible))) = (s2.no_geo_density, proxy) {
         let model = &mut trainer.state.model;
         if let Some(nearest) = geo_density::correspondences(model, &proxy, s2.exact_nearest) {
             let keep = geo_density::prune_mask(
@@ -568,11 +635,6 @@ fn geo_step(
             } else {
                 nearest
             };
-            let visible = co
-                .raster
-                .as_ref()
-                .map(|r| r.face_visible.clone())
-                .unwrap_or_default();
             let new = geo_density::densify_surfels(
                 model,
                 &proxy,
@@ -593,4 +655,50 @@ fn geo_step(
         rng,
     );
     Ok(())
+}
+
+/// Stage 2's device terms at stage-2 iteration `k` (the CPU hook's conditions).
+fn mesh_terms(s2: &Stage2Config, extent: f64, k: usize) -> MeshTerms {
+    let weighted = s2.mesh_depth_weight > 0.0 || s2.mesh_normal_weight > 0.0;
+    MeshTerms {
+        active: k > s2.mesh_loss_from && weighted,
+        depth_weight: s2.mesh_depth_weight as f32,
+        normal_weight: s2.mesh_normal_weight as f32,
+        form: s2.mesh_depth_loss,
+        detach_surfel_side: s2.detach_surfel_side,
+        extent: extent as f32,
+        freeze_rotation: k <= s2.freeze_rotation_for,
+    }
+}
+
+fn device_of<'t>(
+    trainer: &'t mut Trainer<'_>,
+) -> Result<&'t mut (dyn DeviceBackend + 'static), TrainError> {
+    trainer
+        .device_mut()
+        .ok_or_else(|| TrainError::Device("stage 2 lost its device".into()))
+}
+
+/// Brings the host's model and orientation statistics up to date with the device.
+fn pull(trainer: &mut Trainer, co: &mut CoEvolution) -> Result<(), TrainError> {
+    trainer.sync()?;
+    co.orientation.view_acc = device_of(trainer)?.download_view_acc()?;
+    Ok(())
+}
+
+/// The device's proxy of the current surfels and its faces' visibility in `camera` (rasterised
+/// on the host), `None` when the proxy is empty.
+fn device_proxy(
+    trainer: &mut Trainer,
+    camera: &scene::Camera,
+) -> Result<Option<(Mesh, Vec<bool>)>, TrainError> {
+    let Some(m) = device_of(trainer)?.proxy_mesh()? else {
+        return Ok(None);
+    };
+    if m.face_count() == 0 {
+        return Ok(None);
+    }
+    let r = mesh::raster::rasterize(&m.positions, &m.triangles, camera, coevolution::MESH_NEAR)
+        .map_err(|err| TrainError::Mesh(format!("proxy mesh raster: {err}")))?;
+    Ok(Some((m, r.face_visible)))
 }
