@@ -70,7 +70,7 @@ fn the_backend_is_chosen_aloud_and_wgpu_trains() {
     if adapter {
         assert_eq!(code, 0, "{err}");
         let summary: serde_json::Value = serde_json::from_str(&out).expect("summary json");
-        let backend = summary["warmup_backend"].as_str().expect("warmup_backend");
+        let backend = summary["backend"].as_str().expect("backend");
         assert!(backend.starts_with("wgpu on "), "{backend}");
     } else {
         assert_eq!(code, 1, "{err}");

@@ -70,17 +70,13 @@ fn a_warmup_on_wgpu_matches_the_cpu_run() {
          gpu: test PSNR {:.3}, {} surfels, chamfer {gpu_chamfer:.5}, {gpu_s:.1} s ({})",
         psnr(&cpu),
         cpu.surfels,
-        cpu.warmup_backend,
+        cpu.backend,
         psnr(&gpu),
         gpu.surfels,
-        gpu.warmup_backend,
+        gpu.backend,
     );
-    assert_eq!(cpu.warmup_backend, "cpu");
-    assert!(
-        gpu.warmup_backend.starts_with("wgpu"),
-        "{}",
-        gpu.warmup_backend
-    );
+    assert_eq!(cpu.backend, "cpu");
+    assert!(gpu.backend.starts_with("wgpu"), "{}", gpu.backend);
     assert!(gpu.finished && gpu.iterations == 600);
     // Measured on lavapipe: test PSNR 23.91 (cpu) / 23.68 (gpu), 8388 / 8312 surfels, Chamfer
     // 0.0262 / 0.0267; the cpu run took 3.4 s, the gpu run 80 s (lavapipe).
@@ -303,4 +299,59 @@ fn a_run_with_stage_2_on_wgpu_matches_the_cpu_run() {
         (gpu_chamfer - cpu_chamfer).abs() < 0.1 * cpu_chamfer,
         "{gpu_chamfer} vs {cpu_chamfer}"
     );
+}
+
+#[test]
+fn a_wgpu_run_stopped_inside_stage_two_resumes_to_the_uninterrupted_result() {
+    let Some(ctx) = test_context() else { return };
+    drop(ctx);
+    let (scene, _) = sphere_scene(8, 32, 300, 2);
+    let config = TrainConfig {
+        iterations: 150,
+        densify_until: 120,
+        trim_interval: 0,
+        opacity_reset_interval: 0,
+        max_surfels: 4000,
+        stage2: Stage2Config {
+            stage2_iterations: 30,
+            mesh_loss_from: 10,
+            stage2_densify_until: 20,
+            dpsr_res: 24,
+            geo_interval: 10,
+            freeze_rotation_for: 10,
+            proxy_snapshot_interval: 0,
+            ..Stage2Config::default()
+        },
+        ..config()
+    };
+    let options = RunOptions {
+        device: Some(GpuWarmup::open),
+        ..RunOptions::default()
+    };
+    let mut quiet = |_: &train::StepReport, _: usize| {};
+    let (whole, parts) = (
+        tempfile::tempdir().expect("tmp"),
+        tempfile::tempdir().expect("tmp"),
+    );
+    let a = warmup(&scene, config.clone(), whole.path(), &options, &mut quiet).expect("whole");
+    // Stage-2 iteration 15: after a mesh-guided round (10), mesh losses on, before the next.
+    let stop = RunOptions {
+        stop_after: Some(165),
+        ..options
+    };
+    let half = warmup(&scene, config, parts.path(), &stop, &mut quiet).expect("stopped");
+    assert!(!half.finished && half.iterations == 165, "{half:?}");
+    let b = train::resume(&scene, parts.path(), &options, &mut quiet).expect("resumed");
+    assert!(a.finished && b.finished && b.iterations == 180);
+    assert!(b.backend.starts_with("wgpu"), "{}", b.backend);
+    let s2 = a.stage2.expect("stage 2");
+    assert!(s2.mesh_iterations >= 15, "{s2:?}");
+    for f in [
+        "mesh/final.ply",
+        "point_cloud/iteration_180/point_cloud.ply",
+        "checkpoint.bin",
+    ] {
+        let read = |d: &std::path::Path| std::fs::read(d.join(f)).expect(f);
+        assert!(read(whole.path()) == read(parts.path()), "{f} differs");
+    }
 }

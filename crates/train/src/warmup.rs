@@ -56,8 +56,8 @@ pub struct RunSummary {
     pub mesh_vertices: usize,
     pub mesh_faces: usize,
     pub finished: bool,
-    /// Where the warm-up's iterations ran (`cpu`, or the device backend and its adapter).
-    pub warmup_backend: String,
+    /// Where the training iterations ran (`cpu`, or the device backend and its adapter).
+    pub backend: String,
     /// Stage 2 (absent with `--no-mesh-loop` or before it ran).
     pub stage2: Option<crate::stage2::Stage2Summary>,
 }
@@ -235,10 +235,19 @@ fn run<'a>(
     let start = Instant::now();
     let total = trainer.config().iterations;
     let warmup_left = !trainer.finished() && !trainer.config().stage2.no_warmup;
-    if let (Some(make), true) = (options.device, warmup_left) {
-        trainer = trainer.with_device(make()?)?;
+    let stage2_left = !trainer.config().stage2.no_mesh_loop;
+    let mut device = match options.device {
+        Some(make) if warmup_left || stage2_left => Some(make()?),
+        _ => None,
+    };
+    let backend = device
+        .as_ref()
+        .map_or_else(|| "cpu".into(), |d| d.describe());
+    if warmup_left {
+        if let Some(d) = device.take() {
+            trainer = trainer.with_device(d)?;
+        }
     }
-    let warmup_backend = trainer.backend();
     let save = |trainer: &mut Trainer| -> Result<(), TrainError> {
         trainer.sync()?;
         checkpoint::save(
@@ -252,7 +261,7 @@ fn run<'a>(
         if options.stop_after.is_some_and(|s| trainer.iteration() >= s) {
             save(&mut trainer)?;
             let mut s = summary(&trainer, None, false, 0.0);
-            s.warmup_backend = warmup_backend;
+            s.backend = backend;
             return Ok(s);
         }
         let r = trainer.step()?;
@@ -275,7 +284,9 @@ fn run<'a>(
     }
     save(&mut trainer)?;
     // Stage 2 takes the device over; the final mesh and the evaluation run on the CPU.
-    let device = trainer.take_device()?;
+    if let Some(d) = trainer.take_device()? {
+        device = Some(d);
+    }
     let (mut final_proxy, mut stage2) = (None, None);
     let warmup_iterations = trainer.iteration();
     if !trainer.config().stage2.no_mesh_loop {
@@ -287,7 +298,7 @@ fn run<'a>(
         )?;
         if done.stopped {
             let mut s = summary(&done.trainer, None, false, 0.0);
-            s.warmup_backend = warmup_backend;
+            s.backend = backend;
             s.iterations = warmup_iterations + done.trainer.iteration();
             return Ok(s);
         }
@@ -319,7 +330,7 @@ fn run<'a>(
     let mut s = summary(&trainer, mesh_path, true, train_seconds);
     s.mesh_vertices = nv;
     s.mesh_faces = nf;
-    s.warmup_backend = warmup_backend;
+    s.backend = backend;
     s.iterations = warmup_iterations + stage2.as_ref().map_or(0, |x| x.iterations);
     s.stage2 = stage2;
     if let Some((p, q)) = evaluate(&trainer, &scene.test)? {
@@ -358,7 +369,7 @@ fn summary(
         mesh_vertices: 0,
         mesh_faces: 0,
         finished,
-        warmup_backend: "cpu".into(),
+        backend: "cpu".into(),
         stage2: None,
     }
 }
