@@ -130,10 +130,10 @@ impl GpuCoEvolution {
     }
 
     fn ensure_scratch(&mut self, ctx: &GpuContext, w: usize, h: usize) -> Result<(), GpuError> {
-        if !self
+        if self
             .scratch
             .as_ref()
-            .is_some_and(|s| (s.width, s.height) == (w, h))
+            .is_none_or(|s| (s.width, s.height) != (w, h))
         {
             self.scratch = None;
             self.scratch = Some(LossScratch {

@@ -95,14 +95,16 @@
 //! - Stage 2's small terms, [`stage2_terms`]: the mesh losses' surfel-side gradients added where
 //!   the render's alpha is at least 0.1, and the rotation freeze.
 //!
-//! - The warm-up trainer's device backend, [`warmup::GpuWarmup`] (`train::DeviceBackend`):
-//!   `train --backend wgpu` runs every warm-up iteration here (render, L1 + SSIM, single-view and
-//!   scale losses, backward, density accumulators, Adam) with the model resident; density
-//!   control runs on the host around a download and an upload.
+//! - Stage 2's co-evolution terms, [`coevolution::GpuCoEvolution`] (`train::stage2::
+//!   coevolution::CoEvolution`): orientation statistics, proxy, raster, mesh losses and the
+//!   mesh-side backward into the surfels, rotation freeze.
 //!
-//! Not yet ported: exposure compensation in the step, the multi-view losses (both refused by
-//! name on this backend), and stage 2's per-iteration chain (point sampling from surfels, the
-//! proxy rebuild and its backward to the surfels): stage 2 runs on the CPU after a wgpu warm-up.
+//! - The trainer's device backend, [`warmup::GpuWarmup`] (`train::DeviceBackend`): `train
+//!   --backend wgpu` runs every iteration of both stages here (render, L1 + SSIM with exposure,
+//!   single-view, multi-view, scale and mesh losses, backwards, density accumulators, Adam) with
+//!   the model resident; density control, the orientation refresh and the mesh-guided density
+//!   run on the host around a download and an upload, and so do the initial TSDF mesh, the final
+//!   mesh and the evaluation (the device TSDF integration is not wired into them yet).
 
 pub mod adam;
 pub mod backward;

@@ -328,7 +328,9 @@ fn start(
 
 /// Runs the transition and stage 2 after the finished warm-up `warm` (see the module docs),
 /// appending log lines to `log` (`log_path` names it in errors); stops after `stop_after`
-/// stage-2 iterations when given, leaving its checkpoint.
+/// stage-2 iterations when given, leaving its checkpoint. With `device` the iterations run there
+/// (the warm-up's backend handed over).
+#[allow(clippy::too_many_arguments)] // the run's context, each used
 pub fn run<'a>(
     warm: &Trainer<'a>,
     scene: &'a Scene,
