@@ -19,10 +19,10 @@ fi
 bin=./.devbin/toposurfel
 [ -x "$bin" ] || bin=./target/release/toposurfel
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >"$out/gpu.txt" 2>&1
-# Per-iteration times, both backends side by side (the CPU ones on the machine's 16 cores), and
-# the proxy chain's device kernels at the DPSR 512^3.
-"$bin" bench --json train_step_sv_800x600_300k gpu_render gpu_proxy splat_fwd_bwd_100k \
-  proxy_fwdbwd_r256 >"$out/bench.jsonl" 2>"$out/bench.log"
+# Per-iteration times of both stages, both backends side by side (the CPU ones on the machine's
+# 16 cores), and the proxy chain's device kernels at the DPSR 512^3.
+"$bin" bench --json train_step_sv_800x600_300k train_stage2_step_800x600 gpu_render gpu_proxy \
+  splat_fwd_bwd_100k proxy_fwdbwd_r256 >"$out/bench.jsonl" 2>"$out/bench.log"
 # A short full run of a DTU-sized scene on the wgpu backend (49 views; synth makes square
 # images, so 800x800 rather than 800x600).
 "$bin" synth --shape torus-knot -o /tmp/dtu_like --views 49 --test-views 8 --res 800 \

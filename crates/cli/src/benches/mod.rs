@@ -10,6 +10,7 @@ mod proxy;
 mod raster;
 mod scene;
 mod splat;
+mod stage2;
 mod train;
 mod tsdf;
 
@@ -25,5 +26,6 @@ pub fn all() -> Vec<Benchmark> {
     tsdf::register(&mut list);
     evaluation::register(&mut list);
     train::register(&mut list);
+    stage2::register(&mut list);
     list
 }

@@ -1,0 +1,124 @@
+//! Stage-2 benchmarks: one co-evolution iteration (render, image losses, the proxy chain points
+//! -> DPSR -> marching cubes, the mesh raster and losses, the render and mesh-side backwards,
+//! Adam) on the synthetic surfel sphere, on the CPU (the `CoEvolution` hook) and on the wgpu
+//! trainer (`Trainer::step_mesh`) side by side. The mesh-guided rounds every `geo_interval`
+//! iterations are not part of it. `_256_r64` runs here; `_800x600_300k_r512` is the H100
+//! size (49 training views).
+
+use eval::bench::Benchmark;
+use mesh::points::{SampleMode, UnitCube};
+use train::device::{MeshLoopSetup, MeshTerms};
+use train::stage2::coevolution::CoEvolution;
+use train::stage2::orientation::Orientation;
+use train::stage2::proxy::ProxyChain;
+use train::stage2::Stage2Config;
+use train::{TrainConfig, TrainError, Trainer};
+
+fn setup(
+    [width, height]: [u32; 2],
+    points: usize,
+    res: usize,
+    device: bool,
+) -> Result<Box<dyn FnMut()>, TrainError> {
+    let (scene, _) = train::synthetic::sphere_scene_sized(49, [width, height], points, 7);
+    // The trainer borrows its scene for as long as the benchmark closure lives.
+    let scene: &'static scene::Scene = Box::leak(Box::new(scene));
+    let s2 = Stage2Config {
+        dpsr_res: res,
+        mesh_loss_from: 0,
+        ..Stage2Config::default()
+    };
+    let config = TrainConfig {
+        white_background: true,
+        multi_view_geo_weight: 0.0,
+        multi_view_ncc_weight: 0.0,
+        single_view_from: 0,
+        densify_from: usize::MAX,
+        trim_interval: 0,
+        stage2: s2.clone(),
+        ..TrainConfig::default()
+    };
+    let cube = UnitCube::from_bounds([-1.2; 3], [1.2; 3], mesh::points::CUBE_PADDING)
+        .ok_or_else(|| TrainError::Mesh("no cube".into()))?;
+    let mode = if s2.points_per_surfel == 1 {
+        SampleMode::CentreOnly
+    } else {
+        SampleMode::Paper
+    };
+    let trainer = Trainer::new(scene, config)?;
+    let n = trainer.model().count();
+    let orientation = Orientation::new(n);
+    if device {
+        let dev = gpu::warmup::GpuWarmup::open()?;
+        eprintln!("{}", dev.describe());
+        let mut trainer = trainer.with_device(dev)?;
+        let d = trainer
+            .device_mut()
+            .ok_or_else(|| TrainError::Device("no device".into()))?;
+        d.start_mesh_loop(&MeshLoopSetup {
+            res,
+            sigma: s2.dpsr_sigma,
+            cube,
+            mode,
+            min_opacity: s2.point_min_opacity,
+            prior: None,
+        })?;
+        d.upload_orientation(&orientation.signs, &orientation.view_acc)?;
+        let terms = MeshTerms {
+            active: true,
+            depth_weight: s2.mesh_depth_weight as f32,
+            normal_weight: s2.mesh_normal_weight as f32,
+            form: s2.mesh_depth_loss,
+            detach_surfel_side: s2.detach_surfel_side,
+            extent: scene.extent as f32,
+            freeze_rotation: false,
+        };
+        return Ok(Box::new(move || {
+            if let Err(e) = trainer.step_mesh(terms) {
+                eprintln!("stage-2 step failed: {e}");
+            }
+        }));
+    }
+    let chain = ProxyChain::<f32>::new(res, s2.dpsr_sigma, cube, mode, s2.point_min_opacity, None)
+        .map_err(|e| TrainError::Mesh(e.to_string()))?;
+    let mut co = CoEvolution::new(s2, scene.extent, chain, orientation);
+    let mut trainer = trainer;
+    Ok(Box::new(move || {
+        if let Err(e) = trainer.step_with(Some(&mut co)) {
+            eprintln!("stage-2 step failed: {e}");
+        }
+    }))
+}
+
+fn bench(
+    name: &'static str,
+    size: &'static str,
+    dims: [u32; 2],
+    points: usize,
+    res: usize,
+    device: bool,
+) -> Benchmark {
+    Benchmark {
+        name,
+        size,
+        repeats: if res >= 512 { 3 } else { 10 },
+        setup: Box::new(move || match setup(dims, points, res, device) {
+            Ok(f) => f,
+            Err(e) => {
+                eprintln!("{name}: skipped ({e}); the time is of an empty run");
+                Box::new(|| {})
+            }
+        }),
+    }
+}
+
+/// Appends the stage-2 step benchmarks.
+pub fn register(list: &mut Vec<Benchmark>) {
+    let small = "256x256, 49 views, 3k surfels, R=64";
+    let big = "800x600, 49 views, 300k surfels, R=512";
+    list.push(bench("train_stage2_step_256_r64_cpu", small, [256, 256], 3000, 64, false));
+    list.push(bench("train_stage2_step_256_r64_wgpu", small, [256, 256], 3000, 64, true));
+    let (d, p) = ([800, 600], 300_000);
+    list.push(bench("train_stage2_step_800x600_300k_r512_cpu", big, d, p, 512, false));
+    list.push(bench("train_stage2_step_800x600_300k_r512_wgpu", big, d, p, 512, true));
+}
