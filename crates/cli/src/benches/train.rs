@@ -98,7 +98,7 @@ pub fn register(list: &mut Vec<Benchmark>) {
     list.push(Benchmark {
         name: "train_step_sv_800x600_300k_wgpu",
         size: big,
-        repeats: 20,
+        repeats: 5,
         setup: Box::new(|| warmup_step_sized([800, 600], 49, 300_000, Backend::Wgpu)),
     });
 }
