@@ -42,6 +42,7 @@ enum Command {
 }
 
 fn main() {
+    commands::backend::ensure_runtime_dir();
     let cli = Cli::parse();
     tracing_subscriber::fmt()
         .with_env_filter(

@@ -114,11 +114,19 @@ fn bench(
 
 /// Appends the stage-2 step benchmarks.
 pub fn register(list: &mut Vec<Benchmark>) {
-    let small = "256x256, 49 views, 3k surfels, R=64";
-    let big = "800x600, 49 views, 300k surfels, R=512";
-    list.push(bench("train_stage2_step_256_r64_cpu", small, [256, 256], 3000, 64, false));
-    list.push(bench("train_stage2_step_256_r64_wgpu", small, [256, 256], 3000, 64, true));
-    let (d, p) = ([800, 600], 300_000);
-    list.push(bench("train_stage2_step_800x600_300k_r512_cpu", big, d, p, 512, false));
-    list.push(bench("train_stage2_step_800x600_300k_r512_wgpu", big, d, p, 512, true));
+    let small = ("256x256, 49 views, 3k surfels, R=64", [256, 256], 3000, 64);
+    let big = (
+        "800x600, 49 views, 300k surfels, R=512",
+        [800, 600],
+        300_000,
+        512,
+    );
+    for (name, (size, dims, points, res), device) in [
+        ("train_stage2_step_256_r64_cpu", small, false),
+        ("train_stage2_step_256_r64_wgpu", small, true),
+        ("train_stage2_step_800x600_300k_r512_cpu", big, false),
+        ("train_stage2_step_800x600_300k_r512_wgpu", big, true),
+    ] {
+        list.push(bench(name, size, dims, points, res, device));
+    }
 }

@@ -50,3 +50,24 @@ pub fn choose(backend: Backend) -> anyhow::Result<Option<DeviceFactory>> {
         }
     }
 }
+
+/// Mesa's Vulkan drivers print `error: XDG_RUNTIME_DIR is invalid or not set in the environment.`
+/// on every device open without a runtime directory (containers, ssh sessions), a line that
+/// reads like one of ours. Gives the process a private one (mode 0700 under the temp dir) when
+/// the environment has none; called first thing in `main`, before any thread starts.
+pub fn ensure_runtime_dir() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
+        return;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let user = std::env::var("USER").unwrap_or_else(|_| "user".into());
+        let dir = std::env::temp_dir().join(format!("toposurfel-xdg-{user}"));
+        let private = std::fs::create_dir_all(&dir).is_ok()
+            && std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).is_ok();
+        if private {
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
+    }
+}
