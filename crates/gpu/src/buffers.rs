@@ -126,3 +126,20 @@ pub fn read_back<T: Pod>(
     staging.unmap();
     Ok(out)
 }
+
+/// Fails unless `buffer` holds at least `need` 4-byte values (`what` names it in the error).
+pub(crate) fn check_len(
+    what: &'static str,
+    buffer: &wgpu::Buffer,
+    need: usize,
+) -> Result<(), GpuError> {
+    let got = (buffer.size() / 4) as usize;
+    if got < need {
+        return Err(GpuError::LengthMismatch {
+            what,
+            expected: need,
+            got,
+        });
+    }
+    Ok(())
+}

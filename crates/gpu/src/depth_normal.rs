@@ -16,7 +16,7 @@
 //! [`GpuImageLosses`] shows the whole composition with the photometric loss.
 
 use crate::backward::upstream_len;
-use crate::buffers::{read_back, storage_zeroed, uniform_from};
+use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::losses::GpuRgbLoss;
@@ -117,18 +117,6 @@ impl Params {
             ..Self::new(width, height)
         })
     }
-}
-
-fn check_len(what: &'static str, buffer: &wgpu::Buffer, need: usize) -> Result<(), GpuError> {
-    let got = (buffer.size() / 4) as usize;
-    if got < need {
-        return Err(GpuError::LengthMismatch {
-            what,
-            expected: need,
-            got,
-        });
-    }
-    Ok(())
 }
 
 fn pass<'e>(encoder: &'e mut wgpu::CommandEncoder, label: &str) -> wgpu::ComputePass<'e> {

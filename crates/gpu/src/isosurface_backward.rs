@@ -20,7 +20,7 @@
 //! Edges are visited in the CPU's vertex order with the CPU's arithmetic per term, so the sums
 //! match the CPU's up to the device's division rounding (measured in the tests).
 
-use crate::buffers::{read_back, storage_zeroed, uniform_from};
+use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::isosurface::GpuIsoMesh;
@@ -74,19 +74,6 @@ struct Params {
     grad_scale: f32,
     centre: [f32; 3],
     world_scale: f32,
-}
-
-/// Fails unless `buffer` holds at least `need` 4-byte values.
-fn check_len(what: &'static str, buffer: &wgpu::Buffer, need: usize) -> Result<(), GpuError> {
-    let got = (buffer.size() / 4) as usize;
-    if got < need {
-        return Err(GpuError::LengthMismatch {
-            what,
-            expected: need,
-            got,
-        });
-    }
-    Ok(())
 }
 
 /// The vertex step of the proxy chain for one grid resolution and normalisation cube, with the

@@ -22,7 +22,7 @@
 //! (deterministic, no float atomics).
 
 use crate::backward::upstream_len;
-use crate::buffers::{read_back, storage_zeroed, uniform_from};
+use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::depth_normal::RenderMaps;
 use crate::error::GpuError;
@@ -104,18 +104,6 @@ struct Params {
     w_depth: f32,
     w_normal: f32,
     _pad1: f32,
-}
-
-fn check_len(what: &'static str, buffer: &wgpu::Buffer, need: usize) -> Result<(), GpuError> {
-    let got = (buffer.size() / 4) as usize;
-    if got < need {
-        return Err(GpuError::LengthMismatch {
-            what,
-            expected: need,
-            got,
-        });
-    }
-    Ok(())
 }
 
 /// Device scratch, mesh-side gradients and result of the mesh losses for one image size,

@@ -47,7 +47,7 @@
 //! term, both f32 sides are within 3e-5 of the maximum elsewhere.
 
 use crate::backward::{upstream_len, GpuSurfelGrads, GRAD_OFFSETS, GRAD_STRIDE};
-use crate::buffers::{read_back, storage_zeroed, uniform_from};
+use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -224,18 +224,6 @@ struct AddParams {
     stride: u32,
     skip_from: u32,
     skip_to: u32,
-}
-
-fn check_len(what: &'static str, buffer: &wgpu::Buffer, need: usize) -> Result<(), GpuError> {
-    let got = (buffer.size() / 4) as usize;
-    if got < need {
-        return Err(GpuError::LengthMismatch {
-            what,
-            expected: need,
-            got,
-        });
-    }
-    Ok(())
 }
 
 fn pass<'e>(encoder: &'e mut wgpu::CommandEncoder, label: &str) -> wgpu::ComputePass<'e> {

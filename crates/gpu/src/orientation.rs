@@ -11,7 +11,7 @@
 //! correctly rounded `sqrt` and division the sums are the CPU's bit for bit (measured in the
 //! tests).
 
-use crate::buffers::{read_back, storage_from, uniform_from};
+use crate::buffers::{check_len, read_back, storage_from, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -35,19 +35,6 @@ static ACCUMULATE: KernelSpec = KernelSpec {
 struct Params {
     count: u32,
     centre: [f32; 3],
-}
-
-/// Fails unless `buffer` holds at least `need` 4-byte values.
-fn check_len(what: &'static str, buffer: &wgpu::Buffer, need: usize) -> Result<(), GpuError> {
-    let got = (buffer.size() / 4) as usize;
-    if got < need {
-        return Err(GpuError::LengthMismatch {
-            what,
-            expected: need,
-            got,
-        });
-    }
-    Ok(())
 }
 
 /// Fails unless a host slice has `count` rows.

@@ -55,7 +55,7 @@
 //! `NonFinite`; positions are inside the unit cube by construction).
 
 use crate::backward::{GRAD_OFFSETS, GRAD_STRIDE};
-use crate::buffers::{read_back, storage_zeroed, uniform_from};
+use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -176,19 +176,6 @@ fn points_per_surfel(mode: SampleMode) -> usize {
         SampleMode::Paper => 5,
         SampleMode::CentreOnly => 1,
     }
-}
-
-/// Fails unless `buffer` holds at least `need` 4-byte values.
-fn check_len(what: &'static str, buffer: &wgpu::Buffer, need: usize) -> Result<(), GpuError> {
-    let got = (buffer.size() / 4) as usize;
-    if got < need {
-        return Err(GpuError::LengthMismatch {
-            what,
-            expected: need,
-            got,
-        });
-    }
-    Ok(())
 }
 
 /// What the forward leaves in its 32-byte header, read back by [`GpuPointSampler::forward`].

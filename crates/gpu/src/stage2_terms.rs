@@ -5,7 +5,7 @@
 //! records zeroed, `CoEvolution::add_surfel_grads`).
 
 use crate::backward::{upstream_len, GRAD_OFFSETS, GRAD_STRIDE};
-use crate::buffers::uniform_from;
+use crate::buffers::{check_len, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -41,18 +41,6 @@ struct Params {
     _pad: [u32; 3],
 }
 
-fn check(what: &'static str, buffer: &wgpu::Buffer, need: usize) -> Result<(), GpuError> {
-    let got = (buffer.size() / 4) as usize;
-    if got < need {
-        return Err(GpuError::LengthMismatch {
-            what,
-            expected: need,
-            got,
-        });
-    }
-    Ok(())
-}
-
 fn u32_of(what: &'static str, v: usize) -> Result<u32, GpuError> {
     u32::try_from(v).map_err(|_| GpuError::Invalid {
         what,
@@ -73,9 +61,9 @@ pub fn encode_masked_add(
     min_alpha: f32,
 ) -> Result<(), GpuError> {
     let n = pixels_count;
-    check("masked add render", pixels, 4 * n)?;
-    check("masked add source", src, upstream_len(n))?;
-    check("masked add target", dst, upstream_len(n))?;
+    check_len("masked add render", pixels, 4 * n)?;
+    check_len("masked add source", src, upstream_len(n))?;
+    check_len("masked add target", dst, upstream_len(n))?;
     let what = "masked add";
     let params = Params {
         count: u32_of(what, n)?,
@@ -112,7 +100,7 @@ pub fn encode_zero_rotations(
     count: usize,
     dummy: &wgpu::Buffer,
 ) -> Result<(), GpuError> {
-    check("rotation freeze grads", grads, GRAD_STRIDE * count)?;
+    check_len("rotation freeze grads", grads, GRAD_STRIDE * count)?;
     let params = Params {
         count: u32_of("rotation freeze", count)?,
         alpha_at: 0,

@@ -21,7 +21,7 @@
 //! the tests for the measured differences).
 
 use crate::backward::{GRAD_OFFSETS, GRAD_STRIDE};
-use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
+use crate::buffers::{check_len, read_back, storage_from, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -102,19 +102,6 @@ struct Params {
     n_partials: u32,
     weight: f32,
     _pad: u32,
-}
-
-/// Fails unless `buffer` holds at least `need` 4-byte values.
-fn check_len(what: &'static str, buffer: &wgpu::Buffer, need: usize) -> Result<(), GpuError> {
-    let got = (buffer.size() / 4) as usize;
-    if got < need {
-        return Err(GpuError::LengthMismatch {
-            what,
-            expected: need,
-            got,
-        });
-    }
-    Ok(())
 }
 
 /// `count` surfels as the shaders' u32, refusing counts whose packed records (`GRAD_STRIDE`
