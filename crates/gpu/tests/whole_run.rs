@@ -42,7 +42,13 @@ fn config() -> TrainConfig {
     }
 }
 
-fn run(scene: &scene::Scene, device: bool) -> (RunSummary, f64, f64) {
+/// A whole run of `config` on the CPU or the device: its summary, its final mesh's Chamfer
+/// distance to the sphere, the seconds it took, and its output folder.
+fn run(
+    scene: &scene::Scene,
+    config: TrainConfig,
+    device: bool,
+) -> (RunSummary, f64, f64, tempfile::TempDir) {
     let dir = tempfile::tempdir().expect("tmp");
     let options = RunOptions {
         device: device.then_some(GpuWarmup::open as train::DeviceFactory),
@@ -50,11 +56,11 @@ fn run(scene: &scene::Scene, device: bool) -> (RunSummary, f64, f64) {
     };
     let mut quiet = |_: &train::StepReport, _: usize| {};
     let t = std::time::Instant::now();
-    let s = warmup(scene, config(), dir.path(), &options, &mut quiet).expect("run");
+    let s = warmup(scene, config, dir.path(), &options, &mut quiet).expect("run");
     let seconds = t.elapsed().as_secs_f64();
     let m = mesh::io::read_mesh(&dir.path().join("mesh/final.ply")).expect("final mesh");
     let (acc, comp) = sphere_chamfer(&m);
-    (s, 0.5 * (acc + comp), seconds)
+    (s, 0.5 * (acc + comp), seconds, dir)
 }
 
 #[test]
@@ -62,8 +68,8 @@ fn a_warmup_on_wgpu_matches_the_cpu_run() {
     let Some(ctx) = test_context() else { return };
     drop(ctx);
     let (scene, _) = sphere_scene(16, 48, 400, 4);
-    let (cpu, cpu_chamfer, cpu_s) = run(&scene, false);
-    let (gpu, gpu_chamfer, gpu_s) = run(&scene, true);
+    let (cpu, cpu_chamfer, cpu_s, _) = run(&scene, config(), false);
+    let (gpu, gpu_chamfer, gpu_s, _) = run(&scene, config(), true);
     let psnr = |s: &RunSummary| s.test_psnr.expect("test views");
     eprintln!(
         "cpu: test PSNR {:.3}, {} surfels, chamfer {cpu_chamfer:.5}, {cpu_s:.1} s ({})\n\
@@ -252,26 +258,11 @@ fn a_run_with_stage_2_on_wgpu_matches_the_cpu_run() {
         ..config()
     };
     let go = |device: bool| {
-        let dir = tempfile::tempdir().expect("tmp");
-        let options = RunOptions {
-            device: device.then_some(GpuWarmup::open as train::DeviceFactory),
-            ..RunOptions::default()
-        };
-        let mut quiet = |_: &train::StepReport, _: usize| {};
-        let t = std::time::Instant::now();
-        let s = warmup(&scene, config.clone(), dir.path(), &options, &mut quiet).expect("run");
-        let seconds = t.elapsed().as_secs_f64();
-        let read = |f: &str| mesh::io::read_mesh(&dir.path().join(f)).expect(f);
-        let (acc, comp) = sphere_chamfer(&read("mesh/final.ply"));
-        let proxy = read("mesh/proxy_iteration_300.ply");
+        let (s, chamfer, seconds, dir) = run(&scene, config.clone(), device);
+        let path = dir.path().join("mesh/proxy_iteration_300.ply");
+        let proxy = mesh::io::read_mesh(&path).expect("proxy snapshot");
         let watertight = mesh::cleanup::edge_manifold_report(&proxy).is_watertight();
-        (
-            s,
-            0.5 * (acc + comp),
-            proxy.face_count(),
-            watertight,
-            seconds,
-        )
+        (s, chamfer, proxy.face_count(), watertight, seconds)
     };
     let (cpu, cpu_chamfer, cpu_faces, cpu_tight, cpu_s) = go(false);
     let (gpu, gpu_chamfer, gpu_faces, gpu_tight, gpu_s) = go(true);
