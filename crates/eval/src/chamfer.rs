@@ -36,6 +36,9 @@ impl Default for ChamferOptions {
     }
 }
 
+/// XORed into the seed for the ground truth's samples, so the two meshes never share a stream.
+pub const GT_SAMPLE_STREAM: u64 = 0x005E_ED0F_6700;
+
 /// Chamfer distance between two point sets (both non-empty).
 pub fn chamfer_points(pred: &[[f64; 3]], gt: &[[f64; 3]]) -> DistanceReport {
     let acc = mean_below(&nearest_distances(gt, pred), f64::INFINITY).unwrap_or(0.0);
@@ -63,7 +66,7 @@ pub fn chamfer(
         });
     }
     let p = sample_surface_uniform(pred, options.samples, options.seed);
-    let g = sample_surface_uniform(gt, options.samples, options.seed ^ 0x005E_ED0F_6700);
+    let g = sample_surface_uniform(gt, options.samples, options.seed ^ GT_SAMPLE_STREAM);
     Ok(chamfer_points(&p, &g))
 }
 

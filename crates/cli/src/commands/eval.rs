@@ -1,15 +1,18 @@
 //! `toposurfel eval`: scores a mesh against ground truth and prints JSON. Protocols: `chamfer`
-//! (uniform samples of both meshes), `dtu` (the DTU script on a folder in the official DTU
-//! evaluation layout) and `f1` (TNT-style precision/recall/F at a threshold).
+//! (uniform samples of both meshes: accuracy/completeness/overall, precision/recall/F at
+//! `--threshold` from the same samples, and the signed bias against a closed ground truth; see
+//! `eval::surface`), `dtu` (the DTU script on a folder in the official DTU evaluation layout) and
+//! `f1` (TNT-style precision/recall/F at a threshold).
 
 use anyhow::Context;
-use eval::{ChamferOptions, DtuGroundTruth, DtuOptions, F1Source};
+use eval::{DtuGroundTruth, DtuOptions, F1Source, SurfaceOptions};
 use std::path::PathBuf;
 
 /// Which score to compute.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum Protocol {
-    /// Accuracy/completeness/overall from uniform surface samples (needs --gt).
+    /// Accuracy/completeness/overall from uniform surface samples, plus precision/recall/F at
+    /// --threshold and the signed bias when the ground truth is closed (needs --gt).
     Chamfer,
     /// The DTU protocol in millimetres (needs --dtu-dir and --scan).
     Dtu,
@@ -37,7 +40,8 @@ pub struct Args {
     pub gt: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = Protocol::Chamfer)]
     pub protocol: Protocol,
-    /// F1 distance threshold tau, in the meshes' units.
+    /// Distance threshold tau of precision/recall/F, in the meshes' units (f1: required;
+    /// chamfer: optional, computed from the Chamfer samples).
     #[arg(long)]
     pub threshold: Option<f64>,
     /// Folder with Points/stl/stlNNN_total.ply and ObsMask/{ObsMaskN_10,PlaneN}.mat (dtu).
@@ -69,11 +73,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .context("--protocol chamfer needs --gt GT.ply")?;
             let gt = mesh::io::read_mesh(gt_path)?;
             eval::sampling::validate_mesh(&gt, &gt_path.display().to_string())?;
-            let options = ChamferOptions {
+            let options = SurfaceOptions {
                 samples: args.samples,
                 seed: args.seed,
+                threshold: args.threshold,
+                ..SurfaceOptions::default()
             };
-            serde_json::to_value(eval::chamfer(&mesh, &gt, &options)?)?
+            serde_json::to_value(eval::surface_report(&mesh, &gt, &options)?)?
         }
         Protocol::Dtu => {
             let dir = args
