@@ -2,6 +2,13 @@
 //! bilinearly, or a procedural 3D texture with detail at several scales so that photometric
 //! matching has something to match) times Lambertian shading under fixed world-space lights.
 //! Nothing depends on the viewing direction, so every view of a point has the same colour.
+//!
+//! A scene is several parts (objects, a ground slab, a far background sphere), each with its own
+//! [`Material`]: the ground and the background are seen from farther away than the object, so their
+//! procedural texture is evaluated at a lower spatial frequency (otherwise the fine speckle would
+//! alias into noise at 128 px), and muted to a base colour so they read apart from the object's
+//! saturated blotches. The background is unlit: its faces are flat facets of a big sphere, and
+//! Lambertian shading of them would show the facets.
 
 use crate::error::EvalError;
 use mesh::Mesh;
@@ -113,7 +120,41 @@ pub fn shading(n: [f64; 3]) -> f64 {
 /// The albedo source of a mesh.
 pub enum Albedo {
     Texture(Texture),
-    Procedural,
+    /// [`procedural_albedo`] at the point scaled by `frequency` (1 = the object's detail scale).
+    Procedural {
+        frequency: f64,
+    },
+    /// The surroundings' albedo: see [`muted_albedo`].
+    Muted(Muted),
+}
+
+/// A muted procedural albedo: the brightness of [`procedural_albedo`] (at the point scaled by
+/// `frequency`) modulating a base colour, with a little of its hue left, and, with `tile`, a
+/// checkerboard of that period on x and y (a floor's tiles: large, sharp structure to match).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Muted {
+    pub frequency: f64,
+    pub base: [f64; 3],
+    pub tile: Option<f64>,
+}
+
+/// The colour of a [`Muted`] albedo at `p`. Much less saturated than the objects' rainbow
+/// blotches, so objects stand out from the ground and the background; the brightness keeps the
+/// full detail at every scale.
+pub fn muted_albedo(m: &Muted, p: [f64; 3]) -> [f64; 3] {
+    let a = procedural_albedo(p.map(|c| c * m.frequency));
+    let lum = (a[0] + a[1] + a[2]) / 3.0;
+    let check = m.tile.map_or(1.0, |s| {
+        let parity = ((p[0] / s).floor() + (p[1] / s).floor()).rem_euclid(2.0);
+        if parity < 0.5 {
+            1.1
+        } else {
+            0.9
+        }
+    });
+    std::array::from_fn(|k| {
+        ((m.base[k] * (0.4 + 1.2 * lum) + 0.3 * (a[k] - lum)) * check).clamp(0.02, 1.0)
+    })
 }
 
 impl Albedo {
@@ -121,7 +162,7 @@ impl Albedo {
     pub fn for_mesh(mesh: &Mesh) -> Result<Self, EvalError> {
         match (&mesh.corner_uvs, &mesh.texture) {
             (Some(_), Some(path)) => Ok(Self::Texture(Texture::load(path)?)),
-            _ => Ok(Self::Procedural),
+            _ => Ok(Self::Procedural { frequency: 1.0 }),
         }
     }
 
@@ -135,8 +176,132 @@ impl Albedo {
                 let tv = w * f64::from(a[1]) + u * f64::from(b[1]) + v * f64::from(c[1]);
                 t.sample(tu, tv)
             }
-            _ => procedural_albedo(p),
+            _ => self.at_point(p),
         }
+    }
+
+    /// Albedo at world point `p` without a texture lookup (a COLMAP point has no UV): the
+    /// procedural texture stands in for an image texture.
+    pub fn at_point(&self, p: [f64; 3]) -> [f64; 3] {
+        match self {
+            Self::Procedural { frequency } => procedural_albedo(p.map(|c| c * frequency)),
+            Self::Muted(m) => muted_albedo(m, p),
+            Self::Texture(_) => procedural_albedo(p),
+        }
+    }
+}
+
+/// How a material turns albedo into colour.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Shading {
+    /// [`shading`] of the face normal.
+    Lambert,
+    /// A fixed factor, whatever the normal.
+    Constant(f64),
+}
+
+/// The appearance of one part of a scene.
+pub struct Material {
+    pub albedo: Albedo,
+    pub shading: Shading,
+}
+
+impl Material {
+    /// An object: its own texture or the procedural one at full detail, lit.
+    pub fn object(mesh: &Mesh) -> Result<Self, EvalError> {
+        Ok(Self {
+            albedo: Albedo::for_mesh(mesh)?,
+            shading: Shading::Lambert,
+        })
+    }
+
+    /// The ground slab: seen from up to twice the object's distance, so half the frequency;
+    /// sandy, with tiles of half a unit (about 15 px across at 128 px from radius 4).
+    pub fn ground() -> Self {
+        Self {
+            albedo: Albedo::Muted(Muted {
+                frequency: 0.5,
+                base: [0.62, 0.52, 0.4],
+                tile: Some(0.5),
+            }),
+            shading: Shading::Lambert,
+        }
+    }
+
+    /// The background sphere at three camera radii: a quarter of the frequency, blue-grey,
+    /// unlit (see the module doc).
+    pub fn background() -> Self {
+        Self {
+            albedo: Albedo::Muted(Muted {
+                frequency: 0.25,
+                base: [0.45, 0.55, 0.7],
+                tile: None,
+            }),
+            shading: Shading::Constant(1.0),
+        }
+    }
+
+    /// Shaded colour of a hit on `face`, at world point `p`, barycentrics (u, v).
+    pub fn colour(&self, mesh: &Mesh, face: usize, u: f64, v: f64, p: [f64; 3]) -> [f64; 3] {
+        let s = match self.shading {
+            Shading::Lambert => {
+                let n = mesh.face_normal_scaled(face).map(f64::from);
+                let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-300);
+                shading(n.map(|c| c / len))
+            }
+            Shading::Constant(s) => s,
+        };
+        self.albedo
+            .at(mesh, face, u, v, p)
+            .map(|c| (c * s).min(1.0))
+    }
+}
+
+/// The materials of a scene and which one each face uses.
+pub struct Appearance {
+    materials: Vec<Material>,
+    material_from_face: Vec<u32>,
+}
+
+impl Appearance {
+    /// `parts[i]` = (material, number of faces): faces are numbered part after part.
+    pub fn new(parts: Vec<(Material, usize)>) -> Self {
+        let mut materials = Vec::with_capacity(parts.len());
+        let mut material_from_face = Vec::new();
+        for (i, (material, faces)) in parts.into_iter().enumerate() {
+            materials.push(material);
+            let id = u32::try_from(i).unwrap_or(u32::MAX);
+            material_from_face.extend(std::iter::repeat_n(id, faces));
+        }
+        if materials.is_empty() {
+            // No parts means no faces, so this is never looked up; it keeps `material` total.
+            materials.push(Material {
+                albedo: Albedo::Procedural { frequency: 1.0 },
+                shading: Shading::Lambert,
+            });
+        }
+        Self {
+            materials,
+            material_from_face,
+        }
+    }
+
+    /// The material of `face`.
+    pub fn material(&self, face: usize) -> &Material {
+        let id = self.material_from_face.get(face).copied().unwrap_or(0);
+        &self.materials[(id as usize).min(self.materials.len() - 1)]
+    }
+
+    /// Shaded colour of a hit on `face` (see [`Material::colour`]).
+    pub fn colour(&self, mesh: &Mesh, face: usize, u: f64, v: f64, p: [f64; 3]) -> [f64; 3] {
+        self.material(face).colour(mesh, face, u, v, p)
+    }
+
+    /// Whether any part uses an image texture.
+    pub fn textured(&self) -> bool {
+        self.materials
+            .iter()
+            .any(|m| matches!(m.albedo, Albedo::Texture(_)))
     }
 }
 

@@ -2,31 +2,44 @@
 //! reconstruction can be scored against exact ground truth.
 //!
 //! The mesh is normalised into the unit sphere (bounding-box centre to the origin, farthest
-//! vertex at radius 1). Cameras sit on a sphere of radius `radius` around it on a Fibonacci
-//! lattice (even coverage, every elevation), the test set on a second lattice rotated by a
+//! vertex at radius 1); several meshes are laid side by side and normalised as a group (see
+//! `layout`). Cameras follow a rig (see `rig`): by default a Fibonacci lattice of a sphere of
+//! radius `radius` (even coverage, every elevation), or the upper hemisphere (NeRF-synthetic-like)
+//! or a frontal cap (DTU-like); the test set sits on a second lattice of the same rig rotated by a
 //! seed-dependent angle, all looking at the origin with world +z up. Each view is ray cast exactly
-//! (see `render`) with view-independent appearance (see `appearance`).
+//! (see `render`) with view-independent appearance (see `appearance`). Scene mode puts the objects
+//! on a textured ground slab inside a textured background sphere, so the images are opaque.
 //!
 //! Output folder `SCENE`:
 //! - `transforms_train.json`, `transforms_test.json`, `train/r_N.png`, `test/r_N.png`: the
-//!   Blender/NeRF-synthetic layout (RGBA, alpha = coverage);
-//! - `gt_mesh.ply`: the normalised ground-truth mesh; `synth.json`: the normalisation and options;
+//!   Blender/NeRF-synthetic layout (RGBA, alpha = coverage; 1 everywhere in scene mode);
+//! - `gt_mesh.ply`: the normalised ground-truth mesh (objects, plus the ground slab in scene
+//!   mode); `gt_background.ply`: scene mode's background sphere, apart because it is not scored;
+//!   `synth.json`: the normalisation, the rig and the options;
 //! - `depth_test/r_N.npy`: float32 camera-space z of the test views (0 where nothing is hit);
 //! - `colmap/sparse/0/{cameras,images,points3D}.txt` and `colmap/images/r_N.png`: the training
-//!   cameras as a COLMAP text model, points sampled on the surface with small noise, images
+//!   cameras as a COLMAP text model, points sampled on the surface with small noise (in scene mode
+//!   also on the ground's top and the visible background, as a real SfM model has them), images
 //!   composited over white (COLMAP images have no alpha). It is a separate folder so that the
 //!   format of `SCENE` itself is unambiguous.
 
 pub mod appearance;
 pub mod bvh;
+pub mod layout;
 pub mod render;
+pub mod rig;
 pub mod shapes;
+pub mod topology;
 pub mod write;
+
+pub use layout::{Placement, Surroundings};
+pub use rig::{fibonacci_sphere, look_at_origin, synth_cameras, Rig, RigParams, RIG_NAMES};
 
 use crate::error::EvalError;
 use crate::rng::SplitMix64;
 use crate::sampling::{sample_surface_uniform, validate_mesh};
-use glam::{DMat3, DVec3};
+use appearance::Material;
+use layout::World;
 use mesh::Mesh;
 use scene::Camera;
 use std::path::Path;
@@ -34,13 +47,18 @@ use std::path::Path;
 /// What to render.
 #[derive(Clone, Debug)]
 pub struct SynthOptions {
+    /// Where the cameras are; [`SynthOptions::for_rig`] sets the rig's view count and fov.
+    pub rig: Rig,
+    /// Scene mode: a ground slab under the objects and a background sphere around them.
+    pub scene_mode: bool,
     pub train_views: usize,
     pub test_views: usize,
     /// Image width and height in pixels (square images).
     pub resolution: u32,
     /// Horizontal field of view, degrees.
     pub fov_deg: f64,
-    /// Camera distance from the origin; `None`: the unit sphere fills ~80% of the view.
+    /// Camera distance from the origin; `None`: the rig's default (the sphere rig: the unit
+    /// sphere fills ~80% of the view).
     pub radius: Option<f64>,
     pub seed: u64,
     /// Sub-pixel rays per axis for colour and coverage (1 = centre only).
@@ -53,6 +71,8 @@ pub struct SynthOptions {
 impl Default for SynthOptions {
     fn default() -> Self {
         Self {
+            rig: Rig::Sphere,
+            scene_mode: false,
             train_views: 100,
             test_views: 20,
             resolution: 256,
@@ -67,20 +87,32 @@ impl Default for SynthOptions {
 }
 
 impl SynthOptions {
+    /// The defaults with `rig` and its default view count and field of view.
+    pub fn for_rig(rig: Rig) -> Self {
+        Self {
+            rig,
+            train_views: rig.default_views(),
+            fov_deg: rig.default_fov_deg(),
+            ..Self::default()
+        }
+    }
+
     /// The camera distance actually used.
     pub fn camera_radius(&self) -> f64 {
         self.radius
-            .unwrap_or_else(|| 1.25 / (0.5 * self.fov_deg.to_radians()).sin())
+            .unwrap_or_else(|| self.rig.default_radius(self.fov_deg))
     }
 }
 
 /// What `synthesize` did.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct SynthSummary {
-    /// World point of the input mesh that became the origin.
+    /// World point of the (first) input mesh that became the origin.
     pub centre: [f64; 3],
-    /// Scale applied after centring.
+    /// Scale applied after centring (the first mesh's).
     pub scale: f64,
+    /// Each input mesh's map into the scene (one entry per object).
+    pub objects: Vec<Placement>,
     pub train_views: usize,
     pub test_views: usize,
     pub resolution: u32,
@@ -88,6 +120,13 @@ pub struct SynthSummary {
     pub radius: f64,
     pub seed: u64,
     pub textured: bool,
+    /// The camera rig and its parameters.
+    pub rig: Rig,
+    /// Training views without a neighbour under PGSR's default rule (0 for the rigs' defaults).
+    pub train_views_without_neighbours: usize,
+    /// Scene mode's ground slab and background sphere.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub scene: Option<Surroundings>,
 }
 
 /// Centres the mesh's bounding box on the origin and scales its farthest vertex to radius 1.
@@ -114,78 +153,6 @@ pub fn normalize_to_unit_sphere(mesh: &mut Mesh) -> ([f64; 3], f64) {
     (centre, scale)
 }
 
-/// A pinhole camera at `centre` looking at the origin, world +z up (x right, y down, z forward).
-pub fn look_at_origin(
-    name: String,
-    centre: DVec3,
-    resolution: u32,
-    fov_deg: f64,
-) -> Result<Camera, EvalError> {
-    let forward = (-centre).normalize();
-    let up = if forward.cross(DVec3::Z).length() > 1e-6 {
-        DVec3::Z
-    } else {
-        DVec3::Y
-    };
-    let right = forward.cross(up).normalize();
-    let down = forward.cross(right);
-    let rotation = DMat3::from_cols(right, down, forward).transpose();
-    let f = 0.5 * f64::from(resolution) / (0.5 * fov_deg.to_radians()).tan();
-    let c = 0.5 * f64::from(resolution);
-    Camera::new(
-        name,
-        resolution,
-        resolution,
-        f,
-        f,
-        c,
-        c,
-        rotation,
-        -(rotation * centre),
-    )
-    .map_err(|e| EvalError::BadInput {
-        what: "synth cameras".to_string(),
-        reason: e.to_string(),
-    })
-}
-
-/// `n` directions on a Fibonacci lattice of the sphere, rotated about z by `phase` radians.
-pub fn fibonacci_sphere(n: usize, phase: f64) -> Vec<DVec3> {
-    let golden = std::f64::consts::PI * (3.0 - 5.0f64.sqrt());
-    (0..n)
-        .map(|i| {
-            let z = 1.0 - (2.0 * i as f64 + 1.0) / n as f64;
-            let r = (1.0 - z * z).max(0.0).sqrt();
-            let a = golden * i as f64 + phase;
-            DVec3::new(r * a.cos(), r * a.sin(), z)
-        })
-        .collect()
-}
-
-/// The training and test cameras of `options`, named `r_N` per split.
-pub fn synth_cameras(options: &SynthOptions) -> Result<(Vec<Camera>, Vec<Camera>), EvalError> {
-    let radius = options.camera_radius();
-    let phase = SplitMix64::new(options.seed).next_f64() * std::f64::consts::TAU;
-    let make = |n: usize, phase: f64| -> Result<Vec<Camera>, EvalError> {
-        fibonacci_sphere(n, phase)
-            .into_iter()
-            .enumerate()
-            .map(|(i, d)| {
-                look_at_origin(
-                    format!("r_{i}"),
-                    d * radius,
-                    options.resolution,
-                    options.fov_deg,
-                )
-            })
-            .collect()
-    };
-    Ok((
-        make(options.train_views, 0.0)?,
-        make(options.test_views, phase)?,
-    ))
-}
-
 fn check_options(options: &SynthOptions) -> Result<(), EvalError> {
     let bad = |reason: String| EvalError::BadInput {
         what: "synth".to_string(),
@@ -208,6 +175,19 @@ fn check_options(options: &SynthOptions) -> Result<(), EvalError> {
             options.camera_radius()
         )));
     }
+    options.rig.validate()?;
+    if options.scene_mode && options.rig == Rig::Sphere {
+        return Err(bad(
+            "scene mode stands the objects on a ground, and the sphere rig puts half of the \
+             cameras under it: use the hemisphere rig (the default in scene mode) or dtu"
+                .to_string(),
+        ));
+    }
+    // The sphere rig keeps its old behaviour (an explicit radius may crop the object); the
+    // newer rigs promise the whole object in every view.
+    if options.rig != Rig::Sphere {
+        rig::check_fit(options.camera_radius(), options.fov_deg)?;
+    }
     Ok(())
 }
 
@@ -217,20 +197,82 @@ pub fn synthesize(
     options: &SynthOptions,
     out: &Path,
 ) -> Result<SynthSummary, EvalError> {
+    synthesize_objects(std::slice::from_ref(mesh), options, out)
+}
+
+/// Renders `objects` (any frames; several are laid side by side, see `layout`) into the scene
+/// folder `out`.
+pub fn synthesize_objects(
+    objects: &[Mesh],
+    options: &SynthOptions,
+    out: &Path,
+) -> Result<SynthSummary, EvalError> {
     check_options(options)?;
-    validate_mesh(mesh, "synth mesh")?;
-    let mut mesh = mesh.clone();
-    let (centre, scale) = normalize_to_unit_sphere(&mut mesh);
-    mesh.normals = None;
-    let albedo = appearance::Albedo::for_mesh(&mesh)?;
-    let bvh = tracing::info_span!("synth_bvh").in_scope(|| bvh::Bvh::build(&mesh));
+    for (i, object) in objects.iter().enumerate() {
+        let what = if objects.len() == 1 {
+            "synth mesh".to_string()
+        } else {
+            format!("synth mesh {} of {}", i + 1, objects.len())
+        };
+        validate_mesh(object, &what)?;
+    }
+    let world = tracing::info_span!("synth_world")
+        .in_scope(|| layout::build_world(objects, options.scene_mode, options.camera_radius()))?;
+    let bvh = tracing::info_span!("synth_bvh").in_scope(|| bvh::Bvh::build(&world.render_mesh));
     let (train, test) = synth_cameras(options)?;
+    if let Some(s) = &world.surroundings {
+        layout::check_cameras(s, &train)?;
+        layout::check_cameras(s, &test)?;
+    }
+    tracing::info_span!("synth_render", views = train.len() + test.len())
+        .in_scope(|| render_splits(&bvh, &world, &train, &test, options, out))?;
+    write_colmap(&world, &train, options, out)?;
+    write_ground_truth(&world, out)?;
+    let first = world.placements.first().copied().unwrap_or(Placement {
+        centre: [0.0; 3],
+        scale: 1.0,
+    });
+    let summary = SynthSummary {
+        centre: first.centre,
+        scale: first.scale,
+        objects: world.placements.clone(),
+        train_views: train.len(),
+        test_views: test.len(),
+        resolution: options.resolution,
+        fov_deg: options.fov_deg,
+        radius: options.camera_radius(),
+        seed: options.seed,
+        textured: world.appearance.textured(),
+        rig: options.rig,
+        train_views_without_neighbours: rig::views_without_neighbours(&train),
+        scene: world.surroundings,
+    };
+    let json = serde_json::to_string_pretty(&summary).unwrap_or_default();
+    write::write_file(&out.join("synth.json"), json.as_bytes())?;
+    Ok(summary)
+}
+
+/// Renders and writes both splits: RGBA PNGs and transforms JSON, the training images again for
+/// COLMAP, depth maps of the test views.
+fn render_splits(
+    bvh: &bvh::Bvh,
+    world: &World,
+    train: &[Camera],
+    test: &[Camera],
+    options: &SynthOptions,
+    out: &Path,
+) -> Result<(), EvalError> {
     let fov_x = options.fov_deg.to_radians();
     let res = options.resolution;
-    let _span = tracing::info_span!("synth_render", views = train.len() + test.len()).entered();
-    for (split, cameras) in [("train", &train), ("test", &test)] {
-        for cam in cameras.iter() {
-            let view = render::render_view(&bvh, &mesh, &albedo, cam, options.antialias);
+    for (split, cameras) in [("train", train), ("test", test)] {
+        for cam in cameras {
+            let view = render::render_view(
+                bvh,
+                &world.render_mesh,
+                &world.appearance,
+                cam,
+                options.antialias,
+            );
             let name = format!("{}.png", cam.name);
             write::write_rgba_png(&out.join(split).join(&name), res, res, &view.rgba)?;
             if split == "train" {
@@ -255,17 +297,69 @@ pub fn synthesize(
             write::transforms_json(split, cameras, fov_x).as_bytes(),
         )?;
     }
-    drop(_span);
+    Ok(())
+}
 
+/// The COLMAP model's points and colours: on the objects; in scene mode half of them there, a
+/// quarter on the ground's top and a quarter on the background above the ground (roughly what
+/// the cameras see: the slab hides the rest), each with noise. The objects' points come first
+/// and use the same seeds as without a scene.
+fn colmap_points(world: &World, options: &SynthOptions) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
     let mut rng = SplitMix64::new(options.seed ^ 0x0C01_A0AB);
-    let points: Vec<[f64; 3]> = sample_surface_uniform(&mesh, options.points, options.seed)
-        .into_iter()
-        .map(|p| p.map(|c| c + options.point_noise * rng.normal()))
-        .collect();
-    let colors: Vec<[f64; 3]> = points
+    let mut noisy = |p: [f64; 3]| p.map(|c| c + options.point_noise * rng.normal());
+    let on_objects = if world.surroundings.is_some() {
+        options.points / 2
+    } else {
+        options.points
+    };
+    let mut points: Vec<[f64; 3]> =
+        sample_surface_uniform(&world.objects, on_objects, options.seed)
+            .into_iter()
+            .map(&mut noisy)
+            .collect();
+    let mut colors: Vec<[f64; 3]> = points
         .iter()
         .map(|&p| appearance::procedural_albedo(p))
         .collect();
+    let (Some(s), Some(ground), Some(background)) =
+        (&world.surroundings, &world.ground, &world.background)
+    else {
+        return (points, colors);
+    };
+    let on_ground = options.points / 4;
+    let parts = [
+        (
+            layout::faces_above(ground, s.ground_top_z - 0.5 * s.ground_thickness),
+            on_ground,
+            Material::ground(),
+        ),
+        (
+            layout::faces_above(background, s.ground_top_z),
+            options.points - on_objects - on_ground,
+            Material::background(),
+        ),
+    ];
+    for (k, (part, count, material)) in parts.into_iter().enumerate() {
+        if part.triangles.is_empty() {
+            continue;
+        }
+        let seed = options.seed ^ (0x5CE0_0001 + k as u64);
+        for p in sample_surface_uniform(&part, count, seed) {
+            let p = noisy(p);
+            points.push(p);
+            colors.push(material.albedo.at_point(p));
+        }
+    }
+    (points, colors)
+}
+
+fn write_colmap(
+    world: &World,
+    train: &[Camera],
+    options: &SynthOptions,
+    out: &Path,
+) -> Result<(), EvalError> {
+    let (points, colors) = colmap_points(world, options);
     let sparse = out.join("colmap/sparse/0");
     write::write_file(
         &sparse.join("cameras.txt"),
@@ -273,36 +367,43 @@ pub fn synthesize(
     )?;
     write::write_file(
         &sparse.join("images.txt"),
-        write::colmap_images_txt(&train).as_bytes(),
+        write::colmap_images_txt(train).as_bytes(),
     )?;
     write::write_file(
         &sparse.join("points3D.txt"),
         write::colmap_points_txt(&points, &colors).as_bytes(),
-    )?;
+    )
+}
 
-    let mut gt = mesh.clone();
+/// `gt_mesh.ply` (objects and ground) and, in scene mode, `gt_background.ply`; a stale
+/// background file from an earlier scene-mode run is removed so it cannot be mistaken for this
+/// scene's.
+fn write_ground_truth(world: &World, out: &Path) -> Result<(), EvalError> {
+    let mut gt = match &world.ground {
+        Some(ground) => layout::merge(&[&world.objects, ground]),
+        None => world.objects.clone(),
+    };
     gt.corner_uvs = None;
     gt.texture = None;
     mesh::io::write_mesh_ply(&out.join("gt_mesh.ply"), &gt)?;
-    let summary = SynthSummary {
-        centre,
-        scale,
-        train_views: train.len(),
-        test_views: test.len(),
-        resolution: res,
-        fov_deg: options.fov_deg,
-        radius: options.camera_radius(),
-        seed: options.seed,
-        textured: matches!(albedo, appearance::Albedo::Texture(_)),
-    };
-    let json = serde_json::to_string_pretty(&summary).unwrap_or_default();
-    write::write_file(&out.join("synth.json"), json.as_bytes())?;
-    Ok(summary)
+    let background = out.join("gt_background.ply");
+    match &world.background {
+        Some(bg) => mesh::io::write_mesh_ply(&background, bg)?,
+        None if background.exists() => {
+            std::fs::remove_file(&background).map_err(|e| EvalError::File {
+                path: background.clone(),
+                reason: format!("cannot remove the stale background: {e}"),
+            })?;
+        }
+        None => {}
+    }
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::DMat3;
 
     fn small(views: usize, test_views: usize, res: u32) -> SynthOptions {
         SynthOptions {
@@ -412,5 +513,206 @@ mod tests {
         let mut empty = shapes::icosphere(1);
         empty.triangles.clear();
         assert!(synthesize(&empty, &small(2, 1, 16), dir.path()).is_err());
+    }
+
+    fn rig(name: &str) -> Rig {
+        Rig::from_name(name, RigParams::default()).expect("known rig")
+    }
+
+    /// A small scene-mode run on the hemisphere rig.
+    fn scene_options(views: usize, test_views: usize, res: u32) -> SynthOptions {
+        SynthOptions {
+            scene_mode: true,
+            train_views: views,
+            test_views,
+            resolution: res,
+            points: 400,
+            ..SynthOptions::for_rig(rig("hemisphere"))
+        }
+    }
+
+    fn alphas(path: &Path) -> Vec<u8> {
+        image::open(path)
+            .expect("png")
+            .to_rgba8()
+            .pixels()
+            .map(|p| p.0[3])
+            .collect()
+    }
+
+    #[test]
+    fn scene_mode_is_opaque_and_its_depth_hits_ground_or_background_off_the_object() {
+        let (with, without) = (
+            tempfile::tempdir().expect("tempdir"),
+            tempfile::tempdir().expect("tempdir"),
+        );
+        let chair = shapes::builtin_shape("chair").expect("shape");
+        let options = scene_options(3, 3, 32);
+        let summary = synthesize(&chair, &options, with.path()).expect("renders");
+        let bare = SynthOptions {
+            scene_mode: false,
+            ..options.clone()
+        };
+        synthesize(&chair, &bare, without.path()).expect("renders");
+        let (train, test) = synth_cameras(&options).expect("cameras");
+        for (split, cams) in [("train", &train), ("test", &test)] {
+            for cam in cams.iter() {
+                let path = with.path().join(format!("{split}/{}.png", cam.name));
+                assert!(
+                    alphas(&path).iter().all(|&a| a == 255),
+                    "{split} {}",
+                    cam.name
+                );
+            }
+        }
+        let (mut off_object, mut on_object) = (0, 0);
+        for cam in &test {
+            let npy = format!("depth_test/{}.npy", cam.name);
+            let scene_depth = read_npy(&with.path().join(&npy));
+            let object_depth = read_npy(&without.path().join(&npy));
+            for (&d, &o) in scene_depth.iter().zip(&object_depth) {
+                assert!(d > 0.0, "a ray of {} escaped the background", cam.name);
+                if o == 0.0 {
+                    off_object += 1;
+                } else {
+                    // Nothing stands between the cameras and the object.
+                    assert!((d - o).abs() < 1e-5, "{d} vs {o}");
+                    on_object += 1;
+                }
+            }
+        }
+        assert!(off_object > 0 && on_object > 0, "{off_object} {on_object}");
+        let s = summary.scene.expect("scene mode");
+        assert!((s.background_radius - 12.0).abs() < 1e-9);
+        assert_eq!(summary.rig, rig("hemisphere"));
+        // Three views are too sparse for PGSR's neighbours; the summary says so.
+        assert_eq!(
+            summary.train_views_without_neighbours,
+            rig::views_without_neighbours(&train)
+        );
+        assert!(summary.train_views_without_neighbours > 0);
+        let json = std::fs::read_to_string(with.path().join("synth.json")).expect("json");
+        assert!(json.contains("\"kind\": \"hemisphere\"") && json.contains("min_elevation_deg"));
+    }
+
+    #[test]
+    fn scene_mode_ground_truth_is_objects_and_slab_and_the_background_is_apart() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let knot = shapes::builtin_shape("torus-knot").expect("shape");
+        let summary = synthesize(&knot, &scene_options(2, 1, 16), dir.path()).expect("renders");
+        let s = summary.scene.expect("scene mode");
+        let gt = mesh::io::read_mesh(&dir.path().join("gt_mesh.ply")).expect("gt mesh");
+        let bg = mesh::io::read_mesh(&dir.path().join("gt_background.ply")).expect("background");
+        assert_eq!(gt.face_count(), knot.face_count() + 12);
+        let radius = |p: &[f32; 3]| p.iter().map(|c| c * c).sum::<f32>().sqrt();
+        let bg_r = s.background_radius as f32;
+        assert!(bg
+            .positions
+            .iter()
+            .all(|p| (radius(p) / bg_r - 1.0).abs() < 1e-5));
+        assert!(gt.positions.iter().all(|p| radius(p) < 0.5 * bg_r));
+        // The slab (the last 8 vertices) lies under the object, touching it, and is wider.
+        let (object, slab) = gt.positions.split_at(knot.vertex_count());
+        let lowest = object.iter().map(|p| p[2]).fold(f32::INFINITY, f32::min);
+        let slab_top = slab.iter().map(|p| p[2]).fold(f32::NEG_INFINITY, f32::max);
+        assert!((slab_top - lowest).abs() < 1e-6, "{slab_top} vs {lowest}");
+        assert!(slab.iter().all(|p| p[2] <= lowest + 1e-6));
+        let reach = |pts: &[[f32; 3]]| {
+            pts.iter()
+                .map(|p| p[0].abs().max(p[1].abs()))
+                .fold(0.0, f32::max)
+        };
+        assert!(reach(slab) > 2.5 * reach(object));
+        // The COLMAP points lie on the objects, the ground and the background.
+        let colmap =
+            scene::load_cameras(&dir.path().join("colmap"), &scene::LoadOptions::default())
+                .expect("loads");
+        let pts = &colmap.points.positions;
+        assert_eq!(pts.len(), 400);
+        let far = pts.iter().filter(|p| radius(p) > 0.9 * bg_r).count();
+        let near = pts.iter().filter(|p| radius(p) < 1.05).count();
+        assert!(far >= 90 && near >= 150, "{far} far, {near} near");
+    }
+
+    #[test]
+    fn the_ground_and_background_are_textured_at_128_pixels() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut options = scene_options(1, 1, 128);
+        options.antialias = 1;
+        options.seed = 3;
+        let sphere = shapes::icosphere(2);
+        synthesize(&sphere, &options, dir.path()).expect("renders");
+        let (_, test) = synth_cameras(&options).expect("cameras");
+        let img = image::open(dir.path().join("test/r_0.png"))
+            .expect("png")
+            .to_rgb8();
+        let depth = read_npy(&dir.path().join("depth_test/r_0.npy"));
+        let c = test[0].centre().length() as f32;
+        // Luminance spread and mean neighbour step of ground pixels (in front of the far wall)
+        // and of background pixels: texture, not flat colour, and smooth rather than noise.
+        for (name, keep) in [
+            (
+                "ground",
+                Box::new(|d: f32| d > c + 1.0 && d < 2.0 * c) as Box<dyn Fn(f32) -> bool>,
+            ),
+            ("background", Box::new(|d: f32| d > 2.0 * c)),
+        ] {
+            let mut lum = Vec::new();
+            let mut steps = Vec::new();
+            for j in 0..128usize {
+                for i in 0..127usize {
+                    let (a, b) = (j * 128 + i, j * 128 + i + 1);
+                    if !(keep(depth[a]) && keep(depth[b])) {
+                        continue;
+                    }
+                    let l = |k: usize| {
+                        let p = img.as_raw();
+                        (0..3).map(|ch| f64::from(p[3 * k + ch])).sum::<f64>() / 765.0
+                    };
+                    lum.push(l(a));
+                    steps.push((l(a) - l(b)).abs());
+                }
+            }
+            assert!(lum.len() > 500, "{name}: {} pixels", lum.len());
+            let mean = lum.iter().sum::<f64>() / lum.len() as f64;
+            let sd =
+                (lum.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / lum.len() as f64).sqrt();
+            let step = steps.iter().sum::<f64>() / steps.len() as f64;
+            assert!(sd > 0.03, "{name}: flat, sd {sd}");
+            assert!(step < sd, "{name}: aliased, step {step} vs sd {sd}");
+        }
+    }
+
+    #[test]
+    fn several_objects_without_a_scene_are_masked_objects_side_by_side() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let shapes = shapes::builtin_shapes("torus-knot,chair").expect("shapes");
+        let summary = synthesize_objects(&shapes, &small(2, 1, 32), dir.path()).expect("renders");
+        assert_eq!(summary.objects.len(), 2);
+        assert!(summary.scene.is_none());
+        assert!(!dir.path().join("gt_background.ply").exists());
+        let a = alphas(&dir.path().join("train/r_0.png"));
+        assert!(a.contains(&0) && a.contains(&255));
+        let gt = mesh::io::read_mesh(&dir.path().join("gt_mesh.ply")).expect("gt mesh");
+        assert_eq!(
+            gt.face_count(),
+            shapes[0].face_count() + shapes[1].face_count()
+        );
+    }
+
+    #[test]
+    fn inconsistent_scene_and_rig_options_are_rejected() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let sphere = shapes::icosphere(1);
+        let mut options = small(2, 1, 16);
+        options.scene_mode = true;
+        let e = synthesize(&sphere, &options, dir.path()).expect_err("sphere rig in scene mode");
+        assert!(e.to_string().contains("hemisphere"), "{e}");
+        let mut close = SynthOptions::for_rig(rig("dtu"));
+        close.radius = Some(1.5);
+        let e = synthesize(&sphere, &close, dir.path()).expect_err("object does not fit");
+        assert!(e.to_string().contains("field of view of at least"), "{e}");
+        let e = synthesize_objects(&[], &small(2, 1, 16), dir.path()).expect_err("nothing");
+        assert!(e.to_string().contains("no objects"), "{e}");
     }
 }

@@ -3,7 +3,7 @@
 //! the sub-rays that hit (straight, not premultiplied, alpha), alpha the share that hit, depth the
 //! camera-space z of the centre ray (0 where it misses).
 
-use super::appearance::{shading, Albedo};
+use super::appearance::Appearance;
 use super::bvh::Bvh;
 use mesh::Mesh;
 use rayon::prelude::*;
@@ -15,19 +15,12 @@ pub struct RenderedView {
     pub depth: Vec<f32>,
 }
 
-/// Shaded colour of a hit.
-fn shade(mesh: &Mesh, albedo: &Albedo, face: usize, u: f64, v: f64, p: [f64; 3]) -> [f64; 3] {
-    let n = mesh.face_normal_scaled(face).map(f64::from);
-    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-300);
-    let s = shading(n.map(|c| c / len));
-    albedo.at(mesh, face, u, v, p).map(|c| (c * s).min(1.0))
-}
-
-/// Renders `camera`'s view of `mesh` with `aa * aa` rays per pixel for colour and coverage.
+/// Renders `camera`'s view of `mesh` with `aa * aa` rays per pixel for colour and coverage;
+/// `appearance` gives each face its material.
 pub fn render_view(
     bvh: &Bvh,
     mesh: &Mesh,
-    albedo: &Albedo,
+    appearance: &Appearance,
     camera: &Camera,
     aa: u32,
 ) -> RenderedView {
@@ -59,7 +52,7 @@ pub fn render_view(
                         let v = j as f64 + (f64::from(sy) + 0.5) / f64::from(aa);
                         if let (d, Some(hit)) = ray(u, v) {
                             let p = std::array::from_fn(|k| origin[k] + hit.t * d[k]);
-                            let c = shade(mesh, albedo, hit.face as usize, hit.u, hit.v, p);
+                            let c = appearance.colour(mesh, hit.face as usize, hit.u, hit.v, p);
                             sum = std::array::from_fn(|k| sum[k] + c[k]);
                             hits += 1;
                         }

@@ -1,13 +1,23 @@
 //! Built-in procedural shapes for the synthesiser, generated in code so that a fresh clone can
 //! make a scene without any file: an icosphere, a sphere with smooth bumps and a (2, 3) torus
 //! knot tube. All are closed, watertight, consistently oriented (outward, counter-clockwise) and
-//! free of self-intersections.
+//! free of self-intersections. The shapes with holes and thin parts (`rings`, `chair`,
+//! `lattice`) are unions of such closed components; see `topology`.
 
+use super::topology;
+use crate::error::EvalError;
 use mesh::Mesh;
 use std::collections::HashMap;
 
 /// Names accepted by [`builtin_shape`].
-pub const SHAPE_NAMES: [&str; 3] = ["torus-knot", "bumpy-sphere", "sphere"];
+pub const SHAPE_NAMES: [&str; 6] = [
+    "torus-knot",
+    "bumpy-sphere",
+    "sphere",
+    "rings",
+    "chair",
+    "lattice",
+];
 
 /// The built-in shape `name`, or `None` for an unknown name (see [`SHAPE_NAMES`]).
 pub fn builtin_shape(name: &str) -> Option<Mesh> {
@@ -15,8 +25,32 @@ pub fn builtin_shape(name: &str) -> Option<Mesh> {
         "torus-knot" => Some(torus_knot(2, 3, 384, 32)),
         "bumpy-sphere" => Some(bumpy_sphere(5)),
         "sphere" => Some(icosphere(5)),
+        "rings" => Some(topology::rings()),
+        "chair" => Some(topology::chair()),
+        "lattice" => Some(topology::lattice()),
         _ => None,
     }
+}
+
+/// The built-in shapes of a comma-separated list such as `torus-knot,chair` (a name may repeat),
+/// or an error naming the first unknown or empty entry and listing the known names.
+pub fn builtin_shapes(list: &str) -> Result<Vec<Mesh>, EvalError> {
+    list.split(',')
+        .map(str::trim)
+        .map(|name| {
+            builtin_shape(name).ok_or_else(|| {
+                let which = if name.is_empty() {
+                    "an empty shape name".to_string()
+                } else {
+                    format!("unknown shape '{name}'")
+                };
+                EvalError::BadInput {
+                    what: "synth shape".to_string(),
+                    reason: format!("{which} in '{list}' (known: {})", SHAPE_NAMES.join(", ")),
+                }
+            })
+        })
+        .collect()
 }
 
 /// Unit icosphere: the icosahedron with every triangle split in four `level` times, vertices
@@ -233,5 +267,19 @@ mod tests {
             "{v}"
         );
         assert!(builtin_shape("cube").is_none());
+    }
+
+    #[test]
+    fn shape_lists_parse_and_unknown_names_list_the_known_ones() {
+        let both = builtin_shapes("torus-knot, chair").expect("known");
+        assert_eq!(both.len(), 2);
+        assert_eq!(both[1], topology::chair());
+        for bad in ["torus-knot,cube", "chair,", ""] {
+            let e = builtin_shapes(bad).expect_err("unknown");
+            assert!(
+                e.to_string().contains("known: torus-knot, bumpy-sphere"),
+                "{e}"
+            );
+        }
     }
 }
