@@ -89,6 +89,8 @@ fn the_backend_is_chosen_aloud_and_wgpu_trains() {
         "180",
         "--multi-view-max-distance",
         "100",
+        "--multi-view-from",
+        "0",
     ];
     let (code, _, err) = train("multi_view", &wide);
     assert_eq!(code, if adapter { 0 } else { 1 }, "{err}");

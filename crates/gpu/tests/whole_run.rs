@@ -109,6 +109,7 @@ fn device_steps_with_the_multi_view_losses_follow_the_cpu_steps() {
         multi_view_max_angle: 180.0,
         multi_view_min_distance: 0.0,
         multi_view_max_distance: 100.0,
+        multi_view_from: 0,
         densify_from: 100,
         trim_interval: 0,
         single_view_from: 0,

@@ -9,7 +9,7 @@ use crate::Mesh;
 use std::collections::HashMap;
 
 /// Keeps the faces for which `keep(face)` is true (with their corner UVs); vertices untouched.
-fn filter_faces(mesh: &Mesh, keep: impl Fn(usize) -> bool) -> Mesh {
+pub(crate) fn filter_faces(mesh: &Mesh, keep: impl Fn(usize) -> bool) -> Mesh {
     let kept: Vec<usize> = (0..mesh.triangles.len()).filter(|&f| keep(f)).collect();
     Mesh {
         triangles: kept.iter().map(|&f| mesh.triangles[f]).collect(),

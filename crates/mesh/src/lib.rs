@@ -12,6 +12,7 @@ pub mod mesh;
 pub mod points;
 pub mod raster;
 pub mod spatial;
+pub mod support;
 pub mod tsdf;
 
 pub use mesh::Mesh;

@@ -21,11 +21,15 @@ pub struct MeshConfig {
     /// Depths beyond this are ignored; 0 = no limit.
     #[arg(long, default_value_t = 0.0, help_heading = "Mesh")]
     pub depth_trunc: f64,
-    /// Keep this many largest connected components (0 = all).
-    #[arg(long, default_value_t = 1, help_heading = "Mesh")]
-    pub clusters: usize,
-    /// Zero the rendered depth outside the views' object masks (Blender alpha, DTU masks).
-    #[arg(long, help_heading = "Mesh")]
+    /// Which connected components to keep: `auto` = every component the training views see
+    /// enough of (screen coverage at least 1% of the best-covered one's, in at least 2 views);
+    /// N = the N largest; 0 = all.
+    #[arg(long, default_value = "auto", value_parser = parse_clusters, help_heading = "Mesh")]
+    pub clusters: Clusters,
+    /// Zero the rendered depth outside the views' object masks (Blender alpha, DTU masks) where
+    /// the scene has them; `--mask-depth false` fuses every pixel.
+    #[arg(long, default_value_t = true, num_args = 0..=1, default_missing_value = "true",
+          action = clap::ArgAction::Set, help_heading = "Mesh")]
     pub mask_depth: bool,
 }
 
@@ -36,8 +40,70 @@ impl Default for MeshConfig {
             voxel_divisor: 512.0,
             sdf_trunc: 0.0,
             depth_trunc: 0.0,
-            clusters: 1,
-            mask_depth: false,
+            clusters: Clusters::Supported,
+            mask_depth: true,
+        }
+    }
+}
+
+/// The component rule of the final mesh's cleanup (`--clusters`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Clusters {
+    /// Every component the training views support (`mesh::support`).
+    Supported,
+    /// The N largest by face count (DTU's single-object rule is `Largest(1)`).
+    Largest(usize),
+    /// Every component.
+    All,
+}
+
+impl std::fmt::Display for Clusters {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Clusters::Supported => write!(f, "auto"),
+            Clusters::Largest(n) => write!(f, "{n}"),
+            Clusters::All => write!(f, "0"),
+        }
+    }
+}
+
+/// `auto`, or a count (0 = all).
+pub fn parse_clusters(text: &str) -> Result<Clusters, String> {
+    match text.trim() {
+        "auto" => Ok(Clusters::Supported),
+        t => match t.parse::<usize>() {
+            Ok(0) => Ok(Clusters::All),
+            Ok(n) => Ok(Clusters::Largest(n)),
+            Err(_) => Err(format!(
+                "'{text}' is neither `auto` nor a component count (0 = all)"
+            )),
+        },
+    }
+}
+
+// As in `config.json`: "auto" or the count, so configurations written before the rule existed
+// (a number) still load.
+impl Serialize for Clusters {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Clusters::Supported => s.serialize_str("auto"),
+            Clusters::Largest(n) => s.serialize_u64(*n as u64),
+            Clusters::All => s.serialize_u64(0),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Clusters {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Count(usize),
+            Text(String),
+        }
+        match Raw::deserialize(d)? {
+            Raw::Count(n) => Ok(parse_clusters(&n.to_string()).map_err(serde::de::Error::custom)?),
+            Raw::Text(t) => parse_clusters(&t).map_err(serde::de::Error::custom),
         }
     }
 }
@@ -136,8 +202,11 @@ pub struct TrainConfig {
     /// Weight of PGSR's multi-view photometric (patch NCC) loss.
     #[arg(long, default_value_t = 0.15, help_heading = "Losses")]
     pub multi_view_ncc_weight: f64,
-    /// The multi-view losses are on from this iteration (paper: 0; PGSR code: 7000).
-    #[arg(long, default_value_t = 0, help_heading = "Losses")]
+    /// The multi-view losses are on from this iteration. The paper says 0; PGSR's released code
+    /// starts them with the single-view term (7000 of 30000), once densification has settled,
+    /// and so do the presets: from iteration 0 they wreck early training on dense rigs
+    /// (BENCHMARKS.md, "Multi-view schedule").
+    #[arg(long, default_value_t = 7000, help_heading = "Losses")]
     pub multi_view_from: usize,
     /// Multi-view pixels whose forward-backward reprojection error reaches this many pixels are
     /// masked out.
@@ -252,7 +321,7 @@ impl Default for TrainConfig {
             single_view_from: 7000,
             multi_view_geo_weight: 0.03,
             multi_view_ncc_weight: 0.15,
-            multi_view_from: 0,
+            multi_view_from: 7000,
             multi_view_max_error: 1.0,
             multi_view_samples: 102_400,
             multi_view_max_angle: 30.0,
@@ -309,6 +378,7 @@ impl Preset {
                 resolution: 256,
                 iterations: 2500,
                 single_view_from: 1000,
+                multi_view_from: 1000,
                 densify_from: 300,
                 densify_until: 2000,
                 opacity_reset_interval: 0,
@@ -337,7 +407,6 @@ impl Preset {
                 white_background: true,
                 mesh: MeshConfig {
                     voxel_size: 0.01,
-                    mask_depth: true,
                     ..base.mesh.clone()
                 },
                 ..base
@@ -348,7 +417,7 @@ impl Preset {
                 mesh: MeshConfig {
                     voxel_size: 0.002,
                     depth_trunc: 3.0,
-                    clusters: 1,
+                    clusters: Clusters::Largest(1),
                     ..base.mesh.clone()
                 },
                 ..base
@@ -360,7 +429,7 @@ impl Preset {
                 eval: false,
                 mesh: MeshConfig {
                     voxel_divisor: 2048.0,
-                    clusters: 0,
+                    clusters: Clusters::All,
                     ..base.mesh.clone()
                 },
                 ..base
@@ -369,7 +438,7 @@ impl Preset {
                 resolution: 4,
                 mesh: MeshConfig {
                     voxel_divisor: 2048.0,
-                    clusters: 0,
+                    clusters: Clusters::All,
                     ..base.mesh.clone()
                 },
                 ..base
@@ -502,11 +571,11 @@ mod tests {
             iterations: 123,
             ..TrainConfig::default()
         };
-        parsed.mesh.clusters = 4;
+        parsed.mesh.clusters = Clusters::Largest(4);
         let explicit = vec!["iterations".to_string(), "clusters".to_string()];
         let c = TrainConfig::resolve(Some(Preset::NerfSynthetic), &parsed, &explicit);
         assert_eq!(c.iterations, 123);
-        assert_eq!(c.mesh.clusters, 4);
+        assert_eq!(c.mesh.clusters, Clusters::Largest(4));
         assert!(c.white_background);
         assert_eq!(c.mesh.voxel_size, 0.01);
         let json = serde_json::to_string(&c).expect("serialise");

@@ -1,8 +1,9 @@
 //! The final mesh (ALGORITHM.md section 8): render the plane depth (and colour) of every
-//! training view, fuse it in a sparse TSDF volume, run marching cubes and keep the largest
-//! connected components. With `mask_depth`, depth outside each view's object mask is dropped.
+//! training view, fuse it in a sparse TSDF volume, run marching cubes and keep the connected
+//! components the `--clusters` rule selects (by default every one the views support). With
+//! `mask_depth`, depth outside each view's object mask is dropped.
 
-use crate::config::MeshConfig;
+use crate::config::{Clusters, MeshConfig};
 use crate::error::TrainError;
 use mesh::tsdf::{DepthFrame, TsdfParams, TsdfVolume};
 use mesh::Mesh;
@@ -50,5 +51,24 @@ pub fn tsdf_mesh(
             .map_err(|e| TrainError::Mesh(e.to_string()))?;
     }
     let raw = volume.extract_mesh();
-    Ok(mesh::cleanup::clean_extracted(&raw, config.clusters))
+    clean_mesh(&raw, config.clusters, scene)
+}
+
+/// Degenerate faces dropped, then the components `clusters` selects (support judged from the
+/// scene's training cameras), then unreferenced vertices.
+pub fn clean_mesh(raw: &Mesh, clusters: Clusters, scene: &Scene) -> Result<Mesh, TrainError> {
+    match clusters {
+        Clusters::All => Ok(mesh::cleanup::clean_extracted(raw, 0)),
+        Clusters::Largest(n) => Ok(mesh::cleanup::clean_extracted(raw, n)),
+        Clusters::Supported => {
+            let m = mesh::cleanup::remove_degenerate_faces(raw, 0.0);
+            let cameras: Vec<&scene::Camera> = scene.train.iter().map(|v| &v.camera).collect();
+            mesh::support::keep_supported_components(
+                &m,
+                &cameras,
+                &mesh::support::SupportRule::default(),
+            )
+            .map_err(|e| TrainError::Mesh(format!("component support: {e}")))
+        }
+    }
 }

@@ -15,6 +15,7 @@ fn config(iterations: usize) -> TrainConfig {
         densify_until: 40,
         densify_interval: 10,
         single_view_from: 5,
+        multi_view_from: 0,
         trim_interval: 0,
         opacity_reset_interval: 0,
         sh_degree_interval: 20,

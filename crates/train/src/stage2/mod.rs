@@ -577,10 +577,11 @@ pub fn run<'a>(
         if !fin.build(trainer.iteration(), trainer.model())? {
             return Err(TrainError::Mesh("the final proxy mesh is empty".into()));
         }
-        Some(mesh::cleanup::clean_extracted(
+        Some(crate::extract::clean_mesh(
             &fin.chain.mesh(),
             config.mesh.clusters,
-        ))
+            scene,
+        )?)
     } else {
         None
     };
