@@ -1,0 +1,364 @@
+#!/usr/bin/env python3
+"""The quality suite: reruns a named set of scenes x variants with fixed seeds and writes one
+results table (Markdown + JSON). Every whole-run figure in BENCHMARKS.md and the README comes
+from here, with the suite's name and date.
+
+    python3 bench/quality.py SUITE [--jobs N] [--out DIR] [--bin PATH] [--rows A,B] [--list]
+
+Scenes are rendered by `toposurfel synth` (fixed seeds) into OUT/scenes and reused while their
+synth command is unchanged; meshes come from ../shared/data/meshes (TOPOSURFEL_DATA) or the
+built-in shapes, so nothing else is needed. Per row: Chamfer, accuracy, completeness, F1 at the
+row's tau, signed bias (median signed distance of the mesh's surface samples to the watertight
+GT, inside negative; also in pixels of the footprint at the object's distance), test PSNR/SSIM,
+surfels, stage times, wall time, peak RSS, and the exact commands. Rows already finished in
+OUT (their command unchanged) are not rerun: delete OUT/runs/ROW to force it.
+
+Standard library only, so it runs wherever `python3` does; `--jobs N` runs N rows at once with
+2/N threads each (default 1 row with all cores).
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import datetime
+import json
+import math
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+DATA = Path(os.environ.get("TOPOSURFEL_DATA", ROOT.parent / "shared" / "data"))
+
+
+# --- scenes ------------------------------------------------------------------------------------
+def mesh_source(name: str) -> list[str]:
+    """synth flags for a shared mesh (by file stem) or a built-in shape."""
+    path = DATA / "meshes" / f"{name}.obj"
+    if name in ("spot", "bunny", "armadillo", "cow"):
+        file = {"bunny": "bunny_instantngp", "armadillo": "armadillo_instantngp"}.get(name, name)
+        return ["--mesh", str(DATA / "meshes" / f"{file}.obj")]
+    if path.exists():
+        return ["--mesh", str(path)]
+    return ["--shape", name]
+
+
+RIG_VIEWS = {"hemisphere": 100, "dtu": 49, "sphere": 100}
+
+
+def scene_spec(obj: str, rig: str, res: int, extra: tuple[str, ...] = ()) -> dict:
+    name = f"{obj.replace(',', '+')}-{rig}-{res}" + "".join(f"-{e.strip('-')}" for e in extra)
+    args = mesh_source(obj) if "," not in obj else ["--shape", obj]
+    args += ["--rig", rig, "--views", str(RIG_VIEWS[rig]), "--test-views", "10",
+             "--res", str(res), "--seed", "0", *extra]
+    return {"name": name, "synth": args, "res": res}
+
+
+# --- suites ------------------------------------------------------------------------------------
+FAST = ["--preset", "fast", "--white-background", "--seed", "0"]
+MV_OFF = ["--multi-view-geo-weight", "0", "--multi-view-ncc-weight", "0"]
+# The warm-up trained for as many iterations as the full method (fast: 2500 + 1000).
+WARMUP_AS_LONG = ["--no-mesh-loop", "--iterations", "3500"]
+
+
+def row(name, scene, flags, tau=0.01, extract=None, base=None, note=""):
+    return {"name": name, "scene": scene, "flags": flags, "tau": tau,
+            "extract": extract, "base": base, "note": note}
+
+
+def suite_smoke():
+    s = scene_spec("torus-knot", "hemisphere", 64)
+    s["synth"][s["synth"].index("--views") + 1] = "40"
+    return [
+        row("knot64-default", s, FAST + ["--iterations", "600", "--stage2-iterations", "300",
+                                         "--densify-until", "500", "--trim-until", "500",
+                                         "--single-view-from", "200",
+                                         "--multi-view-from", "200"]),
+        row("knot64-mv-off", s, FAST + ["--iterations", "600", "--no-mesh-loop",
+                                        "--densify-until", "500", "--trim-until", "500",
+                                        "--single-view-from", "200"] + MV_OFF),
+    ]
+
+
+def suite_multiview():
+    """Multi-view on from iteration 0 (paper), from the preset's start (default), off: the
+    warm-up alone, so the mesh loop does not mask the effect."""
+    rows = []
+    for obj in ("spot", "bunny"):
+        for rig in ("hemisphere", "dtu"):
+            s = scene_spec(obj, rig, 128)
+            base = FAST + ["--no-mesh-loop"]
+            rows += [
+                row(f"{s['name']}-mv-default", s, base),
+                row(f"{s['name']}-mv-from0", s, base + ["--multi-view-from", "0"]),
+                row(f"{s['name']}-mv-off", s, base + MV_OFF),
+            ]
+    return rows
+
+
+def suite_objects():
+    rows = []
+    for res in (128, 256):
+        for obj in ("spot", "bunny", "armadillo", "rings", "chair"):
+            for rig in ("hemisphere", "dtu"):
+                s = scene_spec(obj, rig, res)
+                rows += [
+                    row(f"{s['name']}-full", s, FAST),
+                    row(f"{s['name']}-warmup", s, FAST + WARMUP_AS_LONG),
+                ]
+    return rows
+
+
+def scene_mode(res=128):
+    return scene_spec("torus-knot,chair", "hemisphere", res, ("--scene",))
+
+
+def suite_scene():
+    s = scene_mode()
+    return [
+        row("scene-full", s, FAST),
+        row("scene-warmup", s, FAST + WARMUP_AS_LONG),
+        row("scene-no-hybrid", s, FAST + ["--no-hybrid-init"]),
+    ]
+
+
+def suite_parts():
+    """The multi-part object (alpha masks, no ground): default extraction against keeping every
+    component and against the old defaults (largest component, no masks)."""
+    s = scene_spec("torus-knot,chair", "hemisphere", 128)
+    run = row("parts-default", s, FAST + ["--no-mesh-loop", "--iterations", "3500"])
+    return [
+        run,
+        row("parts-clusters0", s, [], extract=["--clusters", "0"], base="parts-default"),
+        row("parts-old-defaults", s, [], extract=["--clusters", "1", "--mask-depth", "false"],
+            base="parts-default"),
+    ]
+
+
+def suite_ablations():
+    rows = []
+    for s in (scene_spec("spot", "hemisphere", 128), scene_mode()):
+        n = s["name"]
+        rows += [
+            row(f"{n}-full", s, FAST),
+            row(f"{n}-no-mesh-loop", s, FAST + WARMUP_AS_LONG),
+            row(f"{n}-no-warmup", s, FAST + ["--no-warmup"]),
+            row(f"{n}-flip-view", s, FAST + ["--normal-flip", "view"]),
+            row(f"{n}-flip-random", s, FAST + ["--normal-flip", "random"]),
+            row(f"{n}-no-hybrid", s, FAST + ["--no-hybrid-init"]),
+            row(f"{n}-no-geo-density", s, FAST + ["--no-geo-density"]),
+            row(f"{n}-pps1", s, FAST + ["--points-per-surfel", "1"]),
+            row(f"{n}-pps5", s, FAST + ["--points-per-surfel", "5"]),
+            row(f"{n}-dpsr64", s, FAST + ["--dpsr-res", "64"]),
+            row(f"{n}-dpsr128", s, FAST + ["--dpsr-res", "128"]),
+            row(f"{n}-final-proxy", s, FAST + ["--final-mesh", "proxy"]),
+        ]
+    return rows
+
+
+SUITES = {
+    "smoke": suite_smoke,
+    "multiview": suite_multiview,
+    "objects": suite_objects,
+    "scene": suite_scene,
+    "parts": suite_parts,
+    "ablations": suite_ablations,
+}
+
+
+# --- running -----------------------------------------------------------------------------------
+def run_measured(cmd: list[str], log: Path) -> tuple[int, float, float]:
+    """Runs `cmd` with output to `log`; (exit code, wall seconds, peak RSS in MiB)."""
+    start = time.monotonic()
+    with open(log, "w") as f:
+        f.write("$ " + shlex.join(cmd) + "\n")
+        f.flush()
+        p = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
+        _, status, usage = os.wait4(p.pid, 0)
+        p.returncode = os.waitstatus_to_exitcode(status)
+    return p.returncode, time.monotonic() - start, usage.ru_maxrss / 1024.0
+
+
+def ensure_scene(binary: str, spec: dict, out: Path) -> Path:
+    d = out / "scenes" / spec["name"]
+    cmd = [binary, "synth", "-o", str(d), *spec["synth"]]
+    stamp = d / "synth.cmd"
+    if stamp.exists() and stamp.read_text() == shlex.join(cmd):
+        return d
+    d.mkdir(parents=True, exist_ok=True)
+    code, _, _ = run_measured(cmd, d.parent / f"{spec['name']}.log")
+    if code != 0:
+        raise RuntimeError(f"synth failed for {spec['name']}: see {d.parent / (spec['name'] + '.log')}")
+    stamp.write_text(shlex.join(cmd))
+    return d
+
+
+def pixel_footprint(scene: Path) -> float | None:
+    """Size of one pixel at the object's centre distance, from synth.json."""
+    try:
+        s = json.loads((scene / "synth.json").read_text())
+        return s["radius"] * 2.0 * math.tan(0.5 * math.radians(s["fov_deg"])) / s["resolution"]
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def evaluate(binary: str, mesh: Path, scene: Path, tau: float, log: Path) -> dict:
+    cmd = [binary, "eval", "--mesh", str(mesh), "--gt", str(scene / "gt_mesh.ply"),
+           "--threshold", str(tau)]
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    log.write_text("$ " + shlex.join(cmd) + "\n" + out.stdout + out.stderr)
+    if out.returncode != 0:
+        return {"error": out.stderr.strip()[-300:]}
+    return json.loads(out.stdout)
+
+
+def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: dict) -> dict:
+    scene = ensure_scene(binary, r["scene"], out)
+    run = out / "runs" / r["name"]
+    glob = [binary] + (["--threads", str(threads)] if threads else [])
+    if r["base"]:
+        base_run = out / "runs" / r["base"]
+        mesh = run / "final.ply"
+        cmd = glob + ["extract", "-m", str(base_run), "-s", str(scene), "-o", str(mesh),
+                      *r["extract"]]
+        base_result = rows_by_name.get(r["base"], {})
+    else:
+        mesh = run / "mesh" / "final.ply"
+        cmd = glob + ["train", "-s", str(scene), "-o", str(run), *r["flags"]]
+        base_result = {}
+    done = run / "quality_row.json"
+    if done.exists():
+        prev = json.loads(done.read_text())
+        if prev.get("command") == shlex.join(cmd):
+            return prev
+    run.mkdir(parents=True, exist_ok=True)
+    code, wall, rss = run_measured(cmd, run.parent / f"{r['name']}.log")
+    result = {"name": r["name"], "scene": r["scene"]["name"], "command": shlex.join(cmd),
+              "synth": shlex.join([binary, "synth", *r["scene"]["synth"]]), "exit": code,
+              "wall_s": round(wall, 1), "peak_rss_mib": round(rss, 1), "tau": r["tau"],
+              "note": r["note"]}
+    if code != 0:
+        result["error"] = f"exit {code}: see {run.parent / (r['name'] + '.log')}"
+        return result
+    metrics_path = (out / "runs" / r["base"] if r["base"] else run) / "metrics.json"
+    metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
+    ev = evaluate(binary, mesh, scene, r["tau"], run / "eval.log")
+    foot = pixel_footprint(scene)
+    bias = (ev.get("signed_bias") or {}).get("median")
+    stage2 = metrics.get("stage2") or {}
+    result.update({
+        "chamfer": ev.get("overall"), "accuracy": ev.get("accuracy"),
+        "completeness": ev.get("completeness"),
+        "f1": (ev.get("f1") or {}).get("f_score"),
+        "precision": (ev.get("f1") or {}).get("precision"),
+        "recall": (ev.get("f1") or {}).get("recall"),
+        "bias": bias, "pixel_footprint": foot,
+        "bias_px": bias / foot if bias is not None and foot else None,
+        "test_psnr": metrics.get("test_psnr"), "test_ssim": metrics.get("test_ssim"),
+        "surfels": metrics.get("surfels"), "train_s": metrics.get("train_seconds"),
+        "stage2_s": stage2.get("seconds"), "mesh_faces": metrics.get("mesh_faces"),
+        "eval": ev,
+    })
+    if r["base"]:
+        result["wall_s"] = round(wall + (base_result.get("wall_s") or 0.0), 1)
+    done.write_text(json.dumps(result, indent=1))
+    return result
+
+
+def fmt(v, digits):
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def markdown(suite: str, results: list[dict], meta: dict) -> str:
+    lines = [f"# Quality suite `{suite}`, {meta['date']}", "",
+             f"Machine: {meta['machine']}; binary `{meta['binary']}` at commit {meta['commit']}.",
+             "", "| row | Chamfer | acc | comp | F1 (tau) | bias (px) | test PSNR | SSIM | surfels "
+             "| train s | stage 2 s | wall s | peak MiB |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        if "error" in r:
+            lines.append(f"| {r['name']} | failed: {r['error']} |" + " |" * 11)
+            continue
+        lines.append(
+            f"| {r['name']} | {fmt(r['chamfer'], 5)} | {fmt(r['accuracy'], 5)} "
+            f"| {fmt(r['completeness'], 5)} | {fmt(r['f1'], 3)} ({r['tau']}) "
+            f"| {fmt(r['bias'], 5)} ({fmt(r['bias_px'], 2)}) | {fmt(r['test_psnr'], 2)} "
+            f"| {fmt(r['test_ssim'], 3)} | {fmt(r['surfels'], 0)} | {fmt(r['train_s'], 0)} "
+            f"| {fmt(r['stage2_s'], 0)} | {fmt(r['wall_s'], 0)} | {fmt(r['peak_rss_mib'], 0)} |")
+    lines += ["", "Commands (synth, then the row's):", ""]
+    for r in results:
+        lines.append(f"- `{r['name']}`: `{r.get('synth', '')}`; `{r.get('command', '')}`")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("suite", nargs="?", choices=sorted(SUITES))
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=ROOT / "targets" / "quality")
+    ap.add_argument("--bin", default=str(ROOT / "target" / "release" / "toposurfel"))
+    ap.add_argument("--rows", help="only these rows (comma-separated names)")
+    ap.add_argument("--list", action="store_true", help="print the suite's rows and exit")
+    args = ap.parse_args()
+    if args.suite is None:
+        ap.error(f"name a suite: {', '.join(sorted(SUITES))}")
+    rows = SUITES[args.suite]()
+    if args.rows:
+        wanted = set(args.rows.split(","))
+        unknown = wanted - {r["name"] for r in rows}
+        if unknown:
+            ap.error(f"no such rows in {args.suite}: {', '.join(sorted(unknown))}")
+        rows = [r for r in rows if r["name"] in wanted or any(
+            r["name"] == x["base"] for x in rows if x["name"] in wanted)]
+    if args.list:
+        for r in rows:
+            print(r["name"], shlex.join(r["flags"] or r["extract"] or []))
+        return 0
+    if not Path(args.bin).exists():
+        print(f"error: no binary at {args.bin}: run `cargo build --release` first", file=sys.stderr)
+        return 1
+    if any("--mesh" in r["scene"]["synth"] for r in rows) and not (DATA / "meshes").is_dir():
+        print(f"error: {DATA / 'meshes'} not found (set TOPOSURFEL_DATA)", file=sys.stderr)
+        return 1
+    out = args.out / args.suite
+    out.mkdir(parents=True, exist_ok=True)
+    threads = max(1, (os.cpu_count() or 2) // args.jobs) if args.jobs > 1 else None
+    results: dict[str, dict] = {}
+    ordered = [r for r in rows if not r["base"]] + [r for r in rows if r["base"]]
+    with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        # Trained rows first (in parallel), then the rows that re-extract from them.
+        for stage in (False, True):
+            batch = [r for r in ordered if bool(r["base"]) == stage]
+            futures = {pool.submit(run_row, args.bin, r, out, threads, results): r for r in batch}
+            for f in concurrent.futures.as_completed(futures):
+                r = futures[f]
+                try:
+                    results[r["name"]] = f.result()
+                except Exception as e:  # a failed row is reported in the table, not fatal
+                    results[r["name"]] = {"name": r["name"], "error": str(e)}
+                res = results[r["name"]]
+                print(f"{r['name']}: chamfer {fmt(res.get('chamfer'), 5)} "
+                      f"psnr {fmt(res.get('test_psnr'), 2)} wall {fmt(res.get('wall_s'), 0)} s",
+                      flush=True)
+    ordered_results = [results[r["name"]] for r in rows]
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                            capture_output=True, text=True).stdout.strip()
+    meta = {"suite": args.suite, "date": datetime.date.today().isoformat(),
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores", "binary": args.bin,
+            "commit": commit or "unknown"}
+    (out / "results.json").write_text(json.dumps({"meta": meta, "rows": ordered_results}, indent=1))
+    (out / "results.md").write_text(markdown(args.suite, ordered_results, meta))
+    print(f"wrote {out / 'results.md'} and results.json")
+    return 0 if all("error" not in r for r in ordered_results) else 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
