@@ -70,17 +70,22 @@ def row(name, scene, flags, tau=0.01, extract=None, base=None, note=""):
             "extract": extract, "base": base, "note": note}
 
 
+# The README's demo, flag for flag (its printed result is this row's).
+DEMO_SYNTH = ["--shape", "torus-knot", "--rig", "hemisphere", "--views", "60", "--test-views", "8",
+              "--res", "96"]
+DEMO_TRAIN = ["--preset", "fast", "--white-background"]
+
+
 def suite_smoke():
-    s = scene_spec("torus-knot", "hemisphere", 64)
-    s["synth"][s["synth"].index("--views") + 1] = "40"
+    demo = {"name": "demo-knot-hemisphere-96", "synth": DEMO_SYNTH, "res": 96}
+    tiny = {"name": "knot-hemisphere-64", "synth": ["--shape", "torus-knot", "--rig", "hemisphere",
+                                                     "--views", "60", "--test-views", "4",
+                                                     "--res", "64"], "res": 64}
+    short = ["--iterations", "800", "--densify-until", "600", "--trim-until", "600",
+             "--single-view-from", "400", "--multi-view-from", "400"]
     return [
-        row("knot64-default", s, FAST + ["--iterations", "600", "--stage2-iterations", "300",
-                                         "--densify-until", "500", "--trim-until", "500",
-                                         "--single-view-from", "200",
-                                         "--multi-view-from", "200"]),
-        row("knot64-mv-off", s, FAST + ["--iterations", "600", "--no-mesh-loop",
-                                        "--densify-until", "500", "--trim-until", "500",
-                                        "--single-view-from", "200"] + MV_OFF),
+        row("demo", demo, DEMO_TRAIN),
+        row("knot64-warmup-800", tiny, FAST + ["--no-mesh-loop"] + short),
     ]
 
 
@@ -94,9 +99,10 @@ def suite_multiview():
             base = FAST + ["--no-mesh-loop"]
             rows += [
                 row(f"{s['name']}-mv-default", s, base),
-                row(f"{s['name']}-mv-from0", s, base + ["--multi-view-from", "0"]),
                 row(f"{s['name']}-mv-off", s, base + MV_OFF),
             ]
+            if obj == "spot" and rig == "hemisphere":
+                rows.append(row(f"{s['name']}-mv-from0", s, base + ["--multi-view-from", "0"]))
     return rows
 
 
@@ -253,7 +259,7 @@ def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: 
     result.update({
         "chamfer": ev.get("overall"), "accuracy": ev.get("accuracy"),
         "completeness": ev.get("completeness"),
-        "f1": (ev.get("f1") or {}).get("f_score"),
+        "f1": (ev.get("f1") or {}).get("fscore"),
         "precision": (ev.get("f1") or {}).get("precision"),
         "recall": (ev.get("f1") or {}).get("recall"),
         "bias": bias, "pixel_footprint": foot,
