@@ -270,7 +270,9 @@ def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: 
         "eval": ev,
     })
     if r["base"]:
+        # The model's figures are the base run's; the mesh is this row's own.
         result["wall_s"] = round(wall + (base_result.get("wall_s") or 0.0), 1)
+        result["mesh_faces"] = None
     done.write_text(json.dumps(result, indent=1))
     return result
 

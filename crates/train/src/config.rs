@@ -109,6 +109,24 @@ impl<'de> Deserialize<'de> for Clusters {
 }
 
 impl MeshConfig {
+    /// `base` (e.g. a run's own mesh settings) with the `parsed` value of every flag whose id is
+    /// in `explicit` (the flags the user typed).
+    pub fn resolve(base: &MeshConfig, parsed: &MeshConfig, explicit: &[String]) -> Self {
+        let (Ok(mut base_json), Ok(parsed_json)) =
+            (serde_json::to_value(base), serde_json::to_value(parsed))
+        else {
+            return parsed.clone();
+        };
+        if let (Some(target), Some(fields)) = (base_json.as_object_mut(), parsed_json.as_object()) {
+            for (key, v) in fields {
+                if explicit.iter().any(|e| e == key) {
+                    target.insert(key.clone(), v.clone());
+                }
+            }
+        }
+        serde_json::from_value(base_json).unwrap_or_else(|_| parsed.clone())
+    }
+
     /// The voxel length for a scene of extent `extent`.
     pub fn voxel(&self, extent: f64) -> f64 {
         if self.voxel_size > 0.0 {

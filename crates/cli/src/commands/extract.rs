@@ -1,6 +1,7 @@
 //! `toposurfel extract`: fuse a trained model's rendered plane depth into a TSDF mesh
 //! (`OUT/mesh/final.ply` unless `--output` says otherwise), with the run's scene and settings
-//! from its checkpoint and the mesh flags given here.
+//! from its checkpoint. The mesh settings are the run's own (so `extract -m OUT` remakes its final
+//! mesh), overridden by the mesh flags given here.
 
 use anyhow::Context;
 use std::path::PathBuf;
@@ -26,12 +27,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (_, state) = train::checkpoint::load(&args.model.join("checkpoint.bin"))?;
     let source = super::run_source::resolve(&args.model, args.source.as_deref())?;
     let scene = super::train::load(&source, &config)?;
+    let mesh_config = train::MeshConfig::resolve(
+        &config.mesh,
+        &args.mesh,
+        &super::train::explicit_flags_of("extract"),
+    );
     let trainer = train::Trainer::from_state(&scene, config, state);
     let mesh = train::extract::tsdf_mesh(
         &trainer.model().surfels,
         &scene,
         &trainer.render_settings(),
-        &args.mesh,
+        &mesh_config,
     )?;
     let path = args
         .output

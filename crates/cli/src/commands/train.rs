@@ -44,10 +44,18 @@ pub struct Args {
 
 /// The ids of the train flags the user typed (clap ids are the field names).
 fn explicit_flags() -> Vec<String> {
+    explicit_flags_of("train")
+}
+
+/// The ids of the flags given on the command line to `subcommand`.
+pub(crate) fn explicit_flags_of(subcommand: &str) -> Vec<String> {
     let matches = crate::Cli::command().get_matches();
-    let Some(("train", m)) = matches.subcommand() else {
+    let Some((name, m)) = matches.subcommand() else {
         return Vec::new();
     };
+    if name != subcommand {
+        return Vec::new();
+    }
     m.ids()
         .filter(|id| m.value_source(id.as_str()) == Some(ValueSource::CommandLine))
         .map(|id| id.to_string())
