@@ -606,4 +606,41 @@ mod tests {
         assert!(c.validate().is_ok());
         assert!(TrainConfig { iterations: 0, ..c }.validate().is_err());
     }
+
+    #[test]
+    fn component_rules_parse_and_old_configs_still_load() {
+        assert_eq!(parse_clusters("auto"), Ok(Clusters::Supported));
+        assert_eq!(parse_clusters("0"), Ok(Clusters::All));
+        assert_eq!(parse_clusters("3"), Ok(Clusters::Largest(3)));
+        assert!(parse_clusters("largest").is_err());
+        // A config.json written before the rule existed: a count, masks off.
+        let old: MeshConfig =
+            serde_json::from_str(r#"{"clusters": 1, "mask_depth": false}"#).expect("parse");
+        assert_eq!(old.clusters, Clusters::Largest(1));
+        assert!(!old.mask_depth);
+        let new = MeshConfig::default();
+        assert_eq!((new.clusters, new.mask_depth), (Clusters::Supported, true));
+        let json = serde_json::to_string(&new).expect("serialise");
+        assert!(json.contains(r#""clusters":"auto""#), "{json}");
+        assert_eq!(
+            serde_json::from_str::<MeshConfig>(&json).expect("parse"),
+            new
+        );
+        assert_eq!(Preset::Dtu.config().mesh.clusters, Clusters::Largest(1));
+    }
+
+    #[test]
+    fn mesh_flags_override_only_what_was_typed() {
+        let run = Preset::Fast.config().mesh;
+        let parsed = MeshConfig {
+            clusters: Clusters::All,
+            ..MeshConfig::default()
+        };
+        let m = MeshConfig::resolve(&run, &parsed, &["clusters".to_string()]);
+        assert_eq!(m.clusters, Clusters::All);
+        assert_eq!(
+            m.voxel_divisor, 256.0,
+            "the run's own voxel, not the flag default"
+        );
+    }
 }
