@@ -313,6 +313,7 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", type=Path, default=ROOT / "targets" / "quality")
     ap.add_argument("--bin", default=str(ROOT / "target" / "release" / "toposurfel"))
+    ap.add_argument("--threads", type=int, help="worker threads per row (default: cores / jobs)")
     ap.add_argument("--rows", help="only these rows (comma-separated names)")
     ap.add_argument("--list", action="store_true", help="print the suite's rows and exit")
     args = ap.parse_args()
@@ -338,7 +339,7 @@ def main() -> int:
         return 1
     out = args.out / args.suite
     out.mkdir(parents=True, exist_ok=True)
-    threads = max(1, (os.cpu_count() or 2) // args.jobs) if args.jobs > 1 else None
+    threads = args.threads or (max(1, (os.cpu_count() or 2) // args.jobs) if args.jobs > 1 else None)
     results: dict[str, dict] = {}
     ordered = [r for r in rows if not r["base"]] + [r for r in rows if r["base"]]
     with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:

@@ -96,3 +96,76 @@ fn the_backend_is_chosen_aloud_and_wgpu_trains() {
     assert_eq!(code, if adapter { 0 } else { 1 }, "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+#[test]
+fn stage_two_from_a_shared_warmup_runs_on_the_chosen_backend() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
+    let (scene, warm, second) = (path("scene"), path("warm"), path("stage2"));
+    let synth = [
+        "synth",
+        "--shape",
+        "sphere",
+        "-o",
+        &scene,
+        "--views",
+        "6",
+        "--test-views",
+        "1",
+        "--res",
+        "24",
+    ];
+    let (code, _, err) = run(&synth);
+    assert_eq!(code, 0, "{err}");
+    let common = [
+        "--iterations",
+        "20",
+        "--white-background",
+        "--no-mesh",
+        "--dpsr-res",
+        "16",
+        "--stage2-iterations",
+        "4",
+        "--mesh-loss-from",
+        "2",
+    ];
+    let mut args = vec![
+        "train",
+        "-s",
+        &scene,
+        "-o",
+        &warm,
+        "--backend",
+        "cpu",
+        "--no-mesh-loop",
+    ];
+    args.extend_from_slice(&common);
+    let (code, _, err) = run(&args);
+    assert_eq!(code, 0, "{err}");
+
+    let adapter = gpu::GpuContext::new().is_ok();
+    let mut args = vec![
+        "train",
+        "-s",
+        &scene,
+        "-o",
+        &second,
+        "--warmup-from",
+        &warm,
+        "--backend",
+        "wgpu",
+    ];
+    args.extend_from_slice(&common);
+    let (code, out, err) = run(&args);
+    if adapter {
+        assert_eq!(code, 0, "{err}");
+        let summary: serde_json::Value = serde_json::from_str(&out).expect("summary json");
+        let backend = summary["backend"].as_str().expect("backend");
+        assert!(backend.starts_with("wgpu on "), "stage 2 ran on {backend}");
+        assert!(summary["stage2"]["iterations"].as_u64() == Some(4), "{out}");
+    } else {
+        assert_eq!(code, 1, "{err}");
+        assert!(!err.contains("panicked"), "{err}");
+        eprintln!("no wgpu adapter: checked the refusal only");
+    }
+}

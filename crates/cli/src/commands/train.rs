@@ -122,9 +122,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Some(w) = neighbours.warning(&config) {
             eprintln!("warning: {w}");
         }
-        if args.warmup_from.is_none() {
-            options.device = super::backend::choose(args.backend)?;
-        }
+        options.device = super::backend::choose(args.backend)?;
         super::run_source::record(out, source)?;
         match &args.warmup_from {
             Some(warm) => train::from_warmup(&scene, config, warm, out, &options, &mut progress)?,
