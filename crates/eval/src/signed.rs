@@ -306,25 +306,7 @@ pub(crate) mod tests {
 
     /// The unit cube [0, 1]^3 as 12 outward (counter-clockwise) triangles on 8 shared vertices.
     pub(crate) fn cube() -> Mesh {
-        let positions = (0..8u8)
-            .map(|i| [0, 1, 2].map(|a| f32::from(u8::from(i & (1 << a) != 0))))
-            .collect();
-        let quads = [
-            [0, 2, 3, 1],
-            [4, 5, 7, 6],
-            [0, 1, 5, 4],
-            [2, 6, 7, 3],
-            [0, 4, 6, 2],
-            [1, 3, 7, 5],
-        ];
-        Mesh {
-            positions,
-            triangles: quads
-                .iter()
-                .flat_map(|[a, b, c, d]| [[*a, *b, *c], [*a, *c, *d]])
-                .collect(),
-            ..Mesh::default()
-        }
+        Mesh::cuboid([0.0; 3], [1.0; 3])
     }
 
     /// Every face reversed.

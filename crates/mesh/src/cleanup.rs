@@ -250,26 +250,7 @@ mod tests {
 
     /// Unit cube as 12 outward triangles.
     fn cube(offset: [f32; 3], scale: f32) -> Mesh {
-        let positions = (0..8)
-            .map(|i| [0, 1, 2].map(|a| offset[a] + scale * f32::from(u8::from(i & (1 << a) != 0))))
-            .collect();
-        let quads = [
-            [0, 2, 3, 1],
-            [4, 5, 7, 6],
-            [0, 1, 5, 4],
-            [2, 6, 7, 3],
-            [0, 4, 6, 2],
-            [1, 3, 7, 5],
-        ];
-        let triangles = quads
-            .iter()
-            .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
-            .collect();
-        Mesh {
-            positions,
-            triangles,
-            ..Mesh::default()
-        }
+        Mesh::cuboid(offset, offset.map(|o| o + scale))
     }
 
     fn concat(a: &Mesh, b: &Mesh) -> Mesh {

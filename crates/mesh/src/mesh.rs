@@ -18,6 +18,30 @@ pub struct Mesh {
 }
 
 impl Mesh {
+    /// The axis-aligned box from corner `lo` to corner `hi`: 8 shared vertices, 12 outward
+    /// (counter-clockwise) triangles.
+    pub fn cuboid(lo: [f32; 3], hi: [f32; 3]) -> Self {
+        let positions = (0..8u8)
+            .map(|i| [0, 1, 2].map(|a| if i & (1 << a) != 0 { hi[a] } else { lo[a] }))
+            .collect();
+        let quads: [[u32; 4]; 6] = [
+            [0, 2, 3, 1],
+            [4, 5, 7, 6],
+            [0, 1, 5, 4],
+            [2, 6, 7, 3],
+            [0, 4, 6, 2],
+            [1, 3, 7, 5],
+        ];
+        Mesh {
+            positions,
+            triangles: quads
+                .iter()
+                .flat_map(|&[a, b, c, d]| [[a, b, c], [a, c, d]])
+                .collect(),
+            ..Mesh::default()
+        }
+    }
+
     /// Number of vertices.
     pub fn vertex_count(&self) -> usize {
         self.positions.len()

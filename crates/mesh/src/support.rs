@@ -93,24 +93,11 @@ mod tests {
 
     /// An axis-aligned closed box.
     fn cube(centre: [f32; 3], half: f32, mesh: &mut Mesh) {
+        let b = Mesh::cuboid(centre.map(|c| c - half), centre.map(|c| c + half));
         let base = mesh.positions.len() as u32;
-        for k in 0..8u32 {
-            let s = |bit: u32| if k & bit != 0 { half } else { -half };
-            mesh.positions
-                .push([centre[0] + s(1), centre[1] + s(2), centre[2] + s(4)]);
-        }
-        let quads = [
-            [0, 2, 3, 1],
-            [4, 5, 7, 6],
-            [0, 1, 5, 4],
-            [2, 6, 7, 3],
-            [0, 4, 6, 2],
-            [1, 3, 7, 5],
-        ];
-        for q in quads {
-            mesh.triangles.push([base + q[0], base + q[1], base + q[2]]);
-            mesh.triangles.push([base + q[0], base + q[2], base + q[3]]);
-        }
+        mesh.positions.extend(&b.positions);
+        mesh.triangles
+            .extend(b.triangles.iter().map(|t| t.map(|v| v + base)));
     }
 
     fn camera_at(centre: DVec3) -> Camera {
