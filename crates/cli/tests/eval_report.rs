@@ -1,7 +1,8 @@
 //! `eval --mesh M --gt GT` (the chamfer protocol) prints one JSON with the Chamfer keys at the
 //! top level, precision/recall/F at `--threshold` and the signed bias against a closed ground
 //! truth (or `null` and a note for an open one). Meshes are written as ASCII PLY by hand, so the
-//! test does not lean on the writer it would otherwise be checking through.
+//! test does not lean on the writer it would otherwise be checking through. `--visible-from
+//! SCENE` restricts completeness and recall to what the scene's training cameras observe.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -55,6 +56,18 @@ fn write_cube(dir: &Path, name: &str, lo: f32, hi: f32, drop_top: bool) -> PathB
     path
 }
 
+/// The camera centres of a Blender-layout transforms file (the last column of each
+/// camera-to-world matrix).
+fn camera_centres(json: &Path) -> Vec<[f64; 3]> {
+    let text = std::fs::read_to_string(json).expect("transforms file");
+    let file: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let frames = file["frames"].as_array().expect("frames");
+    frames
+        .iter()
+        .map(|f| std::array::from_fn(|k| f["transform_matrix"][k][3].as_f64().expect("a number")))
+        .collect()
+}
+
 fn eval_json(args: &[&str]) -> serde_json::Value {
     let (code, stdout, stderr) = run(args);
     assert_eq!(code, 0, "{args:?}: {stderr}");
@@ -103,6 +116,11 @@ fn chamfer_protocol_reports_chamfer_f1_and_signed_bias_in_one_json() {
     }
     assert_eq!(json["signed_bias"]["gt_flipped"], serde_json::json!(false));
     assert!(json["signed_bias_note"].is_null(), "{json}");
+    // Without --visible-from every ground-truth sample counts.
+    assert!(
+        json["observed_fraction"].is_null() && json["visible_from"].is_null(),
+        "{json}"
+    );
 
     // Without --threshold there is no F.
     let json = eval_json(&["eval", "--mesh", &pred, "--gt", &gt, "--samples", "2000"]);
@@ -134,4 +152,104 @@ fn an_open_ground_truth_gives_a_null_bias_with_a_note_and_bad_flags_an_error() {
         "{stderr}"
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn visible_from_a_synthesised_scene_counts_only_what_its_training_cameras_see() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = dir.path().join("scene");
+    let s = scene.to_string_lossy().into_owned();
+    let synth = [
+        "synth",
+        "--shape",
+        "sphere",
+        "--views",
+        "2",
+        "--test-views",
+        "1",
+        "--res",
+        "16",
+        "-o",
+        &s,
+    ];
+    let (code, _, stderr) = run(&synth);
+    assert_eq!(code, 0, "{stderr}");
+    let gt = scene.join("gt_mesh.ply").to_string_lossy().into_owned();
+    // The prediction: a cube inside the unit sphere, so every distance is well above zero.
+    let pred = write_cube(dir.path(), "pred.ply", -0.5, 0.5, false);
+    let pred = pred.to_string_lossy();
+    let base = ["eval", "--mesh", &pred, "--gt", &gt, "--samples", "5000"];
+    let all = eval_json(&[&base[..], &["--threshold", "0.3"]].concat());
+    let seen = eval_json(&[&base[..], &["--threshold", "0.3", "--visible-from", &s]].concat());
+
+    assert_eq!(seen["visible_from"].as_str(), Some(s.as_str()), "{seen}");
+    // The sphere shape is the unit sphere, wholly inside each view: a camera at c sees the cap
+    // of directions u with u . c > 1 (cos(theta) > 1 / |c|). The share of a fine Fibonacci
+    // lattice of directions seen by either camera is the reference (about 0.72: two caps of
+    // (1 - 1 / 3.65) / 2 = 0.36 that barely overlap). 5000 samples: sigma = 0.0064; tolerance 5
+    // sigma plus 0.01 for the polyhedron's faces against the sphere.
+    let centres = camera_centres(&scene.join("transforms_train.json"));
+    assert_eq!(centres.len(), 2);
+    let n = 100_000;
+    let golden = std::f64::consts::PI * (3.0 - 5.0f64.sqrt());
+    let seen_directions = (0..n)
+        .filter(|&i| {
+            let z = 1.0 - (2.0 * i as f64 + 1.0) / n as f64;
+            let r = (1.0 - z * z).sqrt();
+            let a = golden * i as f64;
+            let u = [r * a.cos(), r * a.sin(), z];
+            centres
+                .iter()
+                .any(|c| u[0] * c[0] + u[1] * c[1] + u[2] * c[2] > 1.0)
+        })
+        .count();
+    let reference = seen_directions as f64 / n as f64;
+    let observed = number(&seen, &["observed_fraction"]);
+    assert!(
+        (observed - reference).abs() < 5.0 * 0.0064 + 0.01 && reference > 0.7,
+        "observed {observed}, reference {reference}"
+    );
+    // The same samples either way: accuracy, precision and the signed bias are unchanged, the
+    // completeness side is over a subset.
+    for path in [
+        &["accuracy"][..],
+        &["f1", "precision"],
+        &["signed_bias", "median"],
+        &["samples"],
+    ] {
+        assert_eq!(number(&all, path), number(&seen, path), "{path:?}");
+    }
+    assert_ne!(
+        number(&all, &["completeness"]),
+        number(&seen, &["completeness"])
+    );
+    for key in ["overall", "completeness"] {
+        number(&seen, &[key]);
+    }
+
+    // A folder that is not there, and a flag for a protocol that does not take it.
+    let missing = dir.path().join("no_such_scene");
+    let m = missing.to_string_lossy().into_owned();
+    let (code, _, stderr) = run(&[&base[..], &["--visible-from", &m]].concat());
+    assert_eq!(code, 1, "{stderr}");
+    assert!(
+        stderr.starts_with("error: ") && stderr.contains(&m) && stderr.contains("--visible-from"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let (code, _, stderr) = run(&[
+        "eval",
+        "--mesh",
+        &pred,
+        "--gt",
+        &gt,
+        "--protocol",
+        "f1",
+        "--threshold",
+        "0.1",
+        "--visible-from",
+        &s,
+    ]);
+    assert_eq!(code, 1, "{stderr}");
+    assert!(stderr.contains("--protocol chamfer only"), "{stderr}");
 }

@@ -15,10 +15,14 @@ pub mod sampling;
 pub mod signed;
 pub mod surface;
 pub mod synth;
+pub mod visibility;
 
 pub use chamfer::{chamfer, ChamferOptions, DistanceReport};
 pub use dtu::{evaluate_dtu, DtuGroundTruth, DtuOptions, DtuReport};
 pub use error::EvalError;
 pub use f1::{f1_mesh, F1Report, F1Source};
 pub use signed::{SignedSurface, Unsignable};
-pub use surface::{surface_report, SampleF1, SignedBias, SurfaceOptions, SurfaceReport};
+pub use surface::{
+    surface_report, surface_report_observed, SampleF1, SignedBias, SurfaceOptions, SurfaceReport,
+};
+pub use visibility::{Observers, VisibilityError};

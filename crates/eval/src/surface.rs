@@ -8,12 +8,19 @@
 //!   inside), from the exact signed distance of every prediction sample to the ground-truth
 //!   surface ([`crate::signed`]). An unsigned Chamfer cannot tell a shrunken reconstruction
 //!   from an inflated one; this does.
+//!
+//! [`surface_report_observed`] restricts the ground-truth samples of completeness and recall to
+//! those a set of cameras observes ([`crate::visibility`]), as DTU's observation masks do: a
+//! reconstruction is not asked for what no view showed. Accuracy, precision and the signed bias
+//! still use every prediction sample against every ground-truth sample, so a floater in an
+//! unobserved region still costs accuracy.
 
 use crate::chamfer::DistanceReport;
 use crate::error::EvalError;
 use crate::nn::{mean_below, nearest_distances};
 use crate::sampling::{sample_surface_uniform, validate_mesh};
 use crate::signed::{SignedSurface, Unsignable};
+use crate::visibility::Observers;
 use mesh::Mesh;
 use serde::Serialize;
 
@@ -44,7 +51,8 @@ impl Default for SurfaceOptions {
 /// Everything [`surface_report`] measures. Serialises with the Chamfer keys at the top level.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct SurfaceReport {
-    /// `accuracy`, `completeness`, `overall`, as [`crate::chamfer`] reports them.
+    /// `accuracy`, `completeness`, `overall`, as [`crate::chamfer`] reports them (completeness
+    /// over the observed ground-truth samples only, from [`surface_report_observed`]).
     #[serde(flatten)]
     pub chamfer: DistanceReport,
     /// Uniform samples taken on each mesh.
@@ -55,6 +63,9 @@ pub struct SurfaceReport {
     pub signed_bias: Option<SignedBias>,
     /// Why `signed_bias` is missing, or that the ground truth's orientation was flipped.
     pub signed_bias_note: Option<String>,
+    /// Share of the ground-truth samples the observers see, the ones completeness and recall
+    /// use ([`surface_report_observed`]); `None` when every sample counts ([`surface_report`]).
+    pub observed_fraction: Option<f64>,
 }
 
 /// Precision, recall and F-score at `tau` from the Chamfer samples. Distances are sample to
@@ -66,7 +77,8 @@ pub struct SampleF1 {
     pub tau: f64,
     /// Share of prediction samples closer than tau to a ground-truth sample.
     pub precision: f64,
-    /// Share of ground-truth samples closer than tau to a prediction sample.
+    /// Share of ground-truth samples (the observed ones, from [`surface_report_observed`])
+    /// closer than tau to a prediction sample.
     pub recall: f64,
     /// `2 P R / (P + R)`, 0 when both are 0.
     pub fscore: f64,
@@ -101,6 +113,29 @@ pub fn surface_report(
     gt: &Mesh,
     options: &SurfaceOptions,
 ) -> Result<SurfaceReport, EvalError> {
+    report(pred, gt, options, None)
+}
+
+/// As [`surface_report`], with completeness and recall over the ground-truth samples that
+/// `observers` see (see [`crate::visibility`]); the same samples and seeds, so accuracy,
+/// precision and the signed bias equal [`surface_report`]'s. Fails with
+/// [`EvalError::NoPoints`] when no camera sees any ground-truth sample (a scene in another
+/// frame, most likely).
+pub fn surface_report_observed(
+    pred: &Mesh,
+    gt: &Mesh,
+    options: &SurfaceOptions,
+    observers: &Observers,
+) -> Result<SurfaceReport, EvalError> {
+    report(pred, gt, options, Some(observers))
+}
+
+fn report(
+    pred: &Mesh,
+    gt: &Mesh,
+    options: &SurfaceOptions,
+    observers: Option<&Observers>,
+) -> Result<SurfaceReport, EvalError> {
     let _span = tracing::trace_span!("surface_report").entered();
     validate_mesh(pred, "predicted mesh")?;
     validate_mesh(gt, "ground-truth mesh")?;
@@ -112,7 +147,27 @@ pub fn surface_report(
         options.seed ^ crate::chamfer::GT_SAMPLE_STREAM,
     );
     let pred_to_gt = nearest_distances(&g, &p);
-    let gt_to_pred = nearest_distances(&p, &g);
+    let (gt_to_pred, observed_fraction) = match observers {
+        None => (nearest_distances(&p, &g), None),
+        Some(observers) => {
+            let seen = observers.observed(gt, &g)?;
+            let observed: Vec<[f64; 3]> = g
+                .iter()
+                .zip(&seen)
+                .filter_map(|(&x, &s)| s.then_some(x))
+                .collect();
+            if observed.is_empty() {
+                return Err(EvalError::NoPoints {
+                    what: format!(
+                        "ground-truth samples observed by the {} camera(s)",
+                        observers.cameras().len()
+                    ),
+                });
+            }
+            let fraction = observed.len() as f64 / g.len() as f64;
+            (nearest_distances(&p, &observed), Some(fraction))
+        }
+    };
     let (signed_bias, signed_bias_note) = match SignedSurface::new(gt) {
         Ok(surface) => {
             let d =
@@ -138,6 +193,7 @@ pub fn surface_report(
             .map(|tau| SampleF1::new(&pred_to_gt, &gt_to_pred, tau)),
         signed_bias,
         signed_bias_note,
+        observed_fraction,
     })
 }
 
@@ -243,6 +299,8 @@ mod tests {
     use super::*;
     use crate::signed::tests::{cube, inverted};
     use crate::synth::shapes::icosphere;
+    use crate::visibility::tests::looking_at_origin;
+    use crate::visibility::Observers;
     use crate::ChamferOptions;
 
     fn scaled(m: &Mesh, s: f32, offset: [f32; 3]) -> Mesh {
@@ -344,6 +402,7 @@ mod tests {
             assert!(json.get(key).is_some(), "{key} missing from {json}");
         }
         assert!(json["signed_bias_note"].is_null());
+        assert!(json["observed_fraction"].is_null(), "{json}");
     }
 
     #[test]
@@ -430,5 +489,96 @@ mod tests {
         assert!(e
             .to_string()
             .contains("ground-truth mesh: the mesh has no faces"));
+    }
+
+    /// One camera on +z at distance `d` looking at the origin with a 60 degree field of view:
+    /// the unit sphere subtends a half-angle of asin(1 / d) (19.5 degrees at d = 3), well inside.
+    fn one_camera_at(d: f64) -> Observers {
+        Observers::new(vec![looking_at_origin([0.0, 0.0, d], 60.0, 64)]).expect("one camera")
+    }
+
+    /// Share of the area of `mesh` on faces whose outward normal side holds `eye`.
+    fn front_facing_area_fraction(mesh: &Mesh, eye: glam::DVec3) -> f64 {
+        let (mut front, mut all) = (0.0, 0.0);
+        for t in &mesh.triangles {
+            let [a, b, c] =
+                t.map(|i| glam::DVec3::from_array(mesh.positions[i as usize].map(f64::from)));
+            let n = (b - a).cross(c - a);
+            let area = 0.5 * n.length();
+            all += area;
+            if n.dot(eye - a) > 0.0 {
+                front += area;
+            }
+        }
+        front / all
+    }
+
+    #[test]
+    fn one_camera_at_distance_3_observes_a_third_of_the_unit_sphere() {
+        // The cap a camera at distance d sees on the sphere is cos(theta) > 1/d, an area
+        // fraction (1 - 1/d) / 2 = 1/3 at d = 3. The icosphere is convex and wholly in view, so
+        // it sees exactly its faces that face the camera: `front` below, within 0.005 of 1/3
+        // (faces are about 0.06 across, and straddling ones fall either way; it is 0.3358). The
+        // observed samples are a binomial draw of that fraction (n = 40k: sigma = sqrt(2/9 / n)
+        // = 0.0024); tolerance 5 sigma, plus 0.001 for samples on back faces that count as seen
+        // because the ray enters the sphere within eps = 1e-4 x 2 sqrt(3) of them: only those
+        // closer than eps to the silhouette, a strip of area < 2 pi eps, 2e-4 of the sphere.
+        let gt = icosphere(4);
+        let front = front_facing_area_fraction(&gt, glam::DVec3::new(0.0, 0.0, 3.0));
+        assert!((front - 1.0 / 3.0).abs() < 0.005, "{front}");
+        let n = 40_000;
+        let r = surface_report_observed(&gt, &gt, &options(n, None), &one_camera_at(3.0))
+            .expect("valid");
+        let observed = r.observed_fraction.expect("cameras given");
+        let sigma = (front * (1.0 - front) / n as f64).sqrt();
+        assert!(
+            (observed - front).abs() < 5.0 * sigma + 0.001,
+            "observed {observed}, front-facing {front}"
+        );
+    }
+
+    #[test]
+    fn a_front_hemisphere_is_complete_where_the_camera_looks_and_accuracy_is_unchanged() {
+        // The prediction is the z > 0 half of the ground-truth sphere. Seen from +z at distance
+        // 3, the observed cap (z > 1/3) lies inside it, so completeness drops from the mean
+        // distance of the back half to the rim (about 0.3 over all samples) to the sample
+        // spacing, and recall at 0.05 from about a half to 1.
+        let gt = icosphere(4);
+        let mut pred = gt.clone();
+        pred.triangles
+            .retain(|t| t.iter().map(|&i| gt.positions[i as usize][2]).sum::<f32>() > 0.0);
+        let o = options(20_000, Some(0.05));
+        let all = surface_report(&pred, &gt, &o).expect("valid");
+        let seen = surface_report_observed(&pred, &gt, &o, &one_camera_at(3.0)).expect("valid");
+        assert!(all.observed_fraction.is_none());
+        assert!(
+            all.chamfer.completeness > 0.2 && seen.chamfer.completeness < 0.02,
+            "{all:?}\n{seen:?}"
+        );
+        let (f_all, f_seen) = (all.f1.expect("tau"), seen.f1.expect("tau"));
+        assert!(
+            f_all.recall < 0.6 && f_seen.recall > 0.999,
+            "{f_all:?} {f_seen:?}"
+        );
+        // Accuracy, precision and the signed bias use every prediction sample either way.
+        assert_eq!(all.chamfer.accuracy, seen.chamfer.accuracy);
+        assert_eq!(f_all.precision, f_seen.precision);
+        assert_eq!(all.signed_bias, seen.signed_bias);
+        let json = serde_json::to_value(&seen).expect("serialises");
+        assert!(json["observed_fraction"].as_f64().is_some(), "{json}");
+    }
+
+    #[test]
+    fn cameras_that_see_none_of_the_ground_truth_are_an_error() {
+        let gt = icosphere(2);
+        // The camera at -z that looks along +z at the sphere, moved to +z at 3: the sphere is
+        // behind it.
+        let mut away = looking_at_origin([0.0, 0.0, -3.0], 60.0, 16);
+        away.translation = -(away.rotation * glam::DVec3::new(0.0, 0.0, 3.0));
+        let observers = Observers::new(vec![away]).expect("one camera");
+        let e = surface_report_observed(&gt, &gt, &options(1_000, None), &observers)
+            .expect_err("nothing observed");
+        assert!(matches!(e, EvalError::NoPoints { .. }), "{e}");
+        assert!(e.to_string().contains("observed by the 1 camera"), "{e}");
     }
 }

@@ -3,10 +3,17 @@
 //! `--threshold` from the same samples, and the signed bias against a closed ground truth; see
 //! `eval::surface`), `dtu` (the DTU script on a folder in the official DTU evaluation layout) and
 //! `f1` (TNT-style precision/recall/F at a threshold).
+//!
+//! `chamfer --visible-from SCENE` counts for completeness and recall only the ground-truth
+//! samples a training camera of SCENE observes (`eval::visibility`), like DTU's observation
+//! masks. Only training cameras: the reconstruction was made from them, and a region that only a
+//! held-out test view shows is not one it could recover. The JSON gains `observed_fraction` and
+//! `visible_from` (both `null` without the flag; every other key is as before).
 
 use anyhow::Context;
-use eval::{DtuGroundTruth, DtuOptions, F1Source, SurfaceOptions};
-use std::path::PathBuf;
+use eval::{DtuGroundTruth, DtuOptions, F1Source, Observers, SurfaceOptions, SurfaceReport};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
 
 /// Which score to compute.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -59,12 +66,29 @@ pub struct Args {
     /// F1 source points.
     #[arg(long, value_enum, default_value_t = SourcePoints::VerticesCentroids)]
     pub f1_source: SourcePoints,
+    /// Scene folder (any layout `train` reads) whose training cameras decide which ground-truth
+    /// samples count for completeness and recall (chamfer): those inside a training image, in
+    /// front of its camera and not hidden by the ground truth itself. Accuracy, precision and
+    /// the signed bias still use every prediction sample.
+    #[arg(long, value_name = "SCENE")]
+    pub visible_from: Option<PathBuf>,
+}
+
+/// The chamfer protocol's JSON: the report's keys and the scene the observers came from.
+#[derive(Serialize)]
+struct ChamferJson {
+    #[serde(flatten)]
+    report: SurfaceReport,
+    visible_from: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mesh = mesh::io::read_mesh(&args.mesh)?;
     let what = args.mesh.display().to_string();
     eval::sampling::validate_mesh(&mesh, &what)?;
+    if args.visible_from.is_some() && !matches!(args.protocol, Protocol::Chamfer) {
+        anyhow::bail!("--visible-from applies to --protocol chamfer only");
+    }
     let json = match args.protocol {
         Protocol::Chamfer => {
             let gt_path = args
@@ -79,7 +103,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 threshold: args.threshold,
                 ..SurfaceOptions::default()
             };
-            serde_json::to_value(eval::surface_report(&mesh, &gt, &options)?)?
+            let report = match &args.visible_from {
+                None => eval::surface_report(&mesh, &gt, &options)?,
+                Some(scene) => {
+                    let observers = training_cameras(scene)?;
+                    eval::surface_report_observed(&mesh, &gt, &options, &observers)?
+                }
+            };
+            serde_json::to_value(ChamferJson {
+                report,
+                visible_from: args.visible_from.clone(),
+            })?
         }
         Protocol::Dtu => {
             let dir = args
@@ -114,6 +148,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     println!("{}", serde_json::to_string_pretty(&json)?);
     Ok(())
+}
+
+/// The training cameras of the scene at `root`.
+fn training_cameras(root: &Path) -> anyhow::Result<Observers> {
+    let scene = scene::load_cameras(root, &scene::LoadOptions::default())
+        .context("--visible-from: cannot read the scene's cameras")?;
+    let cameras = scene.train.into_iter().map(|v| v.camera).collect();
+    Observers::new(cameras).with_context(|| format!("--visible-from {}", root.display()))
 }
 
 /// The vertices of a mesh read from OBJ, as a point cloud.
