@@ -123,13 +123,22 @@ def scene_mode(res=128):
     return scene_spec("torus-knot,chair", "hemisphere", res, ("--scene",))
 
 
+# Scene mode: the background sphere lies 8 or more units from every camera (radius 12 around
+# hemisphere cameras at 4); depth beyond 7 is background, which the GT leaves out.
+SCENE_DEPTH_TRUNC = ["--depth-trunc", "7"]
+
+
 def suite_scene():
     s = scene_mode()
-    return [
+    rows = [
         row("scene-full", s, FAST),
         row("scene-warmup", s, FAST + WARMUP_AS_LONG),
         row("scene-no-hybrid", s, FAST + ["--no-hybrid-init"]),
     ]
+    # The same models' TSDF meshes without the background (extract, cheap).
+    for base in ("scene-full", "scene-warmup", "scene-no-hybrid"):
+        rows.append(row(f"{base}-trunc7", s, [], extract=SCENE_DEPTH_TRUNC, base=base))
+    return rows
 
 
 def suite_parts():
@@ -212,14 +221,39 @@ def pixel_footprint(scene: Path) -> float | None:
         return None
 
 
-def evaluate(binary: str, mesh: Path, scene: Path, tau: float, log: Path) -> dict:
-    cmd = [binary, "eval", "--mesh", str(mesh), "--gt", str(scene / "gt_mesh.ply"),
-           "--threshold", str(tau)]
+def eval_command(binary: str, mesh: Path, scene: Path, tau: float) -> list[str]:
+    """Completeness and recall count the GT samples a training camera sees (DTU's observation
+    masks): the dtu rig sees a frontal cap, the hemisphere rig nothing from below."""
+    return [binary, "eval", "--mesh", str(mesh), "--gt", str(scene / "gt_mesh.ply"),
+            "--threshold", str(tau), "--visible-from", str(scene)]
+
+
+def evaluate(cmd: list[str], log: Path) -> dict:
     out = subprocess.run(cmd, capture_output=True, text=True)
     log.write_text("$ " + shlex.join(cmd) + "\n" + out.stdout + out.stderr)
     if out.returncode != 0:
         return {"error": out.stderr.strip()[-300:]}
     return json.loads(out.stdout)
+
+
+def add_scores(result: dict, binary: str, mesh: Path, scene: Path, run: Path) -> dict:
+    cmd = eval_command(binary, mesh, scene, result["tau"])
+    ev = evaluate(cmd, run / "eval.log")
+    foot = pixel_footprint(scene)
+    bias = (ev.get("signed_bias") or {}).get("median")
+    f1 = ev.get("f1") or {}
+    result.update({
+        "eval_command": shlex.join(cmd),
+        "chamfer": ev.get("overall"), "accuracy": ev.get("accuracy"),
+        "completeness": ev.get("completeness"), "observed": ev.get("observed_fraction"),
+        "f1": f1.get("fscore"), "precision": f1.get("precision"), "recall": f1.get("recall"),
+        "bias": bias, "pixel_footprint": foot,
+        "bias_px": bias / foot if bias is not None and foot else None,
+        "eval": ev,
+    })
+    if "error" in ev:
+        result["error"] = "eval: " + ev["error"]
+    return result
 
 
 def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: dict) -> dict:
@@ -239,7 +273,11 @@ def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: 
     done = run / "quality_row.json"
     if done.exists():
         prev = json.loads(done.read_text())
-        if prev.get("command") == shlex.join(cmd):
+        if prev.get("command") == shlex.join(cmd) and "error" not in prev:
+            # Trained with this command already; rescore if the evaluation changed.
+            if prev.get("eval_command") != shlex.join(eval_command(binary, mesh, scene, r["tau"])):
+                add_scores(prev, binary, mesh, scene, run)
+                done.write_text(json.dumps(prev, indent=1))
             return prev
     run.mkdir(parents=True, exist_ok=True)
     code, wall, rss = run_measured(cmd, run.parent / f"{r['name']}.log")
@@ -252,23 +290,13 @@ def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: 
         return result
     metrics_path = (out / "runs" / r["base"] if r["base"] else run) / "metrics.json"
     metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
-    ev = evaluate(binary, mesh, scene, r["tau"], run / "eval.log")
-    foot = pixel_footprint(scene)
-    bias = (ev.get("signed_bias") or {}).get("median")
     stage2 = metrics.get("stage2") or {}
     result.update({
-        "chamfer": ev.get("overall"), "accuracy": ev.get("accuracy"),
-        "completeness": ev.get("completeness"),
-        "f1": (ev.get("f1") or {}).get("fscore"),
-        "precision": (ev.get("f1") or {}).get("precision"),
-        "recall": (ev.get("f1") or {}).get("recall"),
-        "bias": bias, "pixel_footprint": foot,
-        "bias_px": bias / foot if bias is not None and foot else None,
         "test_psnr": metrics.get("test_psnr"), "test_ssim": metrics.get("test_ssim"),
         "surfels": metrics.get("surfels"), "train_s": metrics.get("train_seconds"),
         "stage2_s": stage2.get("seconds"), "mesh_faces": metrics.get("mesh_faces"),
-        "eval": ev,
     })
+    add_scores(result, binary, mesh, scene, run)
     if r["base"]:
         # The model's figures are the base run's; the mesh is this row's own.
         result["wall_s"] = round(wall + (base_result.get("wall_s") or 0.0), 1)
@@ -288,8 +316,11 @@ def fmt(v, digits):
 def markdown(suite: str, results: list[dict], meta: dict) -> str:
     lines = [f"# Quality suite `{suite}`, {meta['date']}", "",
              f"Machine: {meta['machine']}; binary `{meta['binary']}` at commit {meta['commit']}.",
-             "", "| row | Chamfer | acc | comp | F1 (tau) | bias (px) | test PSNR | SSIM | surfels "
-             "| train s | stage 2 s | wall s | peak MiB |",
+             "Completeness and recall over the GT samples the training cameras see (observed share "
+             "in brackets); bias = median signed distance (inside negative), in pixels of the "
+             "footprint at the object's distance in brackets.",
+             "", "| row | Chamfer | acc | comp (obs) | F1 (tau) | bias (px) | test PSNR | SSIM "
+             "| surfels | train s | stage 2 s | wall s | peak MiB |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         if "error" in r:
@@ -297,7 +328,8 @@ def markdown(suite: str, results: list[dict], meta: dict) -> str:
             continue
         lines.append(
             f"| {r['name']} | {fmt(r['chamfer'], 5)} | {fmt(r['accuracy'], 5)} "
-            f"| {fmt(r['completeness'], 5)} | {fmt(r['f1'], 3)} ({r['tau']}) "
+            f"| {fmt(r['completeness'], 5)} ({fmt(r.get('observed'), 2)}) "
+            f"| {fmt(r['f1'], 3)} ({r['tau']}) "
             f"| {fmt(r['bias'], 5)} ({fmt(r['bias_px'], 2)}) | {fmt(r['test_psnr'], 2)} "
             f"| {fmt(r['test_ssim'], 3)} | {fmt(r['surfels'], 0)} | {fmt(r['train_s'], 0)} "
             f"| {fmt(r['stage2_s'], 0)} | {fmt(r['wall_s'], 0)} | {fmt(r['peak_rss_mib'], 0)} |")
