@@ -256,7 +256,8 @@ def add_scores(result: dict, binary: str, mesh: Path, scene: Path, run: Path) ->
     return result
 
 
-def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: dict) -> dict:
+def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: dict,
+            rescore_only: bool = False) -> dict:
     scene = ensure_scene(binary, r["scene"], out)
     run = out / "runs" / r["name"]
     glob = [binary] + (["--threads", str(threads)] if threads else [])
@@ -279,6 +280,9 @@ def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: 
                 add_scores(prev, binary, mesh, scene, run)
                 done.write_text(json.dumps(prev, indent=1))
             return prev
+    if rescore_only:
+        return {"name": r["name"], "error": "not run yet (--rescore-only; the same --jobs/--threads "
+                                            "as the run that trained it?)"}
     run.mkdir(parents=True, exist_ok=True)
     code, wall, rss = run_measured(cmd, run.parent / f"{r['name']}.log")
     result = {"name": r["name"], "scene": r["scene"]["name"], "command": shlex.join(cmd),
@@ -348,6 +352,8 @@ def main() -> int:
     ap.add_argument("--threads", type=int, help="worker threads per row (default: cores / jobs)")
     ap.add_argument("--rows", help="only these rows (comma-separated names)")
     ap.add_argument("--list", action="store_true", help="print the suite's rows and exit")
+    ap.add_argument("--rescore-only", action="store_true",
+                    help="never train: rescore finished rows, report the others as missing")
     args = ap.parse_args()
     if args.suite is None:
         ap.error(f"name a suite: {', '.join(sorted(SUITES))}")
@@ -378,7 +384,8 @@ def main() -> int:
         # Trained rows first (in parallel), then the rows that re-extract from them.
         for stage in (False, True):
             batch = [r for r in ordered if bool(r["base"]) == stage]
-            futures = {pool.submit(run_row, args.bin, r, out, threads, results): r for r in batch}
+            futures = {pool.submit(run_row, args.bin, r, out, threads, results,
+                                   args.rescore_only): r for r in batch}
             for f in concurrent.futures.as_completed(futures):
                 r = futures[f]
                 try:
