@@ -318,7 +318,7 @@ pub fn thin_by_radius(points: &[[f64; 3]], radius: f64, seed: u64) -> Vec<[f64; 
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     pub(crate) fn unit_square() -> Mesh {

@@ -422,16 +422,7 @@ mod tests {
 
     #[test]
     fn a_plane_shifted_by_d_scores_f1_as_nearest_neighbour_statistics_predict() {
-        let square = Mesh {
-            positions: vec![
-                [0.0, 0.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [1.0, 1.0, 0.0],
-                [0.0, 1.0, 0.0],
-            ],
-            triangles: vec![[0, 1, 2], [0, 2, 3]],
-            ..Mesh::default()
-        };
+        let square = crate::sampling::tests::unit_square();
         let d = 0.01;
         let n = 20_000;
         let pred = scaled(&square, 1.0, [0.0, 0.0, d as f32]);
