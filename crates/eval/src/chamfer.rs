@@ -41,12 +41,17 @@ pub const GT_SAMPLE_STREAM: u64 = 0x005E_ED0F_6700;
 
 /// Chamfer distance between two point sets (both non-empty).
 pub fn chamfer_points(pred: &[[f64; 3]], gt: &[[f64; 3]]) -> DistanceReport {
-    let acc = mean_below(&nearest_distances(gt, pred), f64::INFINITY).unwrap_or(0.0);
-    let comp = mean_below(&nearest_distances(pred, gt), f64::INFINITY).unwrap_or(0.0);
+    distance_report(&nearest_distances(gt, pred), &nearest_distances(pred, gt))
+}
+
+/// The Chamfer means of the nearest distances prediction -> GT and GT -> prediction.
+pub fn distance_report(pred_to_gt: &[f64], gt_to_pred: &[f64]) -> DistanceReport {
+    let accuracy = mean_below(pred_to_gt, f64::INFINITY).unwrap_or(0.0);
+    let completeness = mean_below(gt_to_pred, f64::INFINITY).unwrap_or(0.0);
     DistanceReport {
-        accuracy: acc,
-        completeness: comp,
-        overall: 0.5 * (acc + comp),
+        accuracy,
+        completeness,
+        overall: 0.5 * (accuracy + completeness),
     }
 }
 

@@ -17,7 +17,7 @@
 
 use crate::chamfer::DistanceReport;
 use crate::error::EvalError;
-use crate::nn::{mean_below, nearest_distances};
+use crate::nn::nearest_distances;
 use crate::sampling::{sample_surface_uniform, validate_mesh};
 use crate::signed::{SignedSurface, Unsignable};
 use crate::visibility::Observers;
@@ -186,7 +186,7 @@ fn report(
         Err(why) => (None, Some(why.to_string())),
     };
     Ok(SurfaceReport {
-        chamfer: distance_report(&pred_to_gt, &gt_to_pred),
+        chamfer: crate::chamfer::distance_report(&pred_to_gt, &gt_to_pred),
         samples: options.samples,
         f1: options
             .threshold
@@ -219,17 +219,6 @@ fn validate_options(options: &SurfaceOptions) -> Result<(), EvalError> {
         ));
     }
     Ok(())
-}
-
-/// The Chamfer means, exactly as [`crate::chamfer::chamfer_points`] computes them.
-fn distance_report(pred_to_gt: &[f64], gt_to_pred: &[f64]) -> DistanceReport {
-    let accuracy = mean_below(pred_to_gt, f64::INFINITY).unwrap_or(0.0);
-    let completeness = mean_below(gt_to_pred, f64::INFINITY).unwrap_or(0.0);
-    DistanceReport {
-        accuracy,
-        completeness,
-        overall: 0.5 * (accuracy + completeness),
-    }
 }
 
 impl SampleF1 {
