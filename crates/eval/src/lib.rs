@@ -10,7 +10,6 @@ pub mod f1;
 pub mod image_metrics;
 pub mod mat;
 pub mod nn;
-pub mod rng;
 pub mod sampling;
 pub mod signed;
 pub mod surface;

@@ -43,7 +43,7 @@ pub fn mean_below(values: &[f64], max: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::SplitMix64;
+    use scene::rng::SplitMix64;
 
     #[test]
     fn matches_brute_force_including_degenerate_sets() {

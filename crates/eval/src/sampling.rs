@@ -6,9 +6,9 @@
 //! and distances are reported to 1e-5.
 
 use crate::error::EvalError;
-use crate::rng::SplitMix64;
 use mesh::Mesh;
 use rayon::prelude::*;
+use scene::rng::SplitMix64;
 use std::collections::HashMap;
 
 /// Checks that `mesh` (named `what` in errors) has faces, finite vertices and valid indices.

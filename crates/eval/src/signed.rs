@@ -301,8 +301,8 @@ fn segment_distance_squared(p: DVec3, a: DVec3, b: DVec3) -> f64 {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::rng::SplitMix64;
     use crate::synth::shapes::{bumpy_sphere, torus_knot};
+    use scene::rng::SplitMix64;
 
     /// The unit cube [0, 1]^3 as 12 outward (counter-clockwise) triangles on 8 shared vertices.
     pub(crate) fn cube() -> Mesh {

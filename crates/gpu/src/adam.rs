@@ -278,7 +278,8 @@ pub fn adam_step(
 mod tests {
     use super::*;
     use crate::buffers::read_back;
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
+    use scene::rng::SplitMix64;
 
     fn max_rel(a: &[f32], b: &[f32]) -> f64 {
         a.iter()
@@ -294,8 +295,8 @@ mod tests {
     fn adam_matches_the_cpu_step_on_random_values() {
         let Some(ctx) = test_context() else { return };
         let n = 100_003;
-        let mut rng = Rng(7);
-        let mut p: Vec<f32> = (0..n).map(|_| rng.uniform(-2.0, 2.0)).collect();
+        let mut rng = SplitMix64::new(7);
+        let mut p: Vec<f32> = (0..n).map(|_| rng.range_f32(-2.0, 2.0)).collect();
         let settings = train::adam::AdamSettings::default();
         let gpu_settings = AdamSettings {
             beta1: settings.beta1,
@@ -309,7 +310,7 @@ mod tests {
             period: 48,
             head_len: 3,
         };
-        let grads0: Vec<f32> = (0..n).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let grads0: Vec<f32> = (0..n).map(|_| rng.range_f32(-1.0, 1.0)).collect();
         let bufs = AdamBuffers::new(&ctx, &p, &grads0).expect("upload");
         let mut moments = train::adam::Moments::zeros(n);
         let (mut worst_p, mut worst_m, mut worst_v) = (0.0f64, 0.0f64, 0.0f64);
@@ -323,7 +324,7 @@ mod tests {
                         if i % 97 == 0 {
                             0.0
                         } else {
-                            rng.uniform(-1.0, 1.0)
+                            rng.range_f32(-1.0, 1.0)
                         }
                     })
                     .collect()
@@ -359,11 +360,11 @@ mod tests {
     #[test]
     fn adam_reads_packed_gradients_like_dense_ones() {
         let Some(ctx) = test_context() else { return };
-        let mut rng = Rng(9);
+        let mut rng = SplitMix64::new(9);
         let n: usize = 1001; // values, 3 per record of 8 floats at offset 2
-        let p: Vec<f32> = (0..n).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let p: Vec<f32> = (0..n).map(|_| rng.range_f32(-1.0, 1.0)).collect();
         let packed: Vec<f32> = (0..8 * n.div_ceil(3))
-            .map(|_| rng.uniform(-1.0, 1.0))
+            .map(|_| rng.range_f32(-1.0, 1.0))
             .collect();
         let dense: Vec<f32> = (0..n).map(|i| packed[(i / 3) * 8 + 2 + i % 3]).collect();
         let a = AdamBuffers::new(&ctx, &p, &dense).expect("upload");

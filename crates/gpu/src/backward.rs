@@ -450,7 +450,8 @@ mod tests {
     use super::*;
     use crate::render::render;
     use crate::test_scenes::{camera, random_surfels};
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
+    use scene::rng::SplitMix64;
     use splat::{CameraF, RenderSettings, RenderState};
 
     /// Worst difference of each parameter group relative to the group's largest CPU magnitude.
@@ -516,9 +517,9 @@ mod tests {
     }
 
     fn upstream(seed: u64, alpha: &[f32]) -> Upstream {
-        let mut rng = Rng(seed);
+        let mut rng = SplitMix64::new(seed);
         let n = alpha.len();
-        let mut v = |k: usize| (0..k).map(|_| rng.uniform(-1.0, 1.0)).collect::<Vec<_>>();
+        let mut v = |k: usize| (0..k).map(|_| rng.range_f32(-1.0, 1.0)).collect::<Vec<_>>();
         let (rgb, al, normal, distance, raw_depth) = (v(3 * n), v(n), v(3 * n), v(n), v(n));
         let depth = raw_depth
             .iter()

@@ -523,7 +523,8 @@ mod tests {
     use super::*;
     use crate::buffers::storage_from;
     use crate::test_scenes::{camera, random_surfels};
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
+    use scene::rng::SplitMix64;
     use splat::{RenderOutput, RenderSettings, RenderState};
     use train::step::{image_losses, OutputGrads};
     use train::TrainConfig;
@@ -572,19 +573,19 @@ mod tests {
 
     fn random_maps(w: usize, h: usize, seed: u64) -> Maps {
         let n = w * h;
-        let mut rng = Rng(seed);
+        let mut rng = SplitMix64::new(seed);
         let depth = (0..n)
             .map(|_| {
                 if rng.next_u32() % 10 < 1 {
                     0.0
                 } else {
-                    rng.uniform(1.0, 3.0)
+                    rng.range_f32(1.0, 3.0)
                 }
             })
             .collect();
-        let normal = (0..3 * n).map(|_| rng.uniform(-1.0, 1.0)).collect();
-        let alpha = (0..n).map(|_| rng.uniform(0.0, 1.0)).collect();
-        let gt = (0..3 * n).map(|_| rng.uniform(0.0, 1.0)).collect();
+        let normal = (0..3 * n).map(|_| rng.range_f32(-1.0, 1.0)).collect();
+        let alpha = (0..n).map(|_| rng.range_f32(0.0, 1.0)).collect();
+        let gt = (0..3 * n).map(|_| rng.range_f32(0.0, 1.0)).collect();
         Maps {
             depth,
             normal,
@@ -625,8 +626,8 @@ mod tests {
             let (cam, cam64) = cameras(w, h);
             let n = (w * h) as usize;
             let m = random_maps(w as usize, h as usize, seed);
-            let mut rng = Rng(seed + 100);
-            let g: Vec<f32> = (0..3 * n).map(|_| rng.uniform(-1.0, 1.0)).collect();
+            let mut rng = SplitMix64::new(seed + 100);
+            let g: Vec<f32> = (0..3 * n).map(|_| rng.range_f32(-1.0, 1.0)).collect();
             let depth = storage_from(&ctx, "depth", &m.depth).expect("upload");
             let gb = storage_from(&ctx, "d normal", &g).expect("upload");
             let out = depth_normal_backward(&ctx, &depth, &cam, &gb).expect("gpu");
@@ -657,12 +658,12 @@ mod tests {
         cases.push((48, 40, 3, m.gt));
         // One channel, more than one workgroup of rows; a constant image (weight 1 inside);
         // too small for an interior (all zero).
-        let mut rng = Rng(5);
+        let mut rng = SplitMix64::new(5);
         cases.push((
             61,
             37,
             1,
-            (0..61 * 37).map(|_| rng.uniform(0.0, 1.0)).collect(),
+            (0..61 * 37).map(|_| rng.range_f32(0.0, 1.0)).collect(),
         ));
         cases.push((9, 7, 3, vec![0.4; 9 * 7 * 3]));
         cases.push((2, 5, 3, vec![0.3; 2 * 5 * 3]));
@@ -743,8 +744,8 @@ mod tests {
         let n = w * h;
         let (cam, cam64) = cameras(w as u32, h as u32);
         let m = random_maps(w, h, 7);
-        let mut rng = Rng(8);
-        let rgb: Vec<f32> = (0..3 * n).map(|_| rng.uniform(0.0, 1.0)).collect();
+        let mut rng = SplitMix64::new(8);
+        let rgb: Vec<f32> = (0..3 * n).map(|_| rng.range_f32(0.0, 1.0)).collect();
 
         // The render's planes; the upstream buffer starts random so the test sees the loss add
         // into the normal and depth planes and leave the others alone.
@@ -754,7 +755,7 @@ mod tests {
         planes[4 * n..7 * n].copy_from_slice(&m.normal);
         planes[8 * n..9 * n].copy_from_slice(&m.depth);
         let initial: Vec<f32> = (0..upstream_len(n))
-            .map(|_| rng.uniform(-1e-3, 1e-3))
+            .map(|_| rng.range_f32(-1e-3, 1e-3))
             .collect();
         let maps_buf = storage_from(&ctx, "maps", &planes).expect("upload");
         let upstream = storage_from(&ctx, "upstream", &initial).expect("upload");

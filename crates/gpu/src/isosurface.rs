@@ -493,8 +493,9 @@ pub fn marching_cubes_device(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
     use mesh::cleanup::edge_manifold_report;
+    use scene::rng::SplitMix64;
 
     fn grid(dims: [usize; 3], mut f: impl FnMut(f64, f64, f64) -> f64) -> Vec<f32> {
         let mut v = Vec::with_capacity(dims.iter().product());
@@ -663,7 +664,7 @@ mod tests {
     #[test]
     fn noise_grids_with_ambiguous_cases_match_the_cpu() {
         let Some(ctx) = test_context() else { return };
-        let mut rng = Rng(0x51);
+        let mut rng = SplitMix64::new(0x51);
         for (dims, levels) in [
             ([13usize, 11, 9], 0),
             ([3, 2, 2], 0),
@@ -673,7 +674,7 @@ mod tests {
         ] {
             let v = grid(dims, |_, _, _| {
                 if levels == 0 {
-                    f64::from(rng.uniform(-1.0, 1.0))
+                    f64::from(rng.range_f32(-1.0, 1.0))
                 } else {
                     f64::from(rng.next_u32() % levels) - 1.0
                 }
@@ -692,7 +693,7 @@ mod tests {
     #[test]
     fn non_finite_and_masked_nodes_match_the_cpu() {
         let Some(ctx) = test_context() else { return };
-        let mut rng = Rng(0x77);
+        let mut rng = SplitMix64::new(0x77);
         let dims = [12usize, 10, 11];
         let mut v = sphere(dims, [5.6, 4.3, 5.2], 4.1);
         for (n, x) in v.iter_mut().enumerate() {
@@ -721,7 +722,7 @@ mod tests {
         let cpu = mesh::isosurface::marching_cubes_padded(&v, dims, 0.0, 0.5).expect("cpu");
         let gpu = marching_cubes_padded(&ctx, &v, dims, 0.0, 0.5).expect("gpu");
         compare("sphere with NaN / inf nodes, padded", &cpu, &gpu);
-        let noise = grid(dims, |_, _, _| f64::from(rng.uniform(-1.0, 1.0)));
+        let noise = grid(dims, |_, _, _| f64::from(rng.range_f32(-1.0, 1.0)));
         let valid: Vec<bool> = (0..noise.len())
             .map(|_| !rng.next_u32().is_multiple_of(5))
             .collect();
@@ -739,11 +740,11 @@ mod tests {
         // An indicator-like field, 0.5 far outside and negative inside two blobs, one cut by the
         // grid boundary so that only the padding closes it (as the DPSR proxy meshes its grid).
         let dims = [20usize, 18, 16];
-        let mut rng = Rng(0x3D);
+        let mut rng = SplitMix64::new(0x3D);
         let v = grid(dims, |x, y, z| {
             let d1 = ((x - 7.2).powi(2) + (y - 8.4).powi(2) + (z - 7.9).powi(2)).sqrt() - 5.1;
             let d2 = ((x - 18.5).powi(2) + (y - 3.1).powi(2) + (z - 12.2).powi(2)).sqrt() - 4.3;
-            0.5 * (d1.min(d2) / 1.5).tanh() + 0.02 * f64::from(rng.uniform(-1.0, 1.0))
+            0.5 * (d1.min(d2) / 1.5).tanh() + 0.02 * f64::from(rng.range_f32(-1.0, 1.0))
         });
         let cpu = mesh::isosurface::marching_cubes_padded(&v, dims, 0.0, 0.5).expect("cpu");
         let gpu = marching_cubes_padded(&ctx, &v, dims, 0.0, 0.5).expect("gpu");

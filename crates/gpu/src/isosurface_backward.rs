@@ -301,22 +301,23 @@ mod tests {
     use crate::buffers::storage_from;
     use crate::dpsr::GpuDpsr;
     use crate::isosurface::marching_cubes_device;
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
     use mesh::dpsr::DpsrSolver;
     use mesh::isosurface::{
         marching_cubes_padded, vertex_positions, vertex_positions_backward, IsoMesh, NO_NODE,
     };
+    use scene::rng::SplitMix64;
 
     /// ProxyChain's padding value.
     const PAD: f32 = 0.5;
 
     /// `count` points on a sphere inside the unit cube with outward unit normals.
-    fn sphere(rng: &mut Rng, count: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+    fn sphere(rng: &mut SplitMix64, count: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
         let (centre, radius) = ([0.5f32, 0.47, 0.52], 0.3f32);
         let mut points = Vec::with_capacity(count);
         let mut normals = Vec::with_capacity(count);
         while points.len() < count {
-            let v = [0; 3].map(|_| rng.uniform(-1.0, 1.0));
+            let v = [0; 3].map(|_| rng.range_f32(-1.0, 1.0));
             let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
             if !(0.1..=1.0).contains(&len) {
                 continue;
@@ -378,9 +379,9 @@ mod tests {
         gphi
     }
 
-    fn random_grads(rng: &mut Rng, n: usize) -> Vec<[f32; 3]> {
+    fn random_grads(rng: &mut SplitMix64, n: usize) -> Vec<[f32; 3]> {
         (0..n)
-            .map(|_| [0; 3].map(|_| rng.uniform(-1.0, 1.0)))
+            .map(|_| [0; 3].map(|_| rng.range_f32(-1.0, 1.0)))
             .collect()
     }
 
@@ -414,7 +415,7 @@ mod tests {
     #[test]
     fn dpsr_sphere_vertices_and_field_gradient_match_the_cpu() {
         let Some(ctx) = test_context() else { return };
-        let mut rng = Rng(0x1B);
+        let mut rng = SplitMix64::new(0x1B);
         let cube = cube();
         // sigma 0 is the trainer's default; 1.5 a smoother field.
         for (r, sigma, count) in [(24usize, 0.0, 1500usize), (40, 1.5, 3000), (48, 0.0, 4000)] {
@@ -540,8 +541,8 @@ mod tests {
         // A rough field with NaN nodes, unpadded: edges cross without a vertex (cells skipped
         // around the NaN), and the grid boundary cuts the surface.
         let r = 13usize;
-        let mut rng = Rng(0x2C);
-        let mut phi: Vec<f32> = (0..r * r * r).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let mut rng = SplitMix64::new(0x2C);
+        let mut phi: Vec<f32> = (0..r * r * r).map(|_| rng.range_f32(-1.0, 1.0)).collect();
         for x in &mut phi {
             if rng.next_u32().is_multiple_of(29) {
                 *x = f32::NAN;
@@ -592,7 +593,7 @@ mod tests {
         // gradient -> GpuDpsr::backward_device, against the host-fed backward with the CPU's
         // field gradient of the same (GPU) field.
         let r = 24usize;
-        let mut rng = Rng(0x3E);
+        let mut rng = SplitMix64::new(0x3E);
         let (points, normals) = sphere(&mut rng, 2000);
         let mut dpsr = GpuDpsr::new(&ctx, r, 0.0).expect("dpsr");
         dpsr.forward(&ctx, &points, &normals).expect("forward");
@@ -665,8 +666,8 @@ mod tests {
             .all(|g| g.to_bits() == 0));
 
         // A mesh with vertices, then short buffers and a mesh of another grid.
-        let mut rng = Rng(4);
-        let phi: Vec<f32> = (0..r * r * r).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let mut rng = SplitMix64::new(4);
+        let phi: Vec<f32> = (0..r * r * r).map(|_| rng.range_f32(-1.0, 1.0)).collect();
         let field = storage_from(&ctx, "field", &phi).expect("upload");
         let mesh = marching_cubes_device(&ctx, &field, [r; 3], 0.0, Some(PAD)).expect("mc");
         let v = mesh.vertex_count;

@@ -309,14 +309,15 @@ pub fn rgb_loss_host(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
+    use scene::rng::SplitMix64;
 
     const LAMBDA: f32 = 0.2;
 
     /// `gt` uniform in [0, 1], `render = gt + noise` (some values exactly equal, for ties).
     fn images(w: usize, h: usize, c: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
-        let mut rng = Rng(seed);
-        let gt: Vec<f32> = (0..w * h * c).map(|_| rng.uniform(0.0, 1.0)).collect();
+        let mut rng = SplitMix64::new(seed);
+        let gt: Vec<f32> = (0..w * h * c).map(|_| rng.range_f32(0.0, 1.0)).collect();
         let render = gt
             .iter()
             .enumerate()
@@ -324,7 +325,7 @@ mod tests {
                 if i % 101 == 0 {
                     g
                 } else {
-                    (g + rng.uniform(-0.15, 0.15)).clamp(0.0, 1.0)
+                    (g + rng.range_f32(-0.15, 0.15)).clamp(0.0, 1.0)
                 }
             })
             .collect();

@@ -293,7 +293,8 @@ impl GpuMeshLoss {
 mod tests {
     use super::*;
     use crate::buffers::storage_from;
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
+    use scene::rng::SplitMix64;
     use train::stage2::mesh_loss::{mesh_losses, MeshLossGrads, MeshLossInputs};
     use train::stage2::MeshDepthLoss;
 
@@ -308,13 +309,13 @@ mod tests {
     }
 
     fn random_case(n: usize, seed: u64) -> Case {
-        let mut rng = Rng(seed);
-        let mut planes: Vec<f32> = (0..9 * n).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let mut rng = SplitMix64::new(seed);
+        let mut planes: Vec<f32> = (0..9 * n).map(|_| rng.range_f32(-1.0, 1.0)).collect();
         for p in 0..n {
             planes[8 * n + p] = if rng.next_u32().is_multiple_of(10) {
                 0.0
             } else {
-                rng.uniform(1.0, 3.0)
+                rng.range_f32(1.0, 3.0)
             };
             if rng.next_u32().is_multiple_of(25) {
                 planes[4 * n + 3 * p..4 * n + 3 * p + 3].fill(0.0);
@@ -325,13 +326,13 @@ mod tests {
                 if rng.next_u32().is_multiple_of(10) {
                     0.0
                 } else {
-                    rng.uniform(1.0, 3.0)
+                    rng.range_f32(1.0, 3.0)
                 }
             })
             .collect();
         let mesh_normal = (0..n)
             .map(|_| {
-                let v = [0; 3].map(|_| rng.uniform(-1.0, 1.0));
+                let v = [0; 3].map(|_| rng.range_f32(-1.0, 1.0));
                 let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-3);
                 v.map(|x| x / l)
             })
@@ -415,9 +416,9 @@ mod tests {
             let md = storage_from(&ctx, "mesh depth", &c.mesh_depth).expect("upload");
             let mn = storage_from(&ctx, "mesh normal", &c.mesh_normal).expect("upload");
             // A non-zero upstream: the surfel side must add into it.
-            let mut rng = Rng(seed + 50);
+            let mut rng = SplitMix64::new(seed + 50);
             let up0: Vec<f32> = (0..upstream_len(n))
-                .map(|_| rng.uniform(-0.01, 0.01))
+                .map(|_| rng.range_f32(-0.01, 0.01))
                 .collect();
             let up = storage_from(&ctx, "upstream", &up0).expect("upload");
             let loss = GpuMeshLoss::new(&ctx, w, h).expect("alloc");

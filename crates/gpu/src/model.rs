@@ -221,14 +221,15 @@ const MOMENT_NAMES: [&str; 5] = [
 mod tests {
     use super::*;
     use crate::test_scenes::random_surfels;
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
+    use scene::rng::SplitMix64;
 
     #[test]
     fn model_upload_and_download_round_trip() {
         let Some(ctx) = test_context() else { return };
         let surfels = random_surfels(3, 257);
         let mut moments = ModelMoments::zeros(257);
-        let mut rng = Rng(4);
+        let mut rng = SplitMix64::new(4);
         for g in [
             &mut moments.means,
             &mut moments.rotations,
@@ -238,7 +239,7 @@ mod tests {
         ] {
             g.m.iter_mut()
                 .chain(g.v.iter_mut())
-                .for_each(|x| *x = rng.uniform(0.0, 1.0));
+                .for_each(|x| *x = rng.range_f32(0.0, 1.0));
         }
         let model = GpuModel::upload(&ctx, &surfels, 7, Some(&moments)).expect("upload");
         assert_eq!((model.count(), model.step), (257, 7));

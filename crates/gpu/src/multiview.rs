@@ -882,8 +882,9 @@ mod tests {
     use super::*;
     use crate::buffers::storage_from;
     use crate::project::GpuSurfels;
-    use crate::testing::{test_context, Rng as TestRng};
+    use crate::testing::test_context;
     use glam::{DMat3, DVec3};
+    use scene::rng::SplitMix64;
     use scene::Camera;
     use splat::{CameraF, RenderOutput, RenderSettings, RenderState, SurfelGrads, Surfels};
     use train::losses::multiview::geometric_loss;
@@ -925,14 +926,14 @@ mod tests {
     /// tilted, so both terms see real errors.
     fn model_surfels(seed: u64) -> Surfels {
         let mut s = train::synthetic::sphere_surfels(3000);
-        let mut rng = TestRng(seed);
+        let mut rng = SplitMix64::new(seed);
         for m in &mut s.means {
-            let k = 1.0 + rng.uniform(-0.02, 0.02);
+            let k = 1.0 + rng.range_f32(-0.02, 0.02);
             *m = m.map(|v| v * k);
         }
         for r in &mut s.rotations {
             for c in r.iter_mut() {
-                *c += rng.uniform(-0.1, 0.1);
+                *c += rng.range_f32(-0.1, 0.1);
             }
         }
         s
@@ -1154,9 +1155,9 @@ mod tests {
                 &mut cpu_samples,
             );
 
-            let mut init_rng = TestRng(seed + 10);
+            let mut init_rng = SplitMix64::new(seed + 10);
             let initial: Vec<f32> = (0..upstream_len(n))
-                .map(|_| init_rng.uniform(-1e-4, 1e-4))
+                .map(|_| init_rng.range_f32(-1e-4, 1e-4))
                 .collect();
             let (values, cpu_planes, cpu_nb_depth, mut cpu_rng) =
                 cpu_step(&r, &nb, &config, &initial, seed);
@@ -1341,9 +1342,9 @@ mod tests {
         let n = 64 * 48;
         let config = config(0.5, 0.5, 1.0, 10, 1.0);
         let settings = MultiViewSettings::of_config(&config);
-        let mut init_rng = TestRng(3);
+        let mut init_rng = SplitMix64::new(3);
         let initial: Vec<f32> = (0..upstream_len(n))
-            .map(|_| init_rng.uniform(-1.0, 1.0))
+            .map(|_| init_rng.range_f32(-1.0, 1.0))
             .collect();
         let (values, _, cpu_nb, mut cpu_rng) = cpu_step(&r, &nb, &config, &initial, 9);
         let mut loss = GpuMultiViewLoss::new(&ctx, (64, 48), (64, 48)).expect("scratch");
@@ -1377,9 +1378,9 @@ mod tests {
 
     /// Random packed records of `count` surfels (every slot, padding included).
     fn packed(ctx: &GpuContext, count: usize, seed: u64) -> (Vec<f32>, GpuSurfelGrads) {
-        let mut rng = TestRng(seed);
+        let mut rng = SplitMix64::new(seed);
         let raw: Vec<f32> = (0..count * GRAD_STRIDE)
-            .map(|_| rng.uniform(-1.0, 1.0))
+            .map(|_| rng.range_f32(-1.0, 1.0))
             .collect();
         let grads = storage_from(ctx, "packed grads", &raw).expect("upload");
         (raw, GpuSurfelGrads { grads, count })

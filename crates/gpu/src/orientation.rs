@@ -179,17 +179,18 @@ impl GpuOrientation {
 mod tests {
     use super::*;
     use crate::buffers::storage_zeroed;
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
     use glam::DVec3;
+    use scene::rng::SplitMix64;
     use train::stage2::orientation::Orientation;
 
-    fn random_means(rng: &mut Rng, n: usize) -> Vec<[f32; 3]> {
+    fn random_means(rng: &mut SplitMix64, n: usize) -> Vec<[f32; 3]> {
         (0..n)
-            .map(|_| [0; 3].map(|_| rng.uniform(-3.0, 3.0)))
+            .map(|_| [0; 3].map(|_| rng.range_f32(-3.0, 3.0)))
             .collect()
     }
 
-    fn random_radii(rng: &mut Rng, n: usize) -> Vec<u32> {
+    fn random_radii(rng: &mut SplitMix64, n: usize) -> Vec<u32> {
         (0..n)
             .map(|_| {
                 if rng.next_u32().is_multiple_of(3) {
@@ -205,12 +206,12 @@ mod tests {
     fn accumulation_matches_train() {
         let Some(ctx) = test_context() else { return };
         let n = 5003;
-        let mut rng = Rng(0x0A);
+        let mut rng = SplitMix64::new(0x0A);
         let mut means = random_means(&mut rng, n);
         // Edge cases of normalize_or_zero: a mean at a camera centre (zero direction) and
         // non-finite means (zero direction), both visible.
         let centres: Vec<[f64; 3]> = (0..5)
-            .map(|_| [0; 3].map(|_| f64::from(rng.uniform(-8.0, 8.0))))
+            .map(|_| [0; 3].map(|_| f64::from(rng.range_f32(-8.0, 8.0))))
             .collect();
         means[7] = centres[0].map(|c| c as f32);
         means[8] = [f32::NAN, 0.0, 1.0];
@@ -226,7 +227,7 @@ mod tests {
             .collect();
         // A nonzero start, as after some iterations and a decay, with a few -0.
         let mut start: Vec<[f32; 3]> = (0..n)
-            .map(|_| [0; 3].map(|_| rng.uniform(-2.0, 2.0)))
+            .map(|_| [0; 3].map(|_| rng.range_f32(-2.0, 2.0)))
             .collect();
         start[7] = [-0.0; 3];
         start[10] = [-0.0; 3];
@@ -284,9 +285,9 @@ mod tests {
     fn uploads_and_lengths() {
         let Some(ctx) = test_context() else { return };
         let n = 300;
-        let mut rng = Rng(3);
+        let mut rng = SplitMix64::new(3);
         let acc: Vec<[f32; 3]> = (0..n)
-            .map(|_| [0; 3].map(|_| rng.uniform(-1.0, 1.0)))
+            .map(|_| [0; 3].map(|_| rng.range_f32(-1.0, 1.0)))
             .collect();
         let signs = vec![1.0f32; n];
         let gpu = GpuOrientation::upload(&ctx, &signs, &acc).expect("upload");

@@ -586,8 +586,9 @@ mod tests {
     use crate::buffers::storage_from;
     use crate::dpsr::GpuDpsr;
     use crate::test_scenes::random_surfels;
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
     use mesh::points::{sample_points, sample_points_backward, OrientedPoints, SurfelArrays};
+    use scene::rng::SplitMix64;
     use splat::Surfels;
 
     const MODES: [SampleMode; 2] = [SampleMode::Paper, SampleMode::CentreOnly];
@@ -615,7 +616,7 @@ mod tests {
         // Above every random logit (at most 4): the max opacity, tied.
         s.opacity_logits[6] = 6.0;
         s.opacity_logits[9] = 6.0;
-        let mut rng = Rng(seed ^ 0x00c0_ffee);
+        let mut rng = SplitMix64::new(seed ^ 0x00c0_ffee);
         let signs = (0..n)
             .map(|_| {
                 if rng.next_u32().is_multiple_of(2) {
@@ -922,17 +923,17 @@ mod tests {
         let (s, signs, cube) = scene(19, n);
         let host = Host::new(&s, &signs);
         let (gs, gsigns) = upload(&ctx, &s, &signs);
-        let mut rng = Rng(77);
+        let mut rng = SplitMix64::new(77);
         for mode in MODES {
             let cpu = sample_points(&host.arrays32(&s, &signs), mode, MIN_OPACITY as f32)
                 .expect("cpu points");
             let cpu64 = sample_points(&host.arrays64(), mode, MIN_OPACITY).expect("f64 points");
             let np = cpu.positions.len();
             let grad_unit: Vec<[f32; 3]> = (0..np)
-                .map(|_| [0; 3].map(|_| rng.uniform(-1.0, 1.0)))
+                .map(|_| [0; 3].map(|_| rng.range_f32(-1.0, 1.0)))
                 .collect();
             let grad_vec: Vec<[f32; 3]> = (0..np)
-                .map(|_| [0; 3].map(|_| rng.uniform(-1.0, 1.0)))
+                .map(|_| [0; 3].map(|_| rng.range_f32(-1.0, 1.0)))
                 .collect();
 
             // The CPU chain of ProxyChain::backward, in f32 and in f64.
@@ -979,7 +980,7 @@ mod tests {
             let mut sampler = poisoned_sampler(&ctx, n, mode, cube);
             sampler.forward(&ctx, &gs, &gsigns).expect("forward");
             let start: Vec<f32> = (0..GRAD_STRIDE * n)
-                .map(|_| rng.uniform(-0.1, 0.1))
+                .map(|_| rng.range_f32(-0.1, 0.1))
                 .collect();
             let mut gu_flat = grad_unit.as_flattened().to_vec();
             let mut gv_flat = grad_vec.as_flattened().to_vec();
@@ -1073,7 +1074,7 @@ mod tests {
         let (s, signs, cube) = scene(3, n);
         let host = Host::new(&s, &signs);
         let (gs, gsigns) = upload(&ctx, &s, &signs);
-        let mut rng = Rng(12);
+        let mut rng = SplitMix64::new(12);
         for mode in MODES {
             let mut sampler = GpuPointSampler::new(&ctx, n, mode, MIN_OPACITY, cube).expect("new");
             let stats = sampler.forward(&ctx, &gs, &gsigns).expect("forward");
@@ -1082,7 +1083,7 @@ mod tests {
             let mut dpsr = GpuDpsr::new(&ctx, r, 2.0).expect("dpsr");
             dpsr.forward(&ctx, &pts.positions, &pts.vectors)
                 .expect("dpsr forward");
-            let grad_phi: Vec<f32> = (0..r * r * r).map(|_| rng.uniform(-1.0, 1.0)).collect();
+            let grad_phi: Vec<f32> = (0..r * r * r).map(|_| rng.range_f32(-1.0, 1.0)).collect();
             let gpb = storage_from(&ctx, "grad phi", &grad_phi).expect("upload");
             dpsr.backward_device(&ctx, &gpb).expect("dpsr backward");
             let (gp, gv) = dpsr.grad_buffers().expect("dpsr grads");
@@ -1160,9 +1161,9 @@ mod tests {
         s.means[7] = [f32::NAN, 0.0, 0.0];
         let host = Host::new(&s, &signs);
         let (gs, gsigns) = upload(&ctx, &s, &signs);
-        let mut rng = Rng(9);
+        let mut rng = SplitMix64::new(9);
         let start: Vec<f32> = (0..GRAD_STRIDE * n)
-            .map(|_| rng.uniform(-1.0, 1.0))
+            .map(|_| rng.range_f32(-1.0, 1.0))
             .collect();
         for mode in MODES {
             let cpu = sample_points(&host.arrays32(&s, &signs), mode, MIN_OPACITY as f32)

@@ -605,8 +605,9 @@ pub fn rasterize_backward_device(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
     use glam::{DMat3, DVec3};
+    use scene::rng::SplitMix64;
     use scene::Camera;
 
     /// Camera at `centre` looking at `target`, `w x h` pixels, horizontal FOV 50 degrees,
@@ -664,12 +665,12 @@ mod tests {
     /// (at `eye`), and an exact duplicate of an earlier face (a depth tie: the lower id wins).
     fn scene_mesh(eye: DVec3) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
         let (mut p, mut t) = uv_sphere([0.0, 0.0, 0.0], 1.0, 10, 20);
-        let mut rng = Rng(7);
+        let mut rng = SplitMix64::new(7);
         for k in 0..48 {
             let base = p.len() as u32;
-            let c = [0; 3].map(|_| rng.uniform(-1.3, 1.3));
+            let c = [0; 3].map(|_| rng.range_f32(-1.3, 1.3));
             for _ in 0..3 {
-                p.push([0, 1, 2].map(|a| c[a] + rng.uniform(-0.6, 0.6)));
+                p.push([0, 1, 2].map(|a| c[a] + rng.range_f32(-0.6, 0.6)));
             }
             if k % 12 == 0 {
                 // A vertex behind the camera: the face must be skipped, not clipped.
@@ -830,11 +831,11 @@ mod tests {
         let cam = look_at(eye, DVec3::ZERO, 64, 48);
         let camf = CameraF::new(&cam);
         let cpu = mesh::raster::rasterize(&p, &t, &cam, 1e-3).expect("cpu raster");
-        let mut rng = Rng(99);
+        let mut rng = SplitMix64::new(99);
         let n = cpu.face_id.len();
-        let gd: Vec<f32> = (0..n).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let gd: Vec<f32> = (0..n).map(|_| rng.range_f32(-1.0, 1.0)).collect();
         let gn: Vec<[f32; 3]> = (0..n)
-            .map(|_| [0; 3].map(|_| rng.uniform(-1.0, 1.0)))
+            .map(|_| [0; 3].map(|_| rng.range_f32(-1.0, 1.0)))
             .collect();
         let want =
             mesh::raster::rasterize_backward(&p, &t, &cam, &cpu, &gd, &gn).expect("cpu backward");
@@ -905,11 +906,11 @@ mod tests {
         // Marching-cubes slivers seen at grazing angles: see `Diff::depth_rel_cos`.
         assert!(d.depth_rel_cos <= 1e-6 && d.depth_rel <= 2e-5 && d.normal_abs <= 1e-6);
 
-        let mut rng = Rng(3);
+        let mut rng = SplitMix64::new(3);
         let n = cpu.face_id.len();
-        let gd: Vec<f32> = (0..n).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let gd: Vec<f32> = (0..n).map(|_| rng.range_f32(-1.0, 1.0)).collect();
         let gn: Vec<[f32; 3]> = (0..n)
-            .map(|_| [0; 3].map(|_| rng.uniform(-1.0, 1.0)))
+            .map(|_| [0; 3].map(|_| rng.range_f32(-1.0, 1.0)))
             .collect();
         let want = mesh::raster::rasterize_backward(
             &host.positions,

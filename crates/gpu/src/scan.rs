@@ -97,12 +97,13 @@ impl Scan {
 mod tests {
     use super::*;
     use crate::buffers::{read_back, storage_from};
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
+    use scene::rng::SplitMix64;
 
     #[test]
     fn exclusive_scan_matches_the_running_sum() {
         let Some(ctx) = test_context() else { return };
-        let mut rng = Rng(21);
+        let mut rng = SplitMix64::new(21);
         for &n in &[0usize, 1, 5, 1023, 1024, 1025, 4097, 300_001] {
             let vals: Vec<u32> = (0..n).map(|_| rng.next_u32() % 50).collect();
             let ib = storage_from(&ctx, "in", &vals).expect("in");

@@ -94,20 +94,21 @@ pub fn sh_colors(
 mod tests {
     use super::*;
     use crate::buffers::{read_back, storage_from, storage_zeroed};
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
+    use scene::rng::SplitMix64;
 
     #[test]
     fn sh_colors_match_the_cpu_evaluation_at_every_degree() {
         let Some(ctx) = test_context() else { return };
         assert_eq!(SH_COEFFS, splat::SH_COEFFS);
         let n = 10_007;
-        let mut rng = Rng(3);
+        let mut rng = SplitMix64::new(3);
         let centre = [0.3f32, -1.2, -4.0];
         let means: Vec<[f32; 3]> = (0..n)
-            .map(|_| [0, 1, 2].map(|_| rng.uniform(-2.0, 2.0)))
+            .map(|_| [0, 1, 2].map(|_| rng.range_f32(-2.0, 2.0)))
             .collect();
         let sh: Vec<[f32; 3]> = (0..n * SH_COEFFS)
-            .map(|_| [0, 1, 2].map(|_| rng.uniform(-1.0, 1.0)))
+            .map(|_| [0, 1, 2].map(|_| rng.range_f32(-1.0, 1.0)))
             .collect();
         let mb = storage_from(&ctx, "means", &means).expect("means");
         let sb = storage_from(&ctx, "sh", &sh).expect("sh");

@@ -145,7 +145,8 @@ pub fn sort_pairs(
 mod tests {
     use super::*;
     use crate::buffers::{read_back, storage_from};
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
+    use scene::rng::SplitMix64;
 
     fn gpu_sort_u32(ctx: &GpuContext, keys: &[u32], key_bits: u32) -> (Vec<u32>, Vec<u32>) {
         let values: Vec<u32> = (0..keys.len() as u32).collect();
@@ -167,7 +168,7 @@ mod tests {
     #[test]
     fn u32_sort_matches_std_stable_sort() {
         let Some(ctx) = test_context() else { return };
-        let mut rng = Rng(11);
+        let mut rng = SplitMix64::new(11);
         for &n in &[0usize, 1, 2, 255, 256, 257, 1023, 1024, 1025, 5000, 100_000] {
             // Full-range keys, and keys from a small range (many ties: checks stability).
             let full: Vec<u32> = (0..n).map(|_| rng.next_u32()).collect();
@@ -188,7 +189,7 @@ mod tests {
     #[test]
     fn tile_depth_keys_sort_by_tile_then_depth_then_surfel() {
         let Some(ctx) = test_context() else { return };
-        let mut rng = Rng(5);
+        let mut rng = SplitMix64::new(5);
         let tiles = 300u32; // 9 bits of tile id: 41 key bits, an odd number of 6-bit passes
         for &n in &[1usize, 777, 50_001] {
             // Depths on a coarse grid so equal depths within a tile occur.
@@ -227,10 +228,10 @@ mod tests {
     fn sort_timing() {
         use std::time::Instant;
         let Some(ctx) = test_context() else { return };
-        let mut rng = Rng(3);
+        let mut rng = SplitMix64::new(3);
         let n = 600_000;
         let keys: Vec<u64> = (0..n)
-            .map(|_| tile_depth_key(rng.next_u32() % 625, rng.uniform(0.5, 9.0)))
+            .map(|_| tile_depth_key(rng.next_u32() % 625, rng.range_f32(0.5, 9.0)))
             .collect();
         let values: Vec<u32> = (0..n as u32).collect();
         for round in 0..3 {

@@ -134,17 +134,18 @@ pub fn encode_zero_rotations(
 mod tests {
     use super::*;
     use crate::buffers::{read_back, storage_from};
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
+    use scene::rng::SplitMix64;
 
     #[test]
     fn masked_add_and_rotation_freeze_match_the_cpu_rules() {
         let Some(ctx) = test_context() else { return };
-        let mut rng = Rng(9);
+        let mut rng = SplitMix64::new(9);
         let n = 1000;
-        let pixels: Vec<f32> = (0..10 * n).map(|_| rng.uniform(0.0, 1.0)).collect();
+        let pixels: Vec<f32> = (0..10 * n).map(|_| rng.range_f32(0.0, 1.0)).collect();
         let len = upstream_len(n);
-        let src: Vec<f32> = (0..len).map(|_| rng.uniform(-1.0, 1.0)).collect();
-        let dst0: Vec<f32> = (0..len).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let src: Vec<f32> = (0..len).map(|_| rng.range_f32(-1.0, 1.0)).collect();
+        let dst0: Vec<f32> = (0..len).map(|_| rng.range_f32(-1.0, 1.0)).collect();
         let (pb, sb, db) = (
             storage_from(&ctx, "pixels", &pixels).expect("up"),
             storage_from(&ctx, "src", &src).expect("up"),
@@ -167,7 +168,7 @@ mod tests {
         assert!(encode_masked_add(&ctx, &mut ctx.encoder("x"), &pb, n + 1, &sb, &db, 0.1).is_err());
 
         let count = 300;
-        let g0: Vec<f32> = (0..64 * count).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let g0: Vec<f32> = (0..64 * count).map(|_| rng.range_f32(-1.0, 1.0)).collect();
         let gb = storage_from(&ctx, "grads", &g0).expect("up");
         let mut encoder = ctx.encoder("test");
         encode_zero_rotations(&ctx, &mut encoder, &gb, count, &pb).expect("encode");

@@ -489,14 +489,15 @@ pub fn psnr_of(sum: f32, len: usize) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::{test_context, Rng};
+    use crate::testing::test_context;
+    use scene::rng::SplitMix64;
     use splat::{RenderOutput, SurfelGrads};
     use train::losses::scale::{min_axis, scale_loss};
     use train::step::accumulate_density_stats;
     use train::Model;
 
     /// Radii with about a fifth zero (culled), the rest in 1..=40.
-    fn random_radii(rng: &mut Rng, n: usize) -> Vec<u32> {
+    fn random_radii(rng: &mut SplitMix64, n: usize) -> Vec<u32> {
         (0..n)
             .map(|_| {
                 if rng.next_u32().is_multiple_of(5) {
@@ -509,9 +510,9 @@ mod tests {
     }
 
     /// Packed records with every slot random in `[-scale, scale]`.
-    fn random_packed(rng: &mut Rng, n: usize, scale: f32) -> Vec<f32> {
+    fn random_packed(rng: &mut SplitMix64, n: usize, scale: f32) -> Vec<f32> {
         (0..GRAD_STRIDE * n)
-            .map(|_| rng.uniform(-scale, scale))
+            .map(|_| rng.range_f32(-scale, scale))
             .collect()
     }
 
@@ -539,11 +540,11 @@ mod tests {
     fn density_stats_match_train() {
         let Some(ctx) = test_context() else { return };
         let n = 3001;
-        let mut rng = Rng(11);
+        let mut rng = SplitMix64::new(11);
         // Nonzero starting accumulators, as after a few views.
         let start = DensityStatsHost {
-            grad_accum: (0..n).map(|_| rng.uniform(0.0, 0.01)).collect(),
-            abs_grad_accum: (0..n).map(|_| rng.uniform(0.0, 0.02)).collect(),
+            grad_accum: (0..n).map(|_| rng.range_f32(0.0, 0.01)).collect(),
+            abs_grad_accum: (0..n).map(|_| rng.range_f32(0.0, 0.02)).collect(),
             denom: (0..n).map(|_| rng.next_u32() % 7).collect(),
             max_radii: (0..n).map(|_| (rng.next_u32() % 30) as f32).collect(),
         };
@@ -594,13 +595,13 @@ mod tests {
     #[test]
     fn density_stats_round_trip_and_check_lengths() {
         let Some(ctx) = test_context() else { return };
-        let mut rng = Rng(5);
+        let mut rng = SplitMix64::new(5);
         let n = 300;
         let host = DensityStatsHost {
-            grad_accum: (0..n).map(|_| rng.uniform(0.0, 1.0)).collect(),
-            abs_grad_accum: (0..n).map(|_| rng.uniform(0.0, 1.0)).collect(),
+            grad_accum: (0..n).map(|_| rng.range_f32(0.0, 1.0)).collect(),
+            abs_grad_accum: (0..n).map(|_| rng.range_f32(0.0, 1.0)).collect(),
             denom: (0..n).map(|_| rng.next_u32()).collect(),
-            max_radii: (0..n).map(|_| rng.uniform(0.0, 100.0)).collect(),
+            max_radii: (0..n).map(|_| rng.range_f32(0.0, 100.0)).collect(),
         };
         let stats = GpuDensityStats::upload(&ctx, &host).expect("upload");
         assert_eq!(stats.count, n);
@@ -644,10 +645,10 @@ mod tests {
     }
 
     /// Log-scales in `[-5, 1]`, a few surfels with tied smallest components.
-    fn random_log_scales(rng: &mut Rng, n: usize) -> Vec<[f32; 3]> {
+    fn random_log_scales(rng: &mut SplitMix64, n: usize) -> Vec<[f32; 3]> {
         (0..n)
             .map(|i| {
-                let mut s = [0; 3].map(|_| rng.uniform(-5.0, 1.0));
+                let mut s = [0; 3].map(|_| rng.range_f32(-5.0, 1.0));
                 if i % 97 == 0 {
                     s[2] = s[0].min(s[1]);
                 }
@@ -661,7 +662,7 @@ mod tests {
         let Some(ctx) = test_context() else { return };
         let n = 4099;
         let weight = 0.5f32;
-        let mut rng = Rng(21);
+        let mut rng = SplitMix64::new(21);
         let log_scales = random_log_scales(&mut rng, n);
         let radii = random_radii(&mut rng, n);
         // A nonzero packed buffer the gradient is added into (a render backward's output), at
@@ -758,7 +759,7 @@ mod tests {
     fn scale_loss_without_visible_surfels_or_weight_is_zero() {
         let Some(ctx) = test_context() else { return };
         let n = 700;
-        let mut rng = Rng(3);
+        let mut rng = SplitMix64::new(3);
         let log_scales = random_log_scales(&mut rng, n);
         let packed = random_packed(&mut rng, n, 1.0);
         let ls = storage_from(&ctx, "log scales", &log_scales).expect("upload");
@@ -819,13 +820,13 @@ mod tests {
         let (w, h) = (37usize, 23usize);
         let n = w * h;
         let len = 3 * n;
-        let mut rng = Rng(8);
+        let mut rng = SplitMix64::new(8);
         // The render as the compositor leaves it: RGB first, then the other planes (9 n values
         // as GpuImages::pixels), which must not enter the error.
-        let pixels: Vec<f32> = (0..10 * n).map(|_| rng.uniform(0.0, 1.0)).collect();
+        let pixels: Vec<f32> = (0..10 * n).map(|_| rng.range_f32(0.0, 1.0)).collect();
         let gt: Vec<f32> = pixels[..len]
             .iter()
-            .map(|&v| (v + rng.uniform(-0.1, 0.1)).clamp(0.0, 1.0))
+            .map(|&v| (v + rng.range_f32(-0.1, 0.1)).clamp(0.0, 1.0))
             .collect();
         let want = train::psnr(&pixels[..len], &gt);
         let pb = storage_from(&ctx, "render", &pixels).expect("upload");

@@ -218,18 +218,15 @@ pub fn nearest_points(points: &[[f32; 3]], queries: &[[f32; 3]]) -> Option<Vec<(
 mod tests {
     use super::*;
 
-    struct Rng(u64);
-    impl Rng {
-        fn f(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
-            (self.0 >> 11) as f64 / (1u64 << 53) as f64
-        }
-        fn v(&mut self, s: f64) -> DVec3 {
-            DVec3::new(self.f() - 0.5, self.f() - 0.5, self.f() - 0.5) * s
-        }
+    use scene::rng::SplitMix64;
+
+    /// A vector with coordinates uniform in [-s/2, s/2).
+    fn random_vec(rng: &mut SplitMix64, s: f64) -> DVec3 {
+        DVec3::new(
+            rng.next_f64() - 0.5,
+            rng.next_f64() - 0.5,
+            rng.next_f64() - 0.5,
+        ) * s
     }
 
     /// Reference: minimise over a dense barycentric grid, then refine locally.
@@ -248,10 +245,14 @@ mod tests {
 
     #[test]
     fn closest_point_matches_dense_sampling_in_every_region() {
-        let mut r = Rng(7);
+        let mut r = SplitMix64::new(7);
         for _ in 0..60 {
-            let (a, b, c) = (r.v(2.0), r.v(2.0), r.v(2.0));
-            let p = r.v(4.0);
+            let (a, b, c) = (
+                random_vec(&mut r, 2.0),
+                random_vec(&mut r, 2.0),
+                random_vec(&mut r, 2.0),
+            );
+            let p = random_vec(&mut r, 4.0);
             let q = closest_point_on_triangle(p, a, b, c);
             let d = q.distance(p);
             let brute = brute_distance(p, a, b, c);
@@ -278,14 +279,15 @@ mod tests {
         assert_eq!(closest_point_on_triangle(p, b, b, b), b);
     }
 
-    fn random_mesh(r: &mut Rng, faces: usize) -> Mesh {
+    fn random_mesh(r: &mut SplitMix64, faces: usize) -> Mesh {
         let mut m = Mesh::default();
         for f in 0..faces {
-            let c = r.v(2.0);
+            let c = random_vec(r, 2.0);
             // Mix of small and a few large triangles, so the radius bound matters.
             let s = if f % 25 == 0 { 1.0 } else { 0.1 };
             for _ in 0..3 {
-                m.positions.push((c + r.v(s)).as_vec3().to_array());
+                m.positions
+                    .push((c + random_vec(r, s)).as_vec3().to_array());
             }
             let b = u32::try_from(3 * f).expect("small");
             m.triangles.push([b, b + 1, b + 2]);
@@ -295,10 +297,12 @@ mod tests {
 
     #[test]
     fn exact_nearest_face_matches_brute_force() {
-        let mut r = Rng(11);
+        let mut r = SplitMix64::new(11);
         let m = random_mesh(&mut r, 300);
         let index = FaceIndex::new(&m).expect("faces");
-        let queries: Vec<[f32; 3]> = (0..400).map(|_| r.v(3.0).as_vec3().to_array()).collect();
+        let queries: Vec<[f32; 3]> = (0..400)
+            .map(|_| random_vec(&mut r, 3.0).as_vec3().to_array())
+            .collect();
         let exact = index.nearest_faces(&queries, true);
         let by_centroid = index.nearest_faces(&queries, false);
         let mut centroid_worse = 0;
@@ -327,13 +331,13 @@ mod tests {
 
     #[test]
     fn nearest_points_matches_brute_force() {
-        let mut r = Rng(3);
+        let mut r = SplitMix64::new(3);
         // Grid points share coordinates on every axis (a hard case for k-d trees).
         let points: Vec<[f32; 3]> = (0..1000)
             .map(|i| [(i % 10) as f32, ((i / 10) % 10) as f32, (i / 100) as f32])
             .collect();
         let queries: Vec<[f32; 3]> = (0..200)
-            .map(|_| (r.v(12.0) + 4.5).as_vec3().to_array())
+            .map(|_| (random_vec(&mut r, 12.0) + 4.5).as_vec3().to_array())
             .collect();
         let got = nearest_points(&points, &queries).expect("non-empty");
         for (q, (i, d)) in queries.iter().zip(&got) {

@@ -5,7 +5,7 @@ use mesh::dpsr::{prior::surface_prior_keep, DpsrError, DpsrSolver};
 use std::path::Path;
 
 mod common;
-use common::Rng;
+use scene::rng::SplitMix64;
 
 /// Tiny `.npy` reader for little-endian float64 C-order arrays.
 fn read_npy_f64(path: &Path) -> (Vec<usize>, Vec<f64>) {
@@ -99,26 +99,26 @@ fn matches_numpy_reference_r32() {
 }
 
 /// Points on a small sphere with outward normals and a random weight.
-fn sphere_points(n: usize, rng: &mut Rng) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+fn sphere_points(n: usize, rng: &mut SplitMix64) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
     let mut p = Vec::new();
     let mut v = Vec::new();
     for _ in 0..n {
-        let z = 2.0 * rng.next() - 1.0;
-        let a = std::f64::consts::TAU * rng.next();
+        let z = 2.0 * rng.next_f64() - 1.0;
+        let a = std::f64::consts::TAU * rng.next_f64();
         let s = (1.0 - z * z).sqrt();
         let dir = [s * a.cos(), s * a.sin(), z];
         p.push(
             dir.map(|d| 0.5 + 0.3 * d)
-                .map(|x| x + 0.01 * (rng.next() - 0.5)),
+                .map(|x| x + 0.01 * (rng.next_f64() - 0.5)),
         );
-        let w = 0.5 + rng.next();
+        let w = 0.5 + rng.next_f64();
         v.push(dir.map(|d| w * d));
     }
     (p, v)
 }
 
 fn fd_check(r: usize, sigma: f64, with_prior: bool, n_fd: usize) {
-    let mut rng = Rng(7 + r as u64);
+    let mut rng = SplitMix64::new(7 + r as u64);
     let (p, v) = sphere_points(40, &mut rng);
     let mut solver = DpsrSolver::<f64>::new(r, sigma).expect("solver");
     if with_prior {
@@ -128,7 +128,7 @@ fn fd_check(r: usize, sigma: f64, with_prior: bool, n_fd: usize) {
             .expect("prior");
     }
     let n = r * r * r;
-    let w: Vec<f64> = (0..n).map(|_| rng.next() - 0.5).collect();
+    let w: Vec<f64> = (0..n).map(|_| rng.next_f64() - 0.5).collect();
     let mut loss = |p: &[[f64; 3]], v: &[[f64; 3]]| -> f64 {
         let phi = solver.forward(p, v).expect("forward");
         phi.iter().zip(&w).map(|(a, b)| a * b).sum()

@@ -11,33 +11,37 @@ use mesh::raster::{rasterize, shade, shade_backward, NO_FACE};
 use scene::Camera;
 
 mod common;
-use common::Rng;
+use scene::rng::SplitMix64;
 
 #[test]
 fn point_sampling_backward_matches_finite_differences() {
-    let mut rng = Rng(21);
+    let mut rng = SplitMix64::new(21);
     let n = 6;
     let means: Vec<[f64; 3]> = (0..n)
-        .map(|_| [rng.next(), rng.next(), rng.next()])
+        .map(|_| [rng.next_f64(), rng.next_f64(), rng.next_f64()])
         .collect();
     let rotations: Vec<[f64; 4]> = (0..n)
         .map(|_| {
             [
-                rng.next() + 0.2,
-                rng.next() - 0.5,
-                rng.next() - 0.5,
-                rng.next() - 0.5,
+                rng.next_f64() + 0.2,
+                rng.next_f64() - 0.5,
+                rng.next_f64() - 0.5,
+                rng.next_f64() - 0.5,
             ]
         })
         .collect();
     let log_scales: Vec<[f64; 3]> = (0..n)
         .map(|i| {
-            let mut s = [rng.next() - 2.0, rng.next() - 2.0, rng.next() - 2.0];
+            let mut s = [
+                rng.next_f64() - 2.0,
+                rng.next_f64() - 2.0,
+                rng.next_f64() - 2.0,
+            ];
             s[i % 3] -= 2.0; // a clear normal axis, different per surfel
             s
         })
         .collect();
-    let mut opacities: Vec<f64> = (0..n).map(|_| 0.1 + 0.8 * rng.next()).collect();
+    let mut opacities: Vec<f64> = (0..n).map(|_| 0.1 + 0.8 * rng.next_f64()).collect();
     opacities[2] = 0.01; // filtered out
     let signs: Vec<f64> = (0..n)
         .map(|i| if i % 2 == 0 { 1.0 } else { -1.0 })
@@ -59,12 +63,24 @@ fn point_sampling_backward_matches_finite_differences() {
         let wp: Vec<[f64; 3]> = pts
             .positions
             .iter()
-            .map(|_| [rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5])
+            .map(|_| {
+                [
+                    rng.next_f64() - 0.5,
+                    rng.next_f64() - 0.5,
+                    rng.next_f64() - 0.5,
+                ]
+            })
             .collect();
         let wv: Vec<[f64; 3]> = pts
             .positions
             .iter()
-            .map(|_| [rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5])
+            .map(|_| {
+                [
+                    rng.next_f64() - 0.5,
+                    rng.next_f64() - 0.5,
+                    rng.next_f64() - 0.5,
+                ]
+            })
             .collect();
         let loss = |m: &[[f64; 3]], q: &[[f64; 4]], s: &[[f64; 3]], o: &[f64]| -> f64 {
             let p = arrays(m, q, s, o);
@@ -191,14 +207,14 @@ fn chain_loss(
 
 #[test]
 fn chain_backward_matches_finite_differences_in_f64() {
-    let mut rng = Rng(8);
+    let mut rng = SplitMix64::new(8);
     // Points on an ellipsoid with outward normals, in world units around (2, -1, 0.5).
     let c = [2.0, -1.0, 0.5];
     let ax = [0.8, 0.6, 0.7];
     let (mut x, mut nrm) = (Vec::new(), Vec::new());
     for _ in 0..150 {
-        let z = 2.0 * rng.next() - 1.0;
-        let a = std::f64::consts::TAU * rng.next();
+        let z = 2.0 * rng.next_f64() - 1.0;
+        let a = std::f64::consts::TAU * rng.next_f64();
         let s = (1.0 - z * z).sqrt();
         let d = [s * a.cos(), s * a.sin(), z];
         x.push([0, 1, 2].map(|k| c[k] + ax[k] * d[k]));
@@ -229,9 +245,15 @@ fn chain_backward_matches_finite_differences_in_f64() {
         face_id: raster.face_id.clone(),
     };
     let npx = fixed.face_id.len();
-    let gd: Vec<f64> = (0..npx).map(|_| rng.next() - 0.5).collect();
+    let gd: Vec<f64> = (0..npx).map(|_| rng.next_f64() - 0.5).collect();
     let gn: Vec<[f64; 3]> = (0..npx)
-        .map(|_| [rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5])
+        .map(|_| {
+            [
+                rng.next_f64() - 0.5,
+                rng.next_f64() - 0.5,
+                rng.next_f64() - 0.5,
+            ]
+        })
         .collect();
     // Analytic backward: raster -> MC -> solve -> normalise.
     let v: Vec<[f64; 3]> = vertex_positions(&fixed.crossings, &phi, 0.0, 0.5)

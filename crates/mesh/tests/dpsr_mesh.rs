@@ -7,10 +7,11 @@ use mesh::spatial::FaceIndex;
 use mesh::Mesh;
 
 mod common;
-use common::{assert_closed_oriented, signed_volume, Rng};
+use common::{assert_closed_oriented, signed_volume};
+use scene::rng::SplitMix64;
 
 /// `n` points on the mesh by area, with the faces' unit normals.
-fn sample_on_mesh(m: &Mesh, n: usize, rng: &mut Rng) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+fn sample_on_mesh(m: &Mesh, n: usize, rng: &mut SplitMix64) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
     let mut cdf = Vec::with_capacity(m.face_count());
     let mut total = 0.0;
     for f in 0..m.face_count() {
@@ -20,10 +21,10 @@ fn sample_on_mesh(m: &Mesh, n: usize, rng: &mut Rng) -> (Vec<[f32; 3]>, Vec<[f32
     }
     let (mut p, mut nr) = (Vec::new(), Vec::new());
     for _ in 0..n {
-        let x = rng.next() * total;
+        let x = rng.next_f64() * total;
         let f = cdf.partition_point(|&c| c < x).min(m.face_count() - 1);
         let [a, b, c] = m.triangles[f].map(|v| m.positions[v as usize].map(f64::from));
-        let (mut u, mut v) = (rng.next(), rng.next());
+        let (mut u, mut v) = (rng.next_f64(), rng.next_f64());
         if u + v > 1.0 {
             (u, v) = (1.0 - u, 1.0 - v);
         }
@@ -37,8 +38,8 @@ fn sample_on_mesh(m: &Mesh, n: usize, rng: &mut Rng) -> (Vec<[f32; 3]>, Vec<[f32
 
 /// Symmetric Chamfer distance (mean of both directions' mean point-to-mesh distance).
 fn chamfer(a: &Mesh, b: &Mesh, n: usize) -> f64 {
-    let mut rng = Rng(99);
-    let one_way = |from: &Mesh, to: &Mesh, rng: &mut Rng| {
+    let mut rng = SplitMix64::new(99);
+    let one_way = |from: &Mesh, to: &Mesh, rng: &mut SplitMix64| {
         let (pts, _) = sample_on_mesh(from, n, rng);
         let index = FaceIndex::new(to).expect("faces");
         let d = index.nearest_faces(&pts, true);
@@ -49,12 +50,12 @@ fn chamfer(a: &Mesh, b: &Mesh, n: usize) -> f64 {
 
 #[test]
 fn sphere_points_give_a_closed_outward_sphere() {
-    let mut rng = Rng(5);
+    let mut rng = SplitMix64::new(5);
     let (c, r, res) = ([0.3, -1.2, 2.0], 0.8, 48);
     let (mut p, mut n) = (Vec::new(), Vec::new());
     for _ in 0..20_000 {
-        let z = 2.0 * rng.next() - 1.0;
-        let a = std::f64::consts::TAU * rng.next();
+        let z = 2.0 * rng.next_f64() - 1.0;
+        let a = std::f64::consts::TAU * rng.next_f64();
         let s = (1.0 - z * z).sqrt();
         let d = [s * a.cos(), s * a.sin(), z];
         p.push([0, 1, 2].map(|k| (c[k] + r * d[k]) as f32));
@@ -128,7 +129,7 @@ fn reconstruct_gt(test: &str, file: &str, threshold: f64) {
         return;
     };
     let gt = mesh::io::read_mesh(&path).expect("ground-truth mesh");
-    let mut rng = Rng(17);
+    let mut rng = SplitMix64::new(17);
     let (p, n) = sample_on_mesh(&gt, 200_000, &mut rng);
     let m = poisson_mesh(&p, &n, None, &PoissonOptions::default()).expect("mesh");
     assert_closed_oriented(&m);
@@ -199,9 +200,9 @@ fn degenerate_inputs_give_errors_or_empty_meshes() {
     );
     // A field without a sign change at 0 (a plane of points with tiny weights facing one way,
     // whose field stays on one side): whatever the field, no panic, and a closed mesh if any.
-    let mut rng = Rng(3);
+    let mut rng = SplitMix64::new(3);
     let plane: Vec<[f32; 3]> = (0..500)
-        .map(|_| [rng.next() as f32, rng.next() as f32, 0.5])
+        .map(|_| [rng.next_f64() as f32, rng.next_f64() as f32, 0.5])
         .collect();
     let up = vec![[0.0f32, 0.0, 1.0]; plane.len()];
     let m = poisson_mesh(

@@ -7,7 +7,8 @@ use mesh::isosurface::{
 };
 
 mod common;
-use common::{signed_volume, Rng};
+use common::signed_volume;
+use scene::rng::SplitMix64;
 
 /// Asserts no face repeats a vertex, then that the mesh is closed and consistently oriented;
 /// returns the Euler characteristic.
@@ -35,10 +36,10 @@ fn grid(dims: [usize; 3], mut f: impl FnMut(f64, f64, f64) -> f64) -> Vec<f32> {
 
 #[test]
 fn random_fields_padded_are_closed_and_oriented() {
-    let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
+    let mut rng = SplitMix64::new(1);
     for dims in [[5usize, 6, 7], [9, 9, 9], [12, 4, 10]] {
         for _ in 0..6 {
-            let v = grid(dims, |_, _, _| rng.next() - 0.5);
+            let v = grid(dims, |_, _, _| rng.next_f64() - 0.5);
             let m = marching_cubes_padded(&v, dims, 0.0, 1.0).expect("valid");
             assert!(!m.triangles.is_empty());
             assert_closed_oriented(&m);
@@ -139,8 +140,8 @@ fn bad_input_is_an_error_or_empty() {
 #[test]
 fn backward_matches_finite_differences_in_f64() {
     let dims = [6usize, 7, 5];
-    let mut rng = Rng(42);
-    let v32 = grid(dims, |_, _, _| rng.next() - 0.5);
+    let mut rng = SplitMix64::new(42);
+    let v32 = grid(dims, |_, _, _| rng.next_f64() - 0.5);
     let (iso, pad) = (0.05, 0.7);
     let m = marching_cubes_padded(&v32, dims, iso as f32, pad as f32).expect("valid");
     let v: Vec<f64> = v32.iter().map(|&x| f64::from(x)).collect();
@@ -148,7 +149,13 @@ fn backward_matches_finite_differences_in_f64() {
     let w: Vec<[f64; 3]> = m
         .crossings
         .iter()
-        .map(|_| [rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5])
+        .map(|_| {
+            [
+                rng.next_f64() - 0.5,
+                rng.next_f64() - 0.5,
+                rng.next_f64() - 0.5,
+            ]
+        })
         .collect();
     let loss = |vals: &[f64]| -> f64 {
         vertex_positions(&m.crossings, vals, iso, pad)

@@ -6,7 +6,7 @@ use mesh::raster::{rasterize, rasterize_backward, shade, shade_backward, RasterE
 use scene::Camera;
 
 mod common;
-use common::Rng;
+use scene::rng::SplitMix64;
 
 /// A camera at the origin looking along +z (world = camera axes), `w x h`, centred.
 fn camera(w: u32, h: u32) -> Camera {
@@ -140,11 +140,17 @@ fn backward_matches_finite_differences_in_f64() {
     let out = rasterize(&p32, &t, &cam, 1e-3).expect("raster");
     let covered = out.face_id.iter().filter(|&&f| f != NO_FACE).count();
     assert!(covered > 200, "the mesh is in view ({covered} pixels)");
-    let mut rng = Rng(11);
+    let mut rng = SplitMix64::new(11);
     let npx = out.face_id.len();
-    let gd: Vec<f64> = (0..npx).map(|_| rng.next() - 0.5).collect();
+    let gd: Vec<f64> = (0..npx).map(|_| rng.next_f64() - 0.5).collect();
     let gn: Vec<[f64; 3]> = (0..npx)
-        .map(|_| [rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5])
+        .map(|_| {
+            [
+                rng.next_f64() - 0.5,
+                rng.next_f64() - 0.5,
+                rng.next_f64() - 0.5,
+            ]
+        })
         .collect();
     let p: Vec<[f64; 3]> = p32.iter().map(|q| q.map(f64::from)).collect();
     // Fixed face ids: the backward's model (no silhouette term).

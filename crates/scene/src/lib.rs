@@ -15,6 +15,7 @@ pub mod neighbours;
 pub mod options;
 pub mod ply;
 pub mod resample;
+pub mod rng;
 pub mod summary;
 pub mod test_data;
 mod transforms;

@@ -7,25 +7,11 @@ mod common;
 use scene::colmap::binary::{
     encode_cameras, encode_images, encode_points3d, parse_cameras, parse_images, parse_points3d,
 };
+use scene::rng::SplitMix64;
 use scene::{load_cameras, LoadOptions};
 use std::path::Path;
 
-/// xorshift64*: deterministic, no dependency.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
-
-fn mutate(rng: &mut Rng, src: &[u8]) -> Vec<u8> {
+fn mutate(rng: &mut SplitMix64, src: &[u8]) -> Vec<u8> {
     let mut b = src.to_vec();
     for _ in 0..1 + rng.below(4) {
         match rng.below(6) {
@@ -35,17 +21,17 @@ fn mutate(rng: &mut Rng, src: &[u8]) -> Vec<u8> {
             }
             1 if !b.is_empty() => {
                 let i = rng.below(b.len());
-                b[i] = rng.next() as u8;
+                b[i] = rng.next_u64() as u8;
             }
             2 => b.truncate(rng.below(b.len() + 1)),
             3 => {
                 let i = rng.below(b.len() + 1);
-                b.insert(i, rng.next() as u8);
+                b.insert(i, rng.next_u64() as u8);
             }
             4 if b.len() >= 8 => {
                 // A 64-bit word (often a count or a size) set to an extreme value.
                 let i = rng.below(b.len() - 7);
-                let v = [u64::MAX, 1 << 40, 0, rng.next()][rng.below(4)];
+                let v = [u64::MAX, 1 << 40, 0, rng.next_u64()][rng.below(4)];
                 b[i..i + 8].copy_from_slice(&v.to_le_bytes());
             }
             _ if b.len() >= 8 => {
@@ -69,7 +55,7 @@ fn mutated_binaries_never_panic() {
         encode_images(&m.images),
         encode_points3d(&m.points),
     ];
-    let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
+    let mut rng = SplitMix64::new(1);
     let mut errors = 0;
     for round in 0..3000 {
         let which = round % 3;
@@ -100,7 +86,7 @@ fn mutated_scenes_never_panic_in_the_loader() {
                 (path, bytes)
             })
             .collect();
-    let mut rng = Rng(42);
+    let mut rng = SplitMix64::new(42);
     for round in 0..300 {
         let (path, bytes) = &originals[round % 3];
         std::fs::write(path, mutate(&mut rng, bytes)).expect("write");

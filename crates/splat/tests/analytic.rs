@@ -5,6 +5,7 @@
 mod common;
 
 use glam::{DMat3, DVec3};
+use scene::rng::SplitMix64;
 use scene::Camera;
 use splat::{
     depth_normal, render, render_backward, CameraF, RenderError, RenderGrads, RenderSettings,
@@ -145,22 +146,22 @@ fn a_plane_of_surfels_gives_its_depth_and_normal_exactly() {
 }
 
 fn random_surfels(seed: u64, n: usize) -> Surfels {
-    let mut rng = common::Rng(seed);
+    let mut rng = SplitMix64::new(seed);
     let mut s = Surfels::default();
     for _ in 0..n {
         let mut sh = [[0.0f32; 3]; SH_COEFFS];
         for c in sh.iter_mut() {
-            *c = [0, 1, 2].map(|_| rng.uniform(-0.3, 0.3) as f32);
+            *c = [0, 1, 2].map(|_| rng.range(-0.3, 0.3) as f32);
         }
         s.push(
-            [0, 1, 2].map(|_| rng.uniform(-1.0, 1.0) as f32),
-            [0, 1, 2, 3].map(|_| rng.uniform(-1.0, 1.0) as f32),
+            [0, 1, 2].map(|_| rng.range(-1.0, 1.0) as f32),
+            [0, 1, 2, 3].map(|_| rng.range(-1.0, 1.0) as f32),
             [
-                rng.uniform(-3.5, -2.0) as f32,
-                rng.uniform(-3.5, -2.0) as f32,
+                rng.range(-3.5, -2.0) as f32,
+                rng.range(-3.5, -2.0) as f32,
                 -6.0,
             ],
-            rng.uniform(-2.0, 3.0) as f32,
+            rng.range(-2.0, 3.0) as f32,
             &sh,
         );
     }

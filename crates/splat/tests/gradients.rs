@@ -6,32 +6,31 @@
 
 mod common;
 
-use common::Rng;
+use scene::rng::SplitMix64;
 use splat::{
     depth_normal, depth_normal_backward, render_backward_params, render_params, CameraF,
     RenderGrads, RenderOutput, RenderSettings, RenderState, SurfelBuffers, SH_COEFFS,
 };
 
 fn random_scene(seed: u64, n: usize) -> SurfelBuffers<f64> {
-    let mut rng = Rng(seed);
+    let mut rng = SplitMix64::new(seed);
     let mut s = SurfelBuffers::default();
     for _ in 0..n {
-        s.means.push([0, 1, 2].map(|_| rng.uniform(-0.6, 0.6)));
-        s.rotations
-            .push([0, 1, 2, 3].map(|_| rng.uniform(-1.0, 1.0)));
+        s.means.push([0, 1, 2].map(|_| rng.range(-0.6, 0.6)));
+        s.rotations.push([0, 1, 2, 3].map(|_| rng.range(-1.0, 1.0)));
         let thin = (rng.next_u64() % 3) as usize;
         s.log_scales.push([0, 1, 2].map(|k| {
             if k == thin {
-                rng.uniform(-4.5, -3.5)
+                rng.range(-4.5, -3.5)
             } else {
-                rng.uniform(-2.6, -1.8)
+                rng.range(-2.6, -1.8)
             }
         }));
-        let o: f64 = rng.uniform(0.1, 0.5);
+        let o: f64 = rng.range(0.1, 0.5);
         s.opacity_logits.push((o / (1.0 - o)).ln());
         for k in 0..SH_COEFFS {
             let amp = if k == 0 { 1.0 } else { 0.15 };
-            s.sh.push([0, 1, 2].map(|_| rng.uniform(-amp, amp)));
+            s.sh.push([0, 1, 2].map(|_| rng.range(-amp, amp)));
         }
     }
     s
@@ -48,8 +47,8 @@ enum Out {
 }
 
 fn weights(seed: u64, n: usize) -> Vec<f64> {
-    let mut rng = Rng(seed);
-    (0..n).map(|_| rng.uniform(-1.0, 1.0)).collect()
+    let mut rng = SplitMix64::new(seed);
+    (0..n).map(|_| rng.range(-1.0, 1.0)).collect()
 }
 
 fn loss(o: &RenderOutput<f64>, which: Out, w3: &[f64], w1: &[f64]) -> f64 {
@@ -192,9 +191,9 @@ fn depth_normal_backward_matches_finite_differences() {
         10.0,
     );
     let camf = CameraF::<f64>::new(&cam);
-    let mut rng = Rng(3);
+    let mut rng = SplitMix64::new(3);
     let depth: Vec<f64> = (0..12 * 9)
-        .map(|p| 2.0 + 0.1 * (p % 12) as f64 + rng.uniform(-0.05, 0.05))
+        .map(|p| 2.0 + 0.1 * (p % 12) as f64 + rng.range(-0.05, 0.05))
         .collect();
     let w = weights(5, 3 * 12 * 9);
     let l = |d: &[f64]| {

@@ -1,4 +1,5 @@
-//! The trainer's own small random number generator (SplitMix64 seeding a xoshiro256++ stream).
+//! The trainer's own small random number generator (xoshiro256++, seeded by
+//! `scene::rng::SplitMix64`).
 //!
 //! Training must be reproducible for the same `--seed` and thread count, and a resumed run must
 //! continue the exact stream, so the generator is a plain value whose state is four `u64`s that
@@ -13,16 +14,9 @@ pub struct Rng {
 impl Rng {
     /// A generator seeded through SplitMix64 (any seed, including 0, gives a good state).
     pub fn new(seed: u64) -> Self {
-        let mut x = seed;
-        let mut next = || {
-            x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = x;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        };
+        let mut seeder = scene::rng::SplitMix64::new(seed);
         Self {
-            state: [next(), next(), next(), next()],
+            state: std::array::from_fn(|_| seeder.next_u64()),
         }
     }
 

@@ -4,22 +4,12 @@
 
 use mesh::points::{SampleMode, UnitCube};
 use mesh::raster::{rasterize, shade, shade_backward, NO_FACE};
+use scene::rng::SplitMix64;
 use train::stage2::mesh_loss::{mesh_losses, MeshLossGrads, MeshLossInputs};
 use train::stage2::proxy::{ProxyChain, ProxyInputs};
 use train::stage2::{MeshDepthLoss, Stage2Config};
 use train::synthetic::{look_at, quaternion_from_z, sphere_chamfer, sphere_scene};
 use train::{warmup, RunOptions, TrainConfig};
-
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
 
 /// Surfel parameters in f64.
 #[derive(Clone)]
@@ -70,7 +60,7 @@ fn loss(p: &Params, chain: &mut ProxyChain<f64>, fixed: &Fixed, cam: &scene::Cam
 
 #[test]
 fn mesh_loss_gradient_reaching_the_surfels_matches_finite_differences() {
-    let mut rng = Lcg(5);
+    let mut rng = SplitMix64::new(5);
     let n = 90;
     let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
     let ax = [0.9, 0.7, 0.8];
@@ -90,15 +80,18 @@ fn mesh_loss_gradient_reaching_the_surfels_matches_finite_differences() {
             r * (golden * i as f64).sin(),
         ];
         p.means
-            .push([0, 1, 2].map(|k| ax[k] * d[k] + 0.02 * (rng.next() - 0.5)));
+            .push([0, 1, 2].map(|k| ax[k] * d[k] + 0.02 * (rng.next_f64() - 0.5)));
         let g = [0, 1, 2].map(|k| d[k] / ax[k]);
         let l = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
         let q = quaternion_from_z(g.map(|x| x / l)).map(f64::from);
         p.rotations
-            .push([0, 1, 2, 3].map(|k| q[k] + 0.05 * (rng.next() - 0.5)));
-        p.log_scales
-            .push([-1.8 + 0.2 * rng.next(), -1.9 + 0.2 * rng.next(), -5.0]);
-        p.logits.push(2.0 * rng.next() - 0.5);
+            .push([0, 1, 2, 3].map(|k| q[k] + 0.05 * (rng.next_f64() - 0.5)));
+        p.log_scales.push([
+            -1.8 + 0.2 * rng.next_f64(),
+            -1.9 + 0.2 * rng.next_f64(),
+            -5.0,
+        ]);
+        p.logits.push(2.0 * rng.next_f64() - 0.5);
         p.signs.push(1.0);
     }
     let cube = UnitCube::around(&p.means).expect("cube");
@@ -121,9 +114,9 @@ fn mesh_loss_gradient_reaching_the_surfels_matches_finite_differences() {
             surfel_depth: raster
                 .depth
                 .iter()
-                .map(|&z| f64::from(z) * (1.0 + 0.2 * (rng.next() - 0.5)))
+                .map(|&z| f64::from(z) * (1.0 + 0.2 * (rng.next_f64() - 0.5)))
                 .collect(),
-            surfel_normal: (0..3 * npx).map(|_| rng.next() - 0.5).collect(),
+            surfel_normal: (0..3 * npx).map(|_| rng.next_f64() - 0.5).collect(),
         };
         // Analytic: mesh losses -> shading -> proxy chain.
         let (depth, normal) = shade(chain.vertices(), chain.triangles(), &cam, &fixed.face_id);

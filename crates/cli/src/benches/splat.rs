@@ -7,24 +7,11 @@
 
 use eval::bench::Benchmark;
 use glam::{DMat3, DVec3};
+use scene::rng::SplitMix64;
 use scene::Camera;
 use splat::{
     render, render_backward, RenderGrads, RenderSettings, RenderState, Surfels, SH_COEFFS,
 };
-
-/// SplitMix64, so the benchmark inputs are fixed without a dependency.
-struct Rng(u64);
-
-impl Rng {
-    fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        lo + (hi - lo) * ((z >> 40) as f32 / (1u64 << 24) as f32)
-    }
-}
 
 pub(super) fn camera(size: u32) -> Camera {
     // At (0, -4, 0) looking at the origin, image y along world -z.
@@ -44,30 +31,30 @@ pub(super) fn camera(size: u32) -> Camera {
 }
 
 pub(super) fn surfels(n: usize) -> Surfels {
-    let mut rng = Rng(3);
+    let mut rng = SplitMix64::new(3);
     let mut s = Surfels::default();
     while s.count() < n {
-        let p = [0, 1, 2].map(|_| rng.uniform(-1.2, 1.2));
+        let p = [0, 1, 2].map(|_| rng.range_f32(-1.2, 1.2));
         if p.iter().map(|v| v * v).sum::<f32>() > 1.44 {
             continue;
         }
         let mut sh = [[0.0f32; 3]; SH_COEFFS];
         for c in &mut sh {
-            *c = [0, 1, 2].map(|_| rng.uniform(-0.3, 0.3));
+            *c = [0, 1, 2].map(|_| rng.range_f32(-0.3, 0.3));
         }
-        let thin = (rng.uniform(0.0, 2.999) as usize).min(2);
+        let thin = (rng.range_f32(0.0, 2.999) as usize).min(2);
         let ls = [0, 1, 2].map(|k| {
             if k == thin {
                 -7.0
             } else {
-                rng.uniform(-5.0, -4.0)
+                rng.range_f32(-5.0, -4.0)
             }
         });
         s.push(
             p,
-            [0, 1, 2, 3].map(|_| rng.uniform(-1.0, 1.0)),
+            [0, 1, 2, 3].map(|_| rng.range_f32(-1.0, 1.0)),
             ls,
-            rng.uniform(-1.5, 2.5),
+            rng.range_f32(-1.5, 2.5),
             &sh,
         );
     }

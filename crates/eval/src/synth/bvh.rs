@@ -208,7 +208,7 @@ impl Bvh {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::SplitMix64;
+    use scene::rng::SplitMix64;
 
     #[test]
     fn matches_brute_force_on_random_rays() {

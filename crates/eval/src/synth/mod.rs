@@ -36,11 +36,11 @@ pub use layout::{Placement, Surroundings};
 pub use rig::{fibonacci_sphere, look_at_origin, synth_cameras, Rig, RigParams, RIG_NAMES};
 
 use crate::error::EvalError;
-use crate::rng::SplitMix64;
 use crate::sampling::{sample_surface_uniform, validate_mesh};
 use appearance::Material;
 use layout::World;
 use mesh::Mesh;
+use scene::rng::SplitMix64;
 use scene::Camera;
 use std::path::Path;
 

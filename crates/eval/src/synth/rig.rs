@@ -15,8 +15,8 @@
 
 use super::SynthOptions;
 use crate::error::EvalError;
-use crate::rng::SplitMix64;
 use glam::{DMat3, DVec3};
+use scene::rng::SplitMix64;
 use scene::Camera;
 
 /// Names accepted by [`Rig::from_name`].

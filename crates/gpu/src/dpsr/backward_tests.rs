@@ -1,23 +1,24 @@
 use super::super::GpuDpsr;
 use crate::buffers::storage_from;
 use crate::error::GpuError;
-use crate::testing::{test_context, Rng};
+use crate::testing::test_context;
 use crate::GpuContext;
 use mesh::dpsr::prior::surface_prior_keep;
 use mesh::dpsr::{DpsrError, DpsrGrads, DpsrSolver};
+use scene::rng::SplitMix64;
 
 /// `count` points on a sphere inside the unit cube with outward normals times random weights.
-fn weighted_sphere(rng: &mut Rng, count: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+fn weighted_sphere(rng: &mut SplitMix64, count: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
     let (centre, radius) = ([0.5f32, 0.47, 0.52], 0.3f32);
     let mut points = Vec::with_capacity(count);
     let mut vectors = Vec::with_capacity(count);
     while points.len() < count {
-        let v = [0; 3].map(|_| rng.uniform(-1.0, 1.0));
+        let v = [0; 3].map(|_| rng.range_f32(-1.0, 1.0));
         let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         if !(0.1..=1.0).contains(&len) {
             continue;
         }
-        let w = rng.uniform(0.5, 1.5);
+        let w = rng.range_f32(0.5, 1.5);
         points.push([0, 1, 2].map(|a| centre[a] + radius * v[a] / len));
         vectors.push(v.map(|x| w * x / len));
     }
@@ -46,10 +47,10 @@ fn relative_error<T: Copy + Into<f64>>(a: &[[f32; 3]], b: &[[T; 3]]) -> f64 {
 /// GPU vs CPU backward (f32 and f64) for one random `dL/dphi`; returns the relative errors
 /// against the f32 CPU (points, vectors).
 fn compare(ctx: &GpuContext, r: usize, sigma: f64, prior: bool, count: usize) -> (f64, f64) {
-    let mut rng = Rng(2000 + r as u64);
+    let mut rng = SplitMix64::new(2000 + r as u64);
     let (points, vectors) = weighted_sphere(&mut rng, count);
     let keep = prior.then(|| surface_prior_keep(&points[..count / 4], r));
-    let grad_phi: Vec<f32> = (0..r * r * r).map(|_| rng.uniform(-1.0, 1.0)).collect();
+    let grad_phi: Vec<f32> = (0..r * r * r).map(|_| rng.range_f32(-1.0, 1.0)).collect();
 
     let mut cpu = DpsrSolver::<f32>::new(r, sigma).expect("cpu solver");
     cpu.set_surface_prior(keep.clone()).expect("cpu prior");
@@ -141,10 +142,10 @@ fn bits(g: &DpsrGrads<f32>) -> Vec<u32> {
 #[test]
 fn backward_is_deterministic_and_repeatable() {
     let Some(ctx) = test_context() else { return };
-    let mut rng = Rng(5);
+    let mut rng = SplitMix64::new(5);
     let r = 20;
     let (points, vectors) = weighted_sphere(&mut rng, 2000);
-    let grad_phi: Vec<f32> = (0..r * r * r).map(|_| rng.uniform(-1.0, 1.0)).collect();
+    let grad_phi: Vec<f32> = (0..r * r * r).map(|_| rng.range_f32(-1.0, 1.0)).collect();
     let mut gpu = GpuDpsr::new(&ctx, r, 0.0).expect("solver");
     gpu.set_surface_prior(Some(surface_prior_keep(&points[..500], r)))
         .expect("prior");

@@ -1,15 +1,16 @@
 use super::*;
-use crate::testing::{test_context, Rng};
+use crate::testing::test_context;
 use mesh::dpsr::prior::surface_prior_keep;
 use mesh::dpsr::DpsrSolver;
+use scene::rng::SplitMix64;
 
 /// `count` points on a sphere inside the unit cube with outward unit normals.
-fn sphere(rng: &mut Rng, count: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+fn sphere(rng: &mut SplitMix64, count: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
     let (centre, radius) = ([0.5f32, 0.47, 0.52], 0.3f32);
     let mut points = Vec::with_capacity(count);
     let mut normals = Vec::with_capacity(count);
     while points.len() < count {
-        let v = [0; 3].map(|_| rng.uniform(-1.0, 1.0));
+        let v = [0; 3].map(|_| rng.range_f32(-1.0, 1.0));
         let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         if !(0.1..=1.0).contains(&len) {
             continue;
@@ -58,11 +59,11 @@ fn radices_cover_products_of_2_3_5_only() {
 #[test]
 fn fft_matches_direct_dft() {
     let Some(ctx) = test_context() else { return };
-    let mut rng = Rng(7);
+    let mut rng = SplitMix64::new(7);
     for r in [6, 8, 10, 12, 20] {
         let solver = GpuDpsr::new(&ctx, r, 0.0).expect("solver");
         let data: Vec<[f32; 2]> = (0..r * r * r)
-            .map(|_| [rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0)])
+            .map(|_| [rng.range_f32(-1.0, 1.0), rng.range_f32(-1.0, 1.0)])
             .collect();
         let gpu = solver.fft_only(&ctx, &data).expect("fft");
         let reference = direct_dft(&data, r);
@@ -82,13 +83,13 @@ fn fft_matches_direct_dft() {
 
 /// GPU vs CPU forward: max |phi_gpu - phi_cpu| and the relative shift / corner differences.
 fn compare(ctx: &GpuContext, r: usize, sigma: f64, prior: bool, count: usize) -> f32 {
-    let mut rng = Rng(1000 + r as u64);
+    let mut rng = SplitMix64::new(1000 + r as u64);
     let (points, normals) = sphere(&mut rng, count);
     // Per-point weights as the trainer's w n.
     let vectors: Vec<[f32; 3]> = normals
         .iter()
         .map(|n| {
-            let w = rng.uniform(0.5, 1.5);
+            let w = rng.range_f32(0.5, 1.5);
             n.map(|x| w * x)
         })
         .collect();
@@ -145,7 +146,7 @@ fn forward_matches_cpu_mixed_radix_with_prior_and_sigma() {
 #[test]
 fn forward_is_deterministic() {
     let Some(ctx) = test_context() else { return };
-    let mut rng = Rng(3);
+    let mut rng = SplitMix64::new(3);
     let (points, normals) = sphere(&mut rng, 2000);
     let mut gpu = GpuDpsr::new(&ctx, 20, 0.0).expect("solver");
     gpu.forward(&ctx, &points, &normals).expect("forward");
@@ -189,7 +190,7 @@ fn bad_inputs_are_errors() {
 #[test]
 fn field_buffer_feeds_device_marching_cubes() {
     let Some(ctx) = test_context() else { return };
-    let mut rng = Rng(11);
+    let mut rng = SplitMix64::new(11);
     let (points, normals) = sphere(&mut rng, 2000);
     let r = 24;
     let mut gpu = GpuDpsr::new(&ctx, r, 0.0).expect("solver");
@@ -209,7 +210,7 @@ fn field_buffer_feeds_device_marching_cubes() {
 #[test]
 fn forward_from_device_points_equals_forward_from_host_points() {
     let Some(ctx) = test_context() else { return };
-    let mut rng = Rng(5);
+    let mut rng = SplitMix64::new(5);
     let (p, n) = sphere(&mut rng, 2000);
     let mut sums = [0.0f64; 3];
     for v in &n {

@@ -5,17 +5,6 @@ use mesh::isosurface::IsoMesh;
 use mesh::Mesh;
 use std::collections::HashMap;
 
-/// Small deterministic generator (xorshift64*), uniform in [0, 1).
-pub struct Rng(pub u64);
-impl Rng {
-    pub fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// A triangle mesh as vertex positions and index triples.
 pub trait Triangles {
     fn positions(&self) -> &[[f32; 3]];

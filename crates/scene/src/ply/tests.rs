@@ -2,6 +2,7 @@
 //! shared real files, and a bounded random-mutation fuzz of the reader.
 
 use super::*;
+use crate::rng::SplitMix64;
 use crate::test_data::data_path;
 use std::path::Path;
 
@@ -269,22 +270,7 @@ fn reads_shared_splat_file() {
     assert!(raw.ends_with(&mine[mine.len() - 600 * 62 * 4..]));
 }
 
-/// Deterministic xorshift generator for the fuzz test.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        self.0
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
-
-fn mutate(rng: &mut Rng, base: &[u8]) -> Vec<u8> {
+fn mutate(rng: &mut SplitMix64, base: &[u8]) -> Vec<u8> {
     let mut b = base.to_vec();
     for _ in 0..1 + rng.below(4) {
         let len = b.len();
@@ -298,7 +284,7 @@ fn mutate(rng: &mut Rng, base: &[u8]) -> Vec<u8> {
             1 => {
                 let i = rng.below(len);
                 if let Some(x) = b.get_mut(i) {
-                    *x = rng.next() as u8;
+                    *x = rng.next_u64() as u8;
                 }
             }
             2 => b.truncate(rng.below(len + 1)),
@@ -306,7 +292,7 @@ fn mutate(rng: &mut Rng, base: &[u8]) -> Vec<u8> {
                 let i = rng.below(len + 1);
                 let n = rng.below(8);
                 for _ in 0..n {
-                    b.insert(i, rng.next() as u8);
+                    b.insert(i, rng.next_u64() as u8);
                 }
             }
             4 => {
@@ -347,7 +333,7 @@ fn fuzzed_inputs_never_panic() {
         encode_ply(&data, Format::BinaryBigEndian, Path::new("f")).expect("encodes"),
         encode_ply(&data, Format::Ascii, Path::new("f")).expect("encodes"),
     ];
-    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+    let mut rng = SplitMix64::new(1);
     let mut parsed = 0;
     for n in 0..4000 {
         let m = mutate(&mut rng, &bases[n % 3]);

@@ -1,5 +1,7 @@
-//! A tiny deterministic random number generator (SplitMix64), so that every sampled metric and
-//! every synthesised scene is reproducible from its seed without an extra dependency.
+//! The workspace's one small deterministic random number generator (SplitMix64): sampled
+//! metrics, synthesised scenes, benchmark inputs and test data are reproducible from a seed
+//! without a dependency, and the trainer seeds its own stream (`train::rng`) from it. It lives
+//! here because every crate sits above `scene`.
 
 /// SplitMix64: 64-bit state, full period, good enough statistics for sampling and shuffling.
 #[derive(Clone, Debug)]
@@ -25,6 +27,26 @@ impl SplitMix64 {
     /// Uniform in [0, 1) with 53 random bits.
     pub fn next_f64(&mut self) -> f64 {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Uniform in [0, 1) with 24 random bits (every value exact in f32).
+    pub fn next_f32(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    /// The high 32 bits of the next draw.
+    pub fn next_u32(&mut self) -> u32 {
+        (self.next_u64() >> 32) as u32
+    }
+
+    /// Uniform in [lo, hi).
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.next_f64()
+    }
+
+    /// Uniform in [lo, hi), in f32 (24 random bits).
+    pub fn range_f32(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * self.next_f32()
     }
 
     /// Uniform integer in [0, n) (n > 0), by Lemire's multiply-shift (bias below 2^-64 n).
@@ -62,6 +84,19 @@ mod tests {
         assert!((mean - 0.5).abs() < 0.005 && (var - 1.0 / 12.0).abs() < 0.002);
         let mut b = SplitMix64::new(7);
         assert!(xs.iter().take(10).all(|&x| x == b.next_f64()));
+    }
+
+    #[test]
+    fn the_stream_is_the_published_splitmix64() {
+        // Vigna's reference splitmix64.c from state 1234567: 6457827717110365317,
+        // 3203168211198807973.
+        let mut r = SplitMix64::new(1_234_567);
+        assert_eq!(r.next_u64(), 6_457_827_717_110_365_317);
+        assert_eq!(r.next_u64(), 3_203_168_211_198_807_973);
+        let mut f = SplitMix64::new(4);
+        assert!((0..1000)
+            .map(|_| f.range_f32(-2.0, 3.0))
+            .all(|x| (-2.0..3.0).contains(&x)));
     }
 
     #[test]
