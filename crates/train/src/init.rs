@@ -1,7 +1,10 @@
 //! Initial surfels: one per SfM point (3DGS: colour from the point, isotropic scale from the
 //! root mean squared distance to the 3 nearest neighbours, identity rotation, opacity 0.1), or,
 //! for scenes without points (Blender), points drawn uniformly in the region the cameras see:
-//! the camera centres' bounding sphere, kept where at least half of the training cameras see them.
+//! a ball around the point the cameras look at ([`scene::camera_focus`]) reaching the farthest
+//! camera, kept where at least half of the training cameras see them. The camera centres' bounding
+//! sphere stands in when the axes have no focus; it is the wrong ball for a frontal cap (DTU),
+//! where it lies between the cameras and the object.
 
 use crate::rng::Rng;
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
@@ -42,8 +45,19 @@ pub fn from_points(points: &PointCloud, opacity: f32) -> Surfels {
 /// `count` random points (random colours) in the region the cameras see; see the module docs.
 /// Falls back to the whole sphere when the rejection sampling finds too few visible points.
 pub fn random_points(cameras: &[&Camera], count: usize, rng: &mut Rng) -> PointCloud {
-    let (centre, extent) = scene::camera_extent(cameras);
-    let radius = extent / 1.1;
+    let (centre, radius) = match scene::camera_focus(cameras) {
+        Some(focus) => {
+            let reach = cameras
+                .iter()
+                .map(|c| (c.centre() - focus).length())
+                .fold(0.0, f64::max);
+            (focus, reach)
+        }
+        None => {
+            let (centre, extent) = scene::camera_extent(cameras);
+            (centre, extent / 1.1)
+        }
+    };
     let need = cameras.len().div_ceil(2).max(1);
     let mut cloud = PointCloud::default();
     let max_tries = count.saturating_mul(200).max(1000);
@@ -129,5 +143,45 @@ mod tests {
                 .count();
             assert!(seen >= 2);
         }
+    }
+
+    #[test]
+    fn random_points_of_a_frontal_cap_surround_the_object_not_the_cameras() {
+        // A DTU-like cap: 16 cameras 2.75 from the origin within 30 degrees of the -y axis, 50
+        // degree field of view. The centres' bounding sphere (centre about 2.5 from the origin)
+        // holds the object only at its rim; the focus-centred ball holds it whole.
+        let cams: Vec<Camera> = (0..16)
+            .map(|k| {
+                let az = k as f64 * std::f64::consts::TAU / 16.0;
+                let tilt = (10.0 + 20.0 * (k % 2) as f64).to_radians();
+                let c =
+                    2.75 * DVec3::new(tilt.sin() * az.cos(), -tilt.cos(), tilt.sin() * az.sin());
+                let z = (-c).normalize();
+                let x = z.cross(DVec3::Z).normalize();
+                let y = z.cross(x);
+                let r = DMat3::from_cols(x, y, z).transpose();
+                let f = 32.0 / 25f64.to_radians().tan();
+                Camera::new("c", 64, 64, f, f, 32.0, 32.0, r, -(r * c)).expect("camera")
+            })
+            .collect();
+        let refs: Vec<&Camera> = cams.iter().collect();
+        let mut rng = Rng::new(3);
+        let pc = random_points(&refs, 2000, &mut rng);
+        assert_eq!(pc.positions.len(), 2000);
+        let within = |r: f32| {
+            pc.positions
+                .iter()
+                .filter(|p| p.iter().map(|v| v * v).sum::<f32>() < r * r)
+                .count()
+        };
+        // The unit ball around the object holds its volume share of the visible region (about
+        // a tenth), not the sliver the centres' sphere would give it.
+        assert!(
+            within(1.0) > 150,
+            "{} of 2000 within the unit ball",
+            within(1.0)
+        );
+        let mean_y = pc.positions.iter().map(|p| f64::from(p[1])).sum::<f64>() / 2000.0;
+        assert!(mean_y.abs() < 1.0, "mean y {mean_y}");
     }
 }
