@@ -11,7 +11,9 @@ built-in shapes, so nothing else is needed. Per row: Chamfer, accuracy, complete
 row's tau, signed bias (median signed distance of the mesh's surface samples to the watertight
 GT, inside negative; also in pixels of the footprint at the object's distance), test PSNR/SSIM,
 surfels, stage times, wall time, peak RSS, and the exact commands. Rows already finished in
-OUT (their command unchanged) are not rerun: delete OUT/runs/ROW to force it.
+OUT by the same binary (its SHA-256) with the same command are not rerun: delete OUT/runs/ROW
+to force it. Rows from another binary are rerun unless `--reuse-stale` keeps them; the table
+names each row's commit, so a mixed table says so.
 
 Standard library only, so it runs wherever `python3` does; `--jobs N` runs N rows at once with
 2/N threads each (default 1 row with all cores).
@@ -21,11 +23,13 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import datetime
+import hashlib
 import json
 import math
 import os
 import platform
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -256,8 +260,20 @@ def add_scores(result: dict, binary: str, mesh: Path, scene: Path, run: Path) ->
     return result
 
 
+def binary_identity(binary: str) -> dict:
+    """What a finished row was produced by: the binary's SHA-256 (the cache key) and the commit
+    the tree was at (with `-dirty` when tracked files differ), for the table."""
+    digest = hashlib.sha256(Path(binary).read_bytes()).hexdigest()[:16]
+    git = ["git", "-C", str(ROOT)]
+    commit = subprocess.run(git + ["rev-parse", "--short", "HEAD"],
+                            capture_output=True, text=True).stdout.strip() or "unknown"
+    dirty = subprocess.run(git + ["status", "--porcelain", "--untracked-files=no"],
+                           capture_output=True, text=True).stdout.strip()
+    return {"binary_sha": digest, "commit": commit + ("-dirty" if dirty else "")}
+
+
 def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: dict,
-            rescore_only: bool = False) -> dict:
+            identity: dict, rescore_only: bool = False, reuse_stale: bool = False) -> dict:
     scene = ensure_scene(binary, r["scene"], out)
     run = out / "runs" / r["name"]
     glob = [binary] + (["--threads", str(threads)] if threads else [])
@@ -274,7 +290,9 @@ def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: 
     done = run / "quality_row.json"
     if done.exists():
         prev = json.loads(done.read_text())
-        if prev.get("command") == shlex.join(cmd) and "error" not in prev:
+        same_binary = prev.get("binary_sha") == identity["binary_sha"]
+        if (prev.get("command") == shlex.join(cmd) and "error" not in prev
+                and (same_binary or reuse_stale or rescore_only)):
             # Trained with this command already; rescore if the evaluation changed.
             if prev.get("eval_command") != shlex.join(eval_command(binary, mesh, scene, r["tau"])):
                 add_scores(prev, binary, mesh, scene, run)
@@ -283,12 +301,16 @@ def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: 
     if rescore_only:
         return {"name": r["name"], "error": "not run yet (--rescore-only; the same --jobs/--threads "
                                             "as the run that trained it?)"}
+    if r["base"] and base_result.get("binary_sha") != identity["binary_sha"]:
+        # An extraction is only as current as the model it reads.
+        identity = {**identity, "commit": f"{identity['commit']} (model: "
+                                          f"{base_result.get('commit', 'unknown')})"}
     run.mkdir(parents=True, exist_ok=True)
     code, wall, rss = run_measured(cmd, run.parent / f"{r['name']}.log")
     result = {"name": r["name"], "scene": r["scene"]["name"], "command": shlex.join(cmd),
               "synth": shlex.join([binary, "synth", *r["scene"]["synth"]]), "exit": code,
               "wall_s": round(wall, 1), "peak_rss_mib": round(rss, 1), "tau": r["tau"],
-              "note": r["note"]}
+              "note": r["note"], **identity}
     if code != 0:
         result["error"] = f"exit {code}: see {run.parent / (r['name'] + '.log')}"
         return result
@@ -317,9 +339,19 @@ def fmt(v, digits):
     return str(v)
 
 
+def stale_note(results: list[dict], meta: dict) -> str:
+    other = [r["name"] for r in results
+             if "error" not in r and r.get("binary_sha") != meta["binary_sha"]]
+    if not other:
+        return "every row ran on this binary."
+    return (f"{len(other)} rows kept from other binaries (--reuse-stale; each row's commit is "
+            "listed with its command): " + ", ".join(other) + ".")
+
+
 def markdown(suite: str, results: list[dict], meta: dict) -> str:
     lines = [f"# Quality suite `{suite}`, {meta['date']}", "",
-             f"Machine: {meta['machine']}; binary `{meta['binary']}` at commit {meta['commit']}.",
+             f"Machine: {meta['machine']}; binary `{meta['binary']}` at commit {meta['commit']} "
+             f"(SHA-256 {meta['binary_sha']}); {stale_note(results, meta)}",
              "Completeness and recall over the GT samples the training cameras see (observed share "
              "in brackets); bias = median signed distance (inside negative), in pixels of the "
              "footprint at the object's distance in brackets.",
@@ -337,9 +369,10 @@ def markdown(suite: str, results: list[dict], meta: dict) -> str:
             f"| {fmt(r['bias'], 5)} ({fmt(r['bias_px'], 2)}) | {fmt(r['test_psnr'], 2)} "
             f"| {fmt(r['test_ssim'], 3)} | {fmt(r['surfels'], 0)} | {fmt(r['train_s'], 0)} "
             f"| {fmt(r['stage2_s'], 0)} | {fmt(r['wall_s'], 0)} | {fmt(r['peak_rss_mib'], 0)} |")
-    lines += ["", "Commands (synth, then the row's):", ""]
+    lines += ["", "Commands (synth, then the row's), and the commit each row ran at:", ""]
     for r in results:
-        lines.append(f"- `{r['name']}`: `{r.get('synth', '')}`; `{r.get('command', '')}`")
+        lines.append(f"- `{r['name']}` ({r.get('commit', 'unknown')}): `{r.get('synth', '')}`; "
+                     f"`{r.get('command', '')}`")
     return "\n".join(lines) + "\n"
 
 
@@ -354,6 +387,8 @@ def main() -> int:
     ap.add_argument("--list", action="store_true", help="print the suite's rows and exit")
     ap.add_argument("--rescore-only", action="store_true",
                     help="never train: rescore finished rows, report the others as missing")
+    ap.add_argument("--reuse-stale", action="store_true",
+                    help="keep finished rows that another binary produced (the table says which)")
     args = ap.parse_args()
     if args.suite is None:
         ap.error(f"name a suite: {', '.join(sorted(SUITES))}")
@@ -377,6 +412,15 @@ def main() -> int:
         return 1
     out = args.out / args.suite
     out.mkdir(parents=True, exist_ok=True)
+    identity = binary_identity(args.bin)
+    # Rows run a private copy, so a rebuild while the suite runs cannot change the binary
+    # under it (rows keep their start's binary and say so).
+    snapshot = args.out / "bin" / f"toposurfel-{identity['binary_sha']}"
+    if not snapshot.exists():
+        snapshot.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(args.bin, snapshot.with_suffix(".part"))
+        snapshot.with_suffix(".part").rename(snapshot)
+    binary = str(snapshot)
     threads = args.threads or (max(1, (os.cpu_count() or 2) // args.jobs) if args.jobs > 1 else None)
     results: dict[str, dict] = {}
     ordered = [r for r in rows if not r["base"]] + [r for r in rows if r["base"]]
@@ -384,8 +428,8 @@ def main() -> int:
         # Trained rows first (in parallel), then the rows that re-extract from them.
         for stage in (False, True):
             batch = [r for r in ordered if bool(r["base"]) == stage]
-            futures = {pool.submit(run_row, args.bin, r, out, threads, results,
-                                   args.rescore_only): r for r in batch}
+            futures = {pool.submit(run_row, binary, r, out, threads, results, identity,
+                                   args.rescore_only, args.reuse_stale): r for r in batch}
             for f in concurrent.futures.as_completed(futures):
                 r = futures[f]
                 try:
@@ -397,11 +441,9 @@ def main() -> int:
                       f"psnr {fmt(res.get('test_psnr'), 2)} wall {fmt(res.get('wall_s'), 0)} s",
                       flush=True)
     ordered_results = [results[r["name"]] for r in rows]
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
-                            capture_output=True, text=True).stdout.strip()
     meta = {"suite": args.suite, "date": datetime.date.today().isoformat(),
-            "machine": f"{platform.machine()}, {os.cpu_count()} cores", "binary": args.bin,
-            "commit": commit or "unknown"}
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores", "binary": binary,
+            **identity}
     (out / "results.json").write_text(json.dumps({"meta": meta, "rows": ordered_results}, indent=1))
     (out / "results.md").write_text(markdown(args.suite, ordered_results, meta))
     print(f"wrote {out / 'results.md'} and results.json")
