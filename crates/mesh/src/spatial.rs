@@ -31,7 +31,13 @@ pub fn closest_point_on_triangle(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> DVec
         return b;
     }
     let vc = d1 * d4 - d3 * d2;
+    // The edge branches divide by an edge's squared length (d1 - d3 = |ab|^2, d2 - d6 = |ac|^2,
+    // (d4 - d3) + (d5 - d6) = |bc|^2): a triangle with two equal corners reaches them with 0 / 0,
+    // so it goes to its edges instead.
     if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        if d1 - d3 <= 0.0 {
+            return closest_on_edges(p, a, b, c);
+        }
         let v = d1 / (d1 - d3);
         return a + v * ab;
     }
@@ -43,11 +49,17 @@ pub fn closest_point_on_triangle(p: DVec3, a: DVec3, b: DVec3, c: DVec3) -> DVec
     }
     let vb = d5 * d2 - d1 * d6;
     if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        if d2 - d6 <= 0.0 {
+            return closest_on_edges(p, a, b, c);
+        }
         let w = d2 / (d2 - d6);
         return a + w * ac;
     }
     let va = d3 * d6 - d5 * d4;
     if va <= 0.0 && d4 - d3 >= 0.0 && d5 - d6 >= 0.0 {
+        if (d4 - d3) + (d5 - d6) <= 0.0 {
+            return closest_on_edges(p, a, b, c);
+        }
         let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
         return b + w * (c - b);
     }
@@ -293,6 +305,30 @@ mod tests {
             m.triangles.push([b, b + 1, b + 2]);
         }
         m
+    }
+
+    #[test]
+    fn triangles_with_two_equal_corners_are_their_segment() {
+        // Before the guard, a == b with p beside the segment a-c gave 0 / 0 (the Stanford
+        // bunny has such faces).
+        let mut r = SplitMix64::new(21);
+        for _ in 0..200 {
+            let (a, c, p) = (
+                random_vec(&mut r, 2.0),
+                random_vec(&mut r, 2.0),
+                random_vec(&mut r, 4.0),
+            );
+            let want = closest_on_segment(p, a, c);
+            for (x, y, z) in [(a, a, c), (a, c, a), (c, a, a)] {
+                let q = closest_point_on_triangle(p, x, y, z);
+                assert!(
+                    q.is_finite() && (q - want).length() < 1e-12,
+                    "{q} vs {want}"
+                );
+            }
+            let q = closest_point_on_triangle(p, a, a, a);
+            assert!((q - a).length() < 1e-12);
+        }
     }
 
     #[test]
