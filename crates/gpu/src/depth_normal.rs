@@ -444,8 +444,8 @@ impl GpuDepthNormalLoss {
 /// The image losses of one view as `train::step::image_losses`: L1 (of the render compensated by
 /// the view's exposure `[a, b]`, `[0, 0]` for none) + SSIM,
 /// plus the single-view term when its weight is positive, with the render backward's upstream
-/// buffer they fill. A composition of [`GpuRgbLoss`] and [`GpuDepthNormalLoss`] for a
-/// geometric training step; [`crate::step::photometric_step`] does not use it.
+/// buffer they fill. A composition of [`GpuRgbLoss`] and [`GpuDepthNormalLoss`] for the device
+/// training step ([`crate::warmup`]).
 #[derive(Debug)]
 pub struct GpuImageLosses {
     pub rgb: GpuRgbLoss,

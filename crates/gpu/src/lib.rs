@@ -31,11 +31,8 @@
 //!   [`render_backward_device`] takes the upstream gradients as a device buffer.
 //! - Training state on the device, [`model::GpuModel`]: surfel parameters and the Adam moments
 //!   of each group with the shared step counter (`train::Model`), uploaded once and downloaded
-//!   as `splat::Surfels`. [`step::photometric_step`]: one photometric iteration (render, L1 +
-//!   SSIM loss, backward, Adam per group with SH DC / rest rates, as `train::step`) without
-//!   reading images or gradients back; ground truth uploaded once ([`step::GpuImage`]), loss
-//!   values logged on the device and read in batches. Its test runs 32 steps of the CPU trainer's
-//!   photometric iteration and of this one side by side.
+//!   as `splat::Surfels`; ground truth uploaded once ([`step::GpuImage`]) and Adam per group
+//!   with SH DC / rest rates ([`step::encode_adam_groups`], as `train::step`).
 //!
 //! - TSDF fusion, [`tsdf::GpuTsdfVolume`]: `mesh::tsdf`'s per-voxel integration of a depth
 //!   frame on the device (blocks allocated on the host by the CPU's own rule, so both volumes
@@ -45,7 +42,7 @@
 //!   depth and its backward (`splat::depth_normal`), the ground truth's edge weight (min-max
 //!   reduced on the device) and `L_sv` with its gradients added into the render backward's
 //!   upstream buffer (`train::step::image_losses`); [`depth_normal::GpuImageLosses`] composes it
-//!   with the RGB loss, not yet called by [`step::photometric_step`].
+//!   with the RGB loss.
 //!
 //! - Marching cubes, [`isosurface`]: `mesh::isosurface` (plain, masked and padded with a virtual
 //!   constant layer) as edge and cell counts, prefix sums and emit kernels; the same vertices,
@@ -145,4 +142,4 @@ pub use context::{testing, GpuContext};
 pub use error::GpuError;
 pub use model::GpuModel;
 pub use render::{render, GpuFrame};
-pub use step::{photometric_step, GpuImage, GroupRates, StepStats};
+pub use step::{GpuImage, GroupRates};

@@ -1,11 +1,12 @@
 //! The trainable model on the device: surfel parameters ([`GpuSurfels`], what the renderer
 //! reads) and the Adam moments of each parameter group, uploaded once and updated in place by
-//! [`crate::step::photometric_step`], with the shared Adam step counter of `train::Model::step`.
-//! [`GpuModel::download`] and [`GpuModel::read_moments`] bring the state back.
+//! the device step ([`crate::step::encode_adam_groups`]), with the shared Adam step counter of
+//! `train::Model::step`. [`GpuModel::download`] and [`GpuModel::read_moments`] bring the state
+//! back.
 //!
-//! `train` is not a dependency of this crate, so the host side is `splat::Surfels` plus plain
-//! [`ModelMoments`] mirroring the five `train::adam::Moments` of `train::Model` (same flat
-//! layouts: means 3, rotations 4, log-scales 3, opacity 1 and SH 48 values per surfel).
+//! The host side is `splat::Surfels` plus plain [`ModelMoments`] mirroring the five
+//! `train::adam::Moments` of `train::Model` (same flat layouts: means 3, rotations 4,
+//! log-scales 3, opacity 1 and SH 48 values per surfel), so the kernels' tests need no trainer.
 
 use crate::buffers::{read_back, storage_from, storage_zeroed};
 use crate::context::GpuContext;
@@ -102,8 +103,6 @@ pub struct GpuModel {
     pub step: u64,
     /// Moments per group, in [`GROUPS`] order.
     pub(crate) moments: [DeviceMoments; 5],
-    /// Scratch and the loss log of [`crate::step::photometric_step`], made on first use.
-    pub(crate) scratch: Option<crate::step::StepScratch>,
 }
 
 impl GpuModel {
@@ -152,7 +151,6 @@ impl GpuModel {
             surfels: gpu_surfels,
             step,
             moments,
-            scratch: None,
         })
     }
 
