@@ -1,9 +1,12 @@
 //! How a scene is loaded: `LoadOptions` (resolution, image folder, split, background, format)
 //! and the target-size rule of `-r`.
 //!
-//! `-r` follows 3DGS exactly: `1|2|4|8` divide both sides and round half to even (Python's
-//! `round`); `-1` caps the width at 1600 px (images at most 1600 wide stay as they are); any other
-//! positive value is a target width. The height follows the width's ratio, truncated as 3DGS does.
+//! `-r` follows 3DGS: `1|2|4|8` divide both sides and round half to even (Python's `round`); `-1`
+//! caps the width at 1600 px (images at most 1600 wide stay as they are); any other positive value
+//! caps the width at that value the same way. The height follows the width's ratio, truncated as
+//! 3DGS does. One deliberate difference: 3DGS enlarges images narrower than a given width, which
+//! adds pixels (and time: the `fast` preset's 256 on a 128 px scene is four times the pixels)
+//! without adding information, so a width here only ever shrinks.
 
 use crate::dataset::SceneFormat;
 use crate::error::SceneError;
@@ -11,7 +14,7 @@ use crate::error::SceneError;
 /// Options of [`crate::load_scene`] and [`crate::load_cameras`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct LoadOptions {
-    /// `1|2|4|8` downscale factor, `-1` for "width at most 1600", or a target width > 8.
+    /// `1|2|4|8` downscale factor, `-1` for "width at most 1600", or a larger width cap.
     pub resolution: i32,
     /// Image folder relative to the scene root (COLMAP/DTU: default `images`; instant-ngp: the
     /// frames' file names are looked up in it instead of their own folder). Ignored for Blender,
@@ -66,7 +69,7 @@ impl LoadOptions {
             }
             r => {
                 let cap = if r == -1 { 1600.0 } else { f64::from(r) };
-                if r == -1 && w <= cap {
+                if w <= cap {
                     (w, h)
                 } else {
                     let scale = w / cap;
@@ -99,6 +102,9 @@ mod tests {
         assert_eq!(opts(-1).target_size(1080, 1920), (1080, 1920));
         assert_eq!(opts(-1).target_size(3200, 2000), (1600, 1000));
         assert_eq!(opts(400).target_size(800, 600), (400, 300));
+        // A width never enlarges (3DGS would give 256 x 256 here).
+        assert_eq!(opts(256).target_size(128, 128), (128, 128));
+        assert_eq!(opts(256).target_size(256, 200), (256, 200));
     }
 
     #[test]

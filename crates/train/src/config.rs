@@ -150,7 +150,7 @@ impl MeshConfig {
 #[derive(Clone, Debug, PartialEq, clap::Args, Serialize, Deserialize)]
 #[serde(default)]
 pub struct TrainConfig {
-    /// Image size: 1|2|4|8 divide the size, -1 caps the width at 1600 px, a value > 8 is a width.
+    /// Image size: 1|2|4|8 divide the size, -1 caps the width at 1600 px, a value > 8 caps it there.
     #[arg(short = 'r', long, default_value_t = -1, allow_negative_numbers = true, help_heading = "Scene")]
     pub resolution: i32,
     /// Composite RGBA images over white (Blender scenes) and render with a white background.

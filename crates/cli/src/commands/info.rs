@@ -16,7 +16,7 @@ pub struct Args {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
-    /// Downscale: 1, 2, 4, 8, -1 (width at most 1600) or a target width.
+    /// Downscale: 1, 2, 4, 8, -1 (width at most 1600) or a larger width cap.
     #[arg(short = 'r', long, default_value_t = 1, allow_hyphen_values = true)]
     pub resolution: i32,
     /// Image folder relative to the scene (default `images`).

@@ -46,7 +46,7 @@ pub struct Args {
     /// Also write float32 `.npy` plane depth and alpha maps.
     #[arg(long)]
     pub save_depth: bool,
-    /// Downscale: 1, 2, 4, 8, -1 (width at most 1600) or a target width.
+    /// Downscale: 1, 2, 4, 8, -1 (width at most 1600) or a larger width cap.
     #[arg(short = 'r', long, default_value_t = 1, allow_hyphen_values = true)]
     pub resolution: i32,
     /// Hold out every 8th image as the test split (COLMAP, DTU, instant-ngp).
