@@ -107,6 +107,10 @@ def suite_multiview():
             ]
             if obj == "spot" and rig == "hemisphere":
                 rows.append(row(f"{s['name']}-mv-from0", s, base + ["--multi-view-from", "0"]))
+            # The default model's TSDF mesh from the median depth instead of the plane depth
+            # (the inward-bias question of issue 15; extract only).
+            rows.append(row(f"{s['name']}-mv-default-median", s, [],
+                            extract=["--tsdf-depth", "median"], base=f"{s['name']}-mv-default"))
     return rows
 
 

@@ -80,6 +80,9 @@ impl GpuImages {
             normal: px[4 * n..7 * n].to_vec(),
             distance: px[7 * n..8 * n].to_vec(),
             depth: px[8 * n..9 * n].to_vec(),
+            // The device compositor does not track the median contributor (the TSDF renders
+            // on the CPU).
+            median_depth: Vec::new(),
             radii,
             observe,
         })

@@ -786,6 +786,7 @@ mod tests {
             normal: m.normal.clone(),
             distance: vec![0.0; n],
             depth: m.depth.clone(),
+            median_depth: Vec::new(),
             radii: Vec::new(),
             observe: Vec::new(),
         };

@@ -3,7 +3,7 @@
 //! `splat` on the same inputs within a stated tolerance (see each module's tests). On machines
 //! without a GPU the same shaders run on Mesa's lavapipe.
 //!
-//! Ported so far:
+//! The modules, each with its CPU twin:
 //! - [`GpuContext`]: adapter, device and queue (adapter limits), kernel cache; buffer upload and
 //!   read-back ([`buffers`]); compute pipelines with explicit layouts ([`pipeline`]).
 //! - [`adam::adam_step`]: `train::adam::adam_step`, with per-value learning-rate groups.

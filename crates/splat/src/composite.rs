@@ -133,7 +133,7 @@ fn split_by_tile<'a, T>(mut buf: &'a mut [T], state_offsets: &[u32]) -> Vec<&'a 
     out
 }
 
-/// Forward over all tiles: fills `t_final`, `last`, `feat` (tile-major) and `observe`.
+/// Forward over all tiles: fills `t_final`, `last`, `median`, `feat` (tile-major) and `observe`.
 pub fn forward<F: Real>(state: &mut RenderState<F>) {
     let _span = tracing::trace_span!("splat_composite").entered();
     let Some(cam) = state.camera else { return };
@@ -144,6 +144,8 @@ pub fn forward<F: Real>(state: &mut RenderState<F>) {
     state.t_final.resize(n_pix, F::one());
     state.last.clear();
     state.last.resize(n_pix, 0);
+    state.median.clear();
+    state.median.resize(n_pix, 0);
     state.feat.clear();
     state.feat.resize(n_pix, [F::zero(); FEAT]);
     state.observe.clear();
@@ -154,31 +156,52 @@ pub fn forward<F: Real>(state: &mut RenderState<F>) {
         .t_final
         .par_chunks_mut(TILE_PIXELS)
         .zip(state.last.par_chunks_mut(TILE_PIXELS))
+        .zip(state.median.par_chunks_mut(TILE_PIXELS))
         .zip(state.feat.par_chunks_mut(TILE_PIXELS))
         .zip(observe.into_par_iter())
         .enumerate()
-        .for_each_init(Vec::new, |scratch, (t, (((tf, last), feat), obs))| {
-            scratch.clear();
-            scratch.extend(
-                bins.surfel_from_isect[bins.range(t)]
-                    .iter()
-                    .map(|&i| splats[i as usize]),
-            );
-            let b = tile_bounds(t, bins.tiles_x, cam.width, cam.height);
-            forward_tile(scratch, b, tf, last, feat, obs);
-        });
+        .for_each_init(
+            Vec::new,
+            |scratch, (t, ((((tf, last), median), feat), obs))| {
+                scratch.clear();
+                scratch.extend(
+                    bins.surfel_from_isect[bins.range(t)]
+                        .iter()
+                        .map(|&i| splats[i as usize]),
+                );
+                let b = tile_bounds(t, bins.tiles_x, cam.width, cam.height);
+                let out = TileOut {
+                    t_final: tf,
+                    last,
+                    median,
+                    feat,
+                    observe: obs,
+                };
+                forward_tile(scratch, b, out);
+            },
+        );
+}
+
+/// One tile's slices of the forward's per-pixel outputs (and its intersections' `observe`).
+struct TileOut<'a, F> {
+    t_final: &'a mut [F],
+    last: &'a mut [u32],
+    /// 1 + index of the splat after which T first fell to 0.5 or below (0: it never did).
+    median: &'a mut [u32],
+    feat: &'a mut [[F; FEAT]],
+    observe: &'a mut [u32],
 }
 
 // Kept out of line: one call per tile, and profiles attribute the cost.
 #[inline(never)]
-fn forward_tile<F: Real>(
-    splats: &[Splat<F>],
-    b: [usize; 4],
-    tf: &mut [F],
-    last: &mut [u32],
-    feat: &mut [[F; FEAT]],
-    observe: &mut [u32],
-) {
+fn forward_tile<F: Real>(splats: &[Splat<F>], b: [usize; 4], out: TileOut<'_, F>) {
+    let TileOut {
+        t_final: tf,
+        last,
+        median,
+        feat,
+        observe,
+    } = out;
     let one = F::one();
     let (w, h) = (b[1] - b[0], b[3] - b[2]);
     // Per row, the bits of the pixels still compositing.
@@ -227,7 +250,11 @@ fn forward_tile<F: Real>(
                 for c in 0..FEAT_PAD {
                     f[c] = f[c] + sf[c] * wgt;
                 }
-                seen += u32::from(t > half);
+                let above = t > half;
+                seen += u32::from(above);
+                if above && test_t <= half {
+                    median[p] = tag;
+                }
                 tf[p] = test_t;
                 last[p] = tag;
             }

@@ -81,6 +81,10 @@ pub struct RenderOutput<F = f32> {
     pub distance: Vec<F>,
     /// Unbiased plane depth (camera z), H x W; 0 where nothing was drawn.
     pub depth: Vec<F>,
+    /// Median depth (2DGS): the camera z where the ray meets the plane of the splat after which
+    /// the transmittance first falls to 0.5, H x W; 0 where it never does. Forward only (no
+    /// gradient), from the CPU renderer; other backends leave it empty.
+    pub median_depth: Vec<F>,
     /// Per surfel: screen radius in pixels (`ceil(3 sqrt(lambda_max))`), 0 when culled.
     pub radii: Vec<u32>,
     /// Per surfel: pixels where it was composited while `T > 0.5`.
@@ -162,6 +166,8 @@ pub struct RenderState<F = f32> {
     pub(crate) t_final: Vec<F>,
     /// Tile-major per pixel: 1 + index (in the tile's list) of the last composited splat.
     pub(crate) last: Vec<u32>,
+    /// Tile-major per pixel: 1 + index of the splat that took T to 0.5 or below (0: none did).
+    pub(crate) median: Vec<u32>,
     /// Tile-major per pixel: the blended features (rgb, normal, distance).
     pub(crate) feat: Vec<[F; composite::FEAT]>,
     /// Per intersection (aligned with `bins`): pixels observed with T > 0.5.
@@ -321,6 +327,7 @@ fn assemble_output<F: Real>(
         normal: vec![F::zero(); 3 * n],
         distance: vec![F::zero(); n],
         depth: vec![F::zero(); n],
+        median_depth: vec![F::zero(); n],
         radii: state.splats.iter().map(|s| s.radius).collect(),
         observe: vec![0; state.splats.len()],
     };
@@ -339,6 +346,13 @@ fn assemble_output<F: Real>(
             out.distance[p] = f[6];
             let r = camera.pixel_ray(x, y);
             out.depth[p] = crate::plane_depth::depth(f[6], [f[3], f[4], f[5]], r);
+            let m = state.median[t];
+            if m > 0 {
+                let list = state.bins.range(t / (TILE * TILE));
+                let s = state.bins.surfel_from_isect[list.start + m as usize - 1];
+                let g = &state.splats[s as usize].feat;
+                out.median_depth[p] = crate::plane_depth::depth(g[6], [g[3], g[4], g[5]], r);
+            }
         }
     }
     for (&s, &c) in state.bins.surfel_from_isect.iter().zip(&state.observe) {

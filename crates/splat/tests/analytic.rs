@@ -1,6 +1,7 @@
 //! Cases with known answers: a single isotropic Gaussian (peak, exact falloff, symmetry, and the
 //! pixel convention shared with `scene::Camera`), a plane of surfels (exact depth and normal), an
-//! empty view (background), reuse of a state, thread-count determinism, and typed errors.
+//! empty view (background), two layers (plane depth blends them, median depth picks the one where
+//! the transmittance crosses 0.5), reuse of a state, thread-count determinism, and typed errors.
 
 mod common;
 
@@ -143,6 +144,58 @@ fn a_plane_of_surfels_gives_its_depth_and_normal_exactly() {
     }
     assert_eq!(checked, 38 * 46);
     assert!(dn[..3].iter().all(|&v| v == 0.0), "border pixels get 0");
+}
+
+/// A fronto-parallel layer of flat surfels at depth `z` with opacity `o` (each surfel's falloff
+/// overlaps its neighbours', so the layer's own alpha exceeds `o` between centres).
+fn layer(surfels: &mut Surfels, z: f64, o: f32) {
+    for i in -12..=12 {
+        for j in -12..=12 {
+            let p = [
+                0.12 * f64::from(i) * z / 3.0,
+                0.12 * f64::from(j) * z / 3.0,
+                z,
+            ];
+            surfels.push(
+                p.map(|v| v as f32),
+                [1.0, 0.0, 0.0, 0.0],
+                [(0.02 * z as f32).ln(), (0.02 * z as f32).ln(), -9.0],
+                splat::surfels::inverse_sigmoid(o),
+                &dc([0.5; 3]),
+            );
+        }
+    }
+}
+
+#[test]
+fn median_depth_is_the_layer_where_transmittance_crosses_one_half() {
+    let cam = axis_camera(40, 40, 40.0);
+    let settings = RenderSettings::default();
+    let (front, back) = (2.0, 3.0);
+    for (o_front, want) in [(0.7f32, front), (0.2, back)] {
+        let mut surfels = Surfels::default();
+        layer(&mut surfels, front, o_front);
+        layer(&mut surfels, back, 0.99);
+        let out = render(&surfels, &cam, &settings, &mut RenderState::default()).expect("render");
+        let mut checked = 0;
+        for y in 14..26 {
+            for x in 14..26 {
+                let p = y * 40 + x;
+                let (m, d) = (f64::from(out.median_depth[p]), f64::from(out.depth[p]));
+                assert!((m - want).abs() < 1e-5, "median {m} vs {want} at ({x},{y})");
+                // The plane depth is the layers' blend: strictly between them.
+                assert!(d > front + 1e-3 && d < back - 1e-3, "plane depth {d}");
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 144);
+    }
+    // Where the transmittance stays above 0.5 there is no median depth.
+    let mut faint = Surfels::default();
+    layer(&mut faint, front, 0.05);
+    let out = render(&faint, &cam, &settings, &mut RenderState::default()).expect("render");
+    assert!(out.alpha[20 * 40 + 20] < 0.5);
+    assert_eq!(out.median_depth[20 * 40 + 20], 0.0);
 }
 
 fn random_surfels(seed: u64, n: usize) -> Surfels {

@@ -31,6 +31,20 @@ pub struct MeshConfig {
     #[arg(long, default_value_t = true, num_args = 0..=1, default_missing_value = "true",
           action = clap::ArgAction::Set, help_heading = "Mesh")]
     pub mask_depth: bool,
+    /// Which depth the views fuse: `plane` = PGSR's unbiased plane depth of the blended normal
+    /// and distance (the warm-up's own), `median` = 2DGS's median depth, the plane of the
+    /// splat where the transmittance falls to 0.5 (the front surface, not a layer's mean).
+    #[arg(long, value_enum, default_value_t = TsdfDepth::Plane, help_heading = "Mesh")]
+    pub tsdf_depth: TsdfDepth,
+}
+
+/// The depth map TSDF fusion reads (`--tsdf-depth`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TsdfDepth {
+    #[default]
+    Plane,
+    Median,
 }
 
 impl Default for MeshConfig {
@@ -42,6 +56,7 @@ impl Default for MeshConfig {
             depth_trunc: 0.0,
             clusters: Clusters::Supported,
             mask_depth: true,
+            tsdf_depth: TsdfDepth::Plane,
         }
     }
 }

@@ -1,9 +1,10 @@
 //! The final mesh (ALGORITHM.md section 8): render the plane depth (and colour) of every
 //! training view, fuse it in a sparse TSDF volume, run marching cubes and keep the connected
 //! components the `--clusters` rule selects (by default every one the views support). With
-//! `mask_depth`, depth outside each view's object mask is dropped.
+//! `mask_depth`, depth outside each view's object mask is dropped; `tsdf_depth` picks the plane
+//! depth or the median depth.
 
-use crate::config::{Clusters, MeshConfig};
+use crate::config::{Clusters, MeshConfig, TsdfDepth};
 use crate::error::TrainError;
 use mesh::tsdf::{DepthFrame, TsdfParams, TsdfVolume};
 use mesh::Mesh;
@@ -40,9 +41,13 @@ pub fn tsdf_mesh(
             None
         };
         let rgb: Vec<f32> = out.rgb.iter().map(|v| v.clamp(0.0, 1.0)).collect();
+        let depth = match config.tsdf_depth {
+            TsdfDepth::Plane => &out.depth,
+            TsdfDepth::Median => &out.median_depth,
+        };
         let frame = DepthFrame {
             camera: &view.camera,
-            depth: &out.depth,
+            depth,
             color: Some(&rgb),
             mask: mask.as_deref(),
         };

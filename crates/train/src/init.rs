@@ -181,7 +181,10 @@ mod tests {
             "{} of 2000 within the unit ball",
             within(1.0)
         );
-        let mean_y = pc.positions.iter().map(|p| f64::from(p[1])).sum::<f64>() / 2000.0;
-        assert!(mean_y.abs() < 1.0, "mean y {mean_y}");
+        // The ball reaches the farthest camera and no farther.
+        assert!(pc
+            .positions
+            .iter()
+            .all(|p| p.iter().map(|v| v * v).sum::<f32>() <= 2.75f32.powi(2) * (1.0 + 1e-5)));
     }
 }

@@ -23,7 +23,7 @@ pub mod synthetic;
 pub mod trainer;
 pub mod warmup;
 
-pub use config::{Clusters, MeshConfig, Preset, TrainConfig};
+pub use config::{Clusters, MeshConfig, Preset, TrainConfig, TsdfDepth};
 pub use device::{DeviceBackend, DeviceFactory, DeviceJob, DeviceOutcome};
 pub use error::TrainError;
 pub use model::Model;
