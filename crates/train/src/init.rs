@@ -1,10 +1,10 @@
 //! Initial surfels: one per SfM point (3DGS: colour from the point, isotropic scale from the
 //! root mean squared distance to the 3 nearest neighbours, identity rotation, opacity 0.1), or,
 //! for scenes without points (Blender), points drawn uniformly in the region the cameras see:
-//! a ball around the point the cameras look at ([`scene::camera_focus`]) reaching the farthest
-//! camera, kept where at least half of the training cameras see them. The camera centres' bounding
-//! sphere stands in when the axes have no focus; it is the wrong ball for a frontal cap (DTU),
-//! where it lies between the cameras and the object.
+//! the cube around the point the cameras look at ([`scene::camera_focus`]) whose half-size is the
+//! farthest camera's distance, kept where at least half of the training cameras see them. The
+//! cube around the camera centres' bounding sphere stands in when the axes have no focus; it is
+//! the wrong region for a frontal cap (DTU), where it lies between the cameras and the object.
 
 use crate::rng::Rng;
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
@@ -43,7 +43,7 @@ pub fn from_points(points: &PointCloud, opacity: f32) -> Surfels {
 }
 
 /// `count` random points (random colours) in the region the cameras see; see the module docs.
-/// Falls back to the whole sphere when the rejection sampling finds too few visible points.
+/// Falls back to the whole cube when the rejection sampling finds too few visible points.
 pub fn random_points(cameras: &[&Camera], count: usize, rng: &mut Rng) -> PointCloud {
     let (centre, radius) = match scene::camera_focus(cameras) {
         Some(focus) => {
@@ -148,8 +148,8 @@ mod tests {
     #[test]
     fn random_points_of_a_frontal_cap_surround_the_object_not_the_cameras() {
         // A DTU-like cap: 16 cameras 2.75 from the origin within 30 degrees of the -y axis, 50
-        // degree field of view. The centres' bounding sphere (centre about 2.5 from the origin)
-        // holds the object only at its rim; the focus-centred ball holds it whole.
+        // degree field of view. The cube around the centres' bounding sphere (centre about 2.5
+        // from the origin, half-size about 1.4) misses the object; the focus-centred one holds it.
         let cams: Vec<Camera> = (0..16)
             .map(|k| {
                 let az = k as f64 * std::f64::consts::TAU / 16.0;
@@ -181,10 +181,10 @@ mod tests {
             "{} of 2000 within the unit ball",
             within(1.0)
         );
-        // The ball reaches the farthest camera and no farther.
+        // The cube reaches the farthest camera and no farther.
         assert!(pc
             .positions
             .iter()
-            .all(|p| p.iter().map(|v| v * v).sum::<f32>() <= 2.75f32.powi(2) * (1.0 + 1e-5)));
+            .all(|p| p.iter().all(|v| v.abs() <= 2.75 * (1.0 + 1e-5))));
     }
 }
