@@ -19,6 +19,9 @@ struct Cli {
     command: Command,
 }
 
+// The train variant carries every training flag; the enum is parsed once per process, so its
+// size is irrelevant.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Command {
     /// Print what a scene folder contains: cameras, images, points, bounds.

@@ -298,7 +298,7 @@ pub fn sample_points_backward<T: Float>(
         }
         if points.offset[k] > 0 {
             let m = usize::from((points.offset[k] - 1) / 2);
-            let c = if (points.offset[k] - 1) % 2 == 0 {
+            let c = if (points.offset[k] - 1).is_multiple_of(2) {
                 two
             } else {
                 -two

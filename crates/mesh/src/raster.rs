@@ -175,7 +175,10 @@ fn coverage(cam_pos: &[[f64; 3]], triangles: &[[u32; 3]], camera: &Camera, near:
     };
     let mut boxes = vec![None; triangles.len()];
     for (f, t) in triangles.iter().enumerate() {
-        if t.iter().any(|&v| !(cam_pos[v as usize][2] > near)) {
+        // Written so that a NaN depth also counts as behind the near plane.
+        if t.iter().any(|&v| {
+            cam_pos[v as usize][2].partial_cmp(&near) != Some(std::cmp::Ordering::Greater)
+        }) {
             continue;
         }
         let s = t.map(|v| screen[v as usize]);

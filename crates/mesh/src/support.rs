@@ -36,13 +36,24 @@ impl Default for SupportRule {
     }
 }
 
+/// How much of each connected component the views see.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ComponentCoverage {
+    /// Per face, its component (numbered as [`connected_components`]).
+    pub component_of_face: Vec<u32>,
+    /// Per component, the pixels it owns over the views.
+    pub pixels: Vec<u64>,
+    /// Per component, the views in which it owns at least `rule.min_pixels`.
+    pub views: Vec<usize>,
+}
+
 /// Per component (numbered as [`connected_components`]): pixels owned over the views, and the
 /// number of views in which it owns at least `rule.min_pixels`.
 pub fn component_coverage(
     mesh: &Mesh,
     cameras: &[&Camera],
     rule: &SupportRule,
-) -> Result<(Vec<u32>, Vec<u64>, Vec<usize>), RasterError> {
+) -> Result<ComponentCoverage, RasterError> {
     let (component_of_face, count) = connected_components(mesh);
     let mut pixels = vec![0u64; count];
     let mut views = vec![0usize; count];
@@ -61,7 +72,11 @@ pub fn component_coverage(
             views[c] += usize::from(in_view[c] >= rule.min_pixels);
         }
     }
-    Ok((component_of_face, pixels, views))
+    Ok(ComponentCoverage {
+        component_of_face,
+        pixels,
+        views,
+    })
 }
 
 /// Keeps the components that `rule` finds supported by `cameras`, then drops unreferenced
@@ -71,7 +86,11 @@ pub fn keep_supported_components(
     cameras: &[&Camera],
     rule: &SupportRule,
 ) -> Result<Mesh, RasterError> {
-    let (component_of_face, pixels, views) = component_coverage(mesh, cameras, rule)?;
+    let ComponentCoverage {
+        component_of_face,
+        pixels,
+        views,
+    } = component_coverage(mesh, cameras, rule)?;
     let best = pixels.iter().copied().max().unwrap_or(0);
     if best == 0 {
         return Ok(remove_unreferenced_vertices(mesh));
@@ -127,7 +146,8 @@ mod tests {
             .collect();
         let refs: Vec<&Camera> = cams.iter().collect();
         let rule = SupportRule::default();
-        let (_, pixels, views) = component_coverage(&mesh, &refs, &rule).expect("raster");
+        let ComponentCoverage { pixels, views, .. } =
+            component_coverage(&mesh, &refs, &rule).expect("raster");
         assert_eq!(pixels.len(), 4);
         assert_eq!(pixels[2], 0, "the inner shell is hidden");
         assert!(pixels[1] > 0 && views[1] >= 2);

@@ -85,7 +85,11 @@ impl Camera {
             .iter()
             .fold(0.0f64, |m, v| m.max(v.abs()));
         let finite = rotation.is_finite() && translation.is_finite();
-        if !finite || !(error < 1e-4) || rotation.determinant() < 0.0 {
+        // A NaN error fails too.
+        if !finite
+            || error.partial_cmp(&1e-4) != Some(std::cmp::Ordering::Less)
+            || rotation.determinant() < 0.0
+        {
             return Err(CameraError::BadPose { name, error });
         }
         Ok(Self {

@@ -271,7 +271,8 @@ fn bad_options() {
 fn unreadable_images_name_the_file() {
     // A truncated PNG, a text file with a .png name, and an unreadable (permission-less) file
     // all fail when the images are decoded, naming the file.
-    let cases: [(&str, &dyn Fn(&Path)); 2] = [
+    type Damage<'a> = (&'a str, &'a dyn Fn(&Path));
+    let cases: [Damage; 2] = [
         ("truncated", &|p: &Path| {
             let bytes = std::fs::read(p).expect("png");
             std::fs::write(p, &bytes[..bytes.len() / 2]).expect("write");

@@ -51,7 +51,7 @@ impl Exposure {
 
     /// Whether the buffers agree (an even count and moments of the same length).
     pub fn is_consistent(&self) -> bool {
-        self.ab.len() % 2 == 0
+        self.ab.len().is_multiple_of(2)
             && self.moments.m.len() == self.ab.len()
             && self.moments.v.len() == self.ab.len()
     }

@@ -129,12 +129,14 @@ pub fn sphere_scene_sized(
         })
     };
     let all: Vec<View> = (0..total).filter_map(&mut make).collect();
-    let (train, test): (Vec<(usize, View)>, Vec<(usize, View)>) = all
-        .into_iter()
-        .enumerate()
-        .partition(|(i, _)| i % 5 != 4 || views < 4);
-    let train: Vec<View> = train.into_iter().map(|(_, v)| v).collect();
-    let test: Vec<View> = test.into_iter().map(|(_, v)| v).collect();
+    let (mut train, mut test) = (Vec::new(), Vec::new());
+    for (i, view) in all.into_iter().enumerate() {
+        if i % 5 != 4 || views < 4 {
+            train.push(view);
+        } else {
+            test.push(view);
+        }
+    }
     let mut cloud = PointCloud::default();
     for _ in 0..points {
         let d = DVec3::new(rng.normal(), rng.normal(), rng.normal()).normalize_or(DVec3::Z);

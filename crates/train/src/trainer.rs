@@ -141,7 +141,7 @@ struct DensityDue {
 
 impl DensityDue {
     fn at(c: &TrainConfig, iteration: usize) -> Self {
-        let every = |interval: usize| interval > 0 && iteration % interval == 0;
+        let every = |interval: usize| interval > 0 && iteration.is_multiple_of(interval);
         let densifying = iteration < c.densify_until;
         Self {
             densify: densifying && iteration > c.densify_from && every(c.densify_interval),
@@ -289,7 +289,7 @@ impl<'a> Trainer<'a> {
     fn advance_sh_degree(&mut self, iteration: usize) {
         let c = &self.config;
         if c.sh_degree_interval > 0
-            && iteration % c.sh_degree_interval == 0
+            && iteration.is_multiple_of(c.sh_degree_interval)
             && self.state.model.sh_degree < c.sh_degree
         {
             self.state.model.sh_degree += 1;

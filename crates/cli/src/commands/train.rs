@@ -94,7 +94,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Some(b) = &bar {
             b.set_length(total as u64);
             b.set_position(r.iteration as u64);
-            if r.iteration % 10 == 0 {
+            if r.iteration.is_multiple_of(10) {
                 b.set_message(format!(
                     "loss {:.4}  PSNR {:.2}  surfels {}",
                     r.losses.total, r.psnr, r.surfels
