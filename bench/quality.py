@@ -162,6 +162,22 @@ def suite_parts():
     ]
 
 
+def suite_bias():
+    """The inward bias (issue 15): the 2D covariance's screen-space dilation (3DGS 0.3 px^2)
+    fattens every silhouette by the same number of pixels, and the warm-up shrinks the object to
+    match. The default against smaller dilations, multi-view on (the default) and off."""
+    rows = []
+    for obj, rig in (("spot", "hemisphere"), ("bunny", "hemisphere"), ("spot", "dtu")):
+        s = scene_spec(obj, rig, 128)
+        base = FAST + ["--no-mesh-loop"]
+        for dil in ("0.3", "0.1", "0"):
+            rows.append(row(f"{s['name']}-dil{dil}", s, base + ["--screen-dilation", dil]))
+        if obj == "spot" and rig == "hemisphere":
+            rows.append(row(f"{s['name']}-mv-off-dil0.1", s,
+                            base + MV_OFF + ["--screen-dilation", "0.1"]))
+    return rows
+
+
 def suite_ablations():
     rows = []
     for s in (scene_spec("spot", "hemisphere", 128), scene_mode()):
@@ -190,6 +206,7 @@ SUITES = {
     "scene": suite_scene,
     "parts": suite_parts,
     "ablations": suite_ablations,
+    "bias": suite_bias,
 }
 
 
@@ -206,12 +223,23 @@ def run_measured(cmd: list[str], log: Path) -> tuple[int, float, float]:
     return p.returncode, time.monotonic() - start, usage.ru_maxrss / 1024.0
 
 
-def ensure_scene(binary: str, spec: dict, out: Path) -> Path:
+def without_binary(cmd: str) -> str:
+    """A recorded command line without its first word (the binary's path, which names its
+    SHA-256): what the cache compares, beside the SHA itself."""
+    return shlex.join(shlex.split(cmd)[1:])
+
+
+def ensure_scene(binary: str, spec: dict, out: Path, reuse_stale: bool = False) -> Path:
+    """Synthesises the scene unless the same synth arguments ran on the same binary (or on any,
+    with `reuse_stale`)."""
     d = out / "scenes" / spec["name"]
     cmd = [binary, "synth", "-o", str(d), *spec["synth"]]
     stamp = d / "synth.cmd"
-    if stamp.exists() and stamp.read_text() == shlex.join(cmd):
-        return d
+    if stamp.exists():
+        prev = stamp.read_text()
+        same_args = without_binary(prev) == without_binary(shlex.join(cmd))
+        if same_args and (reuse_stale or shlex.split(prev)[0] == binary):
+            return d
     d.mkdir(parents=True, exist_ok=True)
     code, _, _ = run_measured(cmd, d.parent / f"{spec['name']}.log")
     if code != 0:
@@ -278,7 +306,7 @@ def binary_identity(binary: str) -> dict:
 
 def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: dict,
             identity: dict, rescore_only: bool = False, reuse_stale: bool = False) -> dict:
-    scene = ensure_scene(binary, r["scene"], out)
+    scene = ensure_scene(binary, r["scene"], out, reuse_stale)
     run = out / "runs" / r["name"]
     glob = [binary] + (["--threads", str(threads)] if threads else [])
     if r["base"]:
@@ -295,7 +323,8 @@ def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: 
     if done.exists():
         prev = json.loads(done.read_text())
         same_binary = prev.get("binary_sha") == identity["binary_sha"]
-        if (prev.get("command") == shlex.join(cmd) and "error" not in prev
+        same_args = without_binary(prev.get("command", "")) == without_binary(shlex.join(cmd))
+        if (same_args and "error" not in prev
                 and (same_binary or reuse_stale or rescore_only)):
             # Trained with this command already; rescore if the evaluation changed.
             if prev.get("eval_command") != shlex.join(eval_command(binary, mesh, scene, r["tau"])):

@@ -502,6 +502,7 @@ mod tests {
             background: [0.1, 0.2, 0.3],
             sh_degree,
             near: 0.2,
+            dilation: 0.17, // Not 3DGS's 0.3, so a shader that ignored the uniform would fail.
         }
     }
 

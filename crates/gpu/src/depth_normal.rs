@@ -879,6 +879,7 @@ mod tests {
             background: [0.1, 0.2, 0.3],
             sh_degree: 3,
             near: 0.2,
+            dilation: 0.3,
         }
     }
 

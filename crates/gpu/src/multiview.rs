@@ -919,6 +919,7 @@ mod tests {
             background: [1.0; 3],
             sh_degree: 0,
             near: 0.2,
+            dilation: 0.3,
         }
     }
 

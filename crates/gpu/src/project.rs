@@ -170,7 +170,7 @@ pub(crate) struct CameraParams {
     tan_x: f32,
     tan_y: f32,
     near: f32,
-    _pad0: f32,
+    dilation: f32,
     width: u32,
     height: u32,
     tiles_x: u32,
@@ -199,7 +199,7 @@ pub(crate) fn camera_params(
         tan_x: cam.tan_half_fov_x,
         tan_y: cam.tan_half_fov_y,
         near: settings.near,
-        _pad0: 0.0,
+        dilation: settings.dilation,
         width,
         height,
         tiles_x,
@@ -376,6 +376,7 @@ mod tests {
                 background: [0.1, 0.2, 0.3],
                 sh_degree: degree,
                 near: 0.2,
+                dilation: 0.17, // Not 3DGS's 0.3, so a shader that ignored the uniform would fail.
             };
             let mut cpu = Vec::new();
             project_all(&surfels.params(), &cam, &settings, &mut cpu);

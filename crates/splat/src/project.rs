@@ -1,5 +1,5 @@
 //! Per-surfel projection (forward and backward): activations, SH colour, 3D covariance
-//! `R S S^T R^T`, EWA 2D covariance `J W Sigma W^T J^T + 0.3 I` with 3DGS's clamping of x/z and
+//! `R S S^T R^T`, EWA 2D covariance `J W Sigma W^T J^T + s I` (`s` the settings' dilation, 3DGS 0.3) with 3DGS's clamping of x/z and
 //! y/z to 1.3 tan(half fov), conic, 3-sigma radius, and PGSR's camera-facing normal and plane
 //! distance. [`geometry`] is the one forward both passes use, so the backward differentiates
 //! exactly what the forward computed (including the clamp: a clamped ratio has zero derivative,
@@ -184,7 +184,7 @@ fn geometry<F: Real>(
             ts[r][c] = dot3(t[r], [sigma[0][c], sigma[1][c], sigma[2][c]]);
         }
     }
-    let low_pass: F = cast(0.3);
+    let low_pass: F = cast(f64::from(settings.dilation));
     let cov = [
         dot3(ts[0], t[0]) + low_pass,
         dot3(ts[0], t[1]),

@@ -36,6 +36,10 @@ pub struct RenderSettings {
     pub sh_degree: usize,
     /// Splats whose camera-space z is `<= near` are culled (3DGS: 0.2).
     pub near: f32,
+    /// Screen-space dilation added to both diagonal entries of every 2D covariance, in px^2
+    /// (3DGS's and PGSR's low-pass filter: 0.3). It widens every splat by the same number of
+    /// pixels, which fattens silhouettes; training shrinks the geometry to compensate.
+    pub dilation: f32,
 }
 
 impl Default for RenderSettings {
@@ -44,6 +48,7 @@ impl Default for RenderSettings {
             background: [0.0; 3],
             sh_degree: 3,
             near: 0.2,
+            dilation: 0.3,
         }
     }
 }

@@ -54,6 +54,8 @@ fn isotropic_gaussian_has_the_exact_peak_falloff_and_symmetry() {
         background: [0.0, 1.0, 0.0],
         sh_degree: 0,
         near: 0.2,
+        // Not 3DGS's 0.3, so the falloff below shows the setting is the one applied.
+        dilation: 0.45,
     };
     let out = render(&surfels, &cam, &settings, &mut RenderState::default()).expect("render");
     let a = |x: usize, y: usize| out.alpha[y * 33 + x];
@@ -62,8 +64,8 @@ fn isotropic_gaussian_has_the_exact_peak_falloff_and_symmetry() {
         let expect = col[c] * o + (1.0 - o) * settings.background[c];
         assert!((out.rgb[(15 * 33 + 16) * 3 + c] - expect).abs() < 1e-5);
     }
-    // On the axis the 2D covariance is (f s / z)^2 + 0.3 in both directions.
-    let var = (50.0 * s / z).powi(2) + 0.3;
+    // On the axis the 2D covariance is (f s / z)^2 + dilation in both directions.
+    let var = (50.0 * s / z).powi(2) + settings.dilation;
     for (dx, dy) in [(1i32, 0i32), (0, 2), (2, 1), (3, 3)] {
         let g = o * (-0.5 * ((dx * dx + dy * dy) as f32) / var).exp();
         // Below 1/255 a splat is skipped.

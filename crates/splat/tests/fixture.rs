@@ -18,6 +18,7 @@ fn matches_the_reference_fixture() {
         background: [1.0; 3],
         sh_degree: 3,
         near: 0.2,
+        dilation: 0.3,
     };
     let mut state = RenderState::default();
     for (k, cam) in common::fixture_cameras(&dir).iter().enumerate() {

@@ -93,6 +93,8 @@ fn render_backward_matches_finite_differences_for_every_input_and_output() {
         background: [0.3, 0.6, 0.9],
         sh_degree: 3,
         near: 0.2,
+        // Not the default: forward and backward must apply the same one.
+        dilation: 0.25,
     };
     let scene = random_scene(7, 20);
     let n_pix = 32 * 32;

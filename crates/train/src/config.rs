@@ -217,6 +217,10 @@ pub struct TrainConfig {
     #[arg(long, default_value_t = 1e-3, help_heading = "Optimiser")]
     pub exposure_lr: f64,
 
+    /// Screen-space dilation of every splat's 2D covariance, px^2 (3DGS/PGSR: 0.3).
+    #[arg(long, default_value_t = 0.3, help_heading = "Losses")]
+    pub screen_dilation: f32,
+
     /// Weight of D-SSIM in the photometric loss (1 - w) L1 + w (1 - SSIM).
     #[arg(long, default_value_t = 0.2, help_heading = "Losses")]
     pub lambda_dssim: f64,
@@ -348,6 +352,7 @@ impl Default for TrainConfig {
             sh_degree_interval: 1000,
             exposure: false,
             exposure_lr: 1e-3,
+            screen_dilation: 0.3,
             lambda_dssim: 0.2,
             scale_loss_weight: 100.0,
             single_view_weight: 0.015,
@@ -526,6 +531,12 @@ impl TrainConfig {
         let bad = |what: String| Err(crate::TrainError::Config(what));
         if self.iterations == 0 {
             return bad("--iterations must be at least 1".into());
+        }
+        if !(self.screen_dilation.is_finite() && self.screen_dilation >= 0.0) {
+            return bad(format!(
+                "--screen-dilation must be a finite number >= 0 (px^2), got {}",
+                self.screen_dilation
+            ));
         }
         if self.sh_degree > 3 {
             return bad(format!("--sh-degree {} must be 0..=3", self.sh_degree));

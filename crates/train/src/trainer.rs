@@ -159,6 +159,7 @@ fn render_settings_of(config: &TrainConfig, sh_degree: usize) -> RenderSettings 
             [0.0; 3]
         },
         sh_degree,
+        dilation: config.screen_dilation,
         ..RenderSettings::default()
     }
 }

@@ -25,7 +25,7 @@ fn gpu_closure(n: usize, px: u32, backward: bool) -> Result<Box<dyn FnMut()>, Gp
     let settings = RenderSettings {
         background: [1.0; 3],
         sh_degree: 3,
-        near: 0.2,
+        ..RenderSettings::default()
     };
     let frame = gpu::render(&ctx, &gs, &cam, &settings)?;
     eprintln!("{} intersections", frame.bins.total);

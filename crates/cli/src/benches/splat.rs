@@ -83,7 +83,7 @@ fn sized_bench(
             let settings = RenderSettings {
                 background: [1.0; 3],
                 sh_degree: 3,
-                near: 0.2,
+                ..RenderSettings::default()
             };
             let mut state = RenderState::default();
             if let Ok(out) = render(&s, &cam, &settings, &mut state) {

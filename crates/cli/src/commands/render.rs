@@ -55,6 +55,10 @@ pub struct Args {
     /// Active SH degree (0..=3).
     #[arg(long, default_value_t = 3)]
     pub sh_degree: usize,
+    /// With --ply: the 2D covariance dilation in px^2 the surfels were trained with (3DGS 0.3);
+    /// with -m the run's own value is used.
+    #[arg(long, default_value_t = 0.3)]
+    pub screen_dilation: f32,
 }
 
 fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
@@ -100,6 +104,8 @@ struct RunSettings {
     resolution: i32,
     eval: bool,
     white_background: bool,
+    /// The run's `screen_dilation` (runs from before it existed used 3DGS's 0.3).
+    dilation: f32,
 }
 
 /// The latest `point_cloud/iteration_N/point_cloud.ply` of a run and its `config.json` settings.
@@ -132,6 +138,7 @@ fn run_settings(model: &Path) -> anyhow::Result<RunSettings> {
         resolution,
         eval: config["eval"].as_bool().unwrap_or(false),
         white_background: config["white_background"].as_bool().unwrap_or(false),
+        dilation: config["screen_dilation"].as_f64().unwrap_or(0.3) as f32,
     })
 }
 
@@ -235,6 +242,7 @@ fn run_model(args: &Args, model: &Path) -> anyhow::Result<()> {
         background,
         sh_degree: args.sh_degree,
         near: 0.2,
+        dilation: run.dilation,
     };
     let mut state = RenderState::default();
     let mut scores = Vec::with_capacity(views.len());
@@ -319,6 +327,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         background: args.bg,
         sh_degree: args.sh_degree,
         near: 0.2,
+        dilation: args.screen_dilation,
     };
     let rgb_dir = output.join("rgb");
     std::fs::create_dir_all(&rgb_dir).with_context(|| format!("creating {}", rgb_dir.display()))?;

@@ -15,7 +15,8 @@ struct Camera {
     tan_x: f32,
     tan_y: f32,
     near: f32,
-    _pad0: f32,
+    // Screen-space dilation of the 2D covariance, px^2 (RenderSettings::dilation).
+    dilation: f32,
     width: u32,
     height: u32,
     tiles_x: u32,

@@ -1,5 +1,5 @@
 // Per-surfel projection, `splat::project::{geometry, project_one}` in f32: activations, SH
-// colour, 3D covariance R S S^T R^T, EWA 2D covariance J W Sigma W^T J^T + 0.3 I with the x/z and
+// colour, 3D covariance R S S^T R^T, EWA 2D covariance J W Sigma W^T J^T + dilation I with the x/z and
 // y/z ratios clamped to 1.3 tan(half fov), conic, 3-sigma radius, tile-rectangle culling,
 // the 1/255 pixel box, and PGSR's camera-facing normal and plane distance. The host prepends
 // common.wgsl, sh_eval.wgsl and camera.wgsl. Expressions keep the CPU's association order (explicit `dot3`,
@@ -139,7 +139,7 @@ fn project_surfel(i: u32) -> Splat {
     // (T Sigma) rows: column c of Sigma is row c.
     let ts0 = vec3<f32>(dot3(t0, sig0), dot3(t0, sig1), dot3(t0, sig2));
     let ts1 = vec3<f32>(dot3(t1, sig0), dot3(t1, sig1), dot3(t1, sig2));
-    let cov = vec3<f32>(dot3(ts0, t0) + 0.3, dot3(ts0, t1), dot3(ts1, t1) + 0.3);
+    let cov = vec3<f32>(dot3(ts0, t0) + cam.dilation, dot3(ts0, t1), dot3(ts1, t1) + cam.dilation);
     let det = cov.x * cov.z - cov.y * cov.y;
     if det == 0.0 || !is_finite(det) {
         return culled();

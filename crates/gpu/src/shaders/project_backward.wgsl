@@ -192,7 +192,7 @@ fn project_backward_surfel(i: u32) {
     for (var r = 0u; r < 2u; r++) {
         ts[r] = vec3<f32>(dot3(t[r], sigma[0]), dot3(t[r], sigma[1]), dot3(t[r], sigma[2]));
     }
-    let cov = vec3<f32>(dot3(ts[0], t[0]) + 0.3, dot3(ts[0], t[1]), dot3(ts[1], t[1]) + 0.3);
+    let cov = vec3<f32>(dot3(ts[0], t[0]) + cam.dilation, dot3(ts[0], t[1]), dot3(ts[1], t[1]) + cam.dilation);
     let det = cov.x * cov.z - cov.y * cov.y;
     var axis = 0u;
     if ls.y < ls.x {
