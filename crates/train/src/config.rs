@@ -217,8 +217,10 @@ pub struct TrainConfig {
     #[arg(long, default_value_t = 1e-3, help_heading = "Optimiser")]
     pub exposure_lr: f64,
 
-    /// Screen-space dilation of every splat's 2D covariance, px^2 (3DGS/PGSR: 0.3).
-    #[arg(long, default_value_t = 0.3, help_heading = "Losses")]
+    /// Screen-space dilation of every splat's 2D covariance, px^2. 3DGS/PGSR use 0.3, which
+    /// fattens silhouettes and pulls surfaces about half a pixel inside; 0.1 measured better
+    /// (BENCHMARKS.md, quality suite `bias`).
+    #[arg(long, default_value_t = 0.1, help_heading = "Losses")]
     pub screen_dilation: f32,
 
     /// Weight of D-SSIM in the photometric loss (1 - w) L1 + w (1 - SSIM).
@@ -352,7 +354,7 @@ impl Default for TrainConfig {
             sh_degree_interval: 1000,
             exposure: false,
             exposure_lr: 1e-3,
-            screen_dilation: 0.3,
+            screen_dilation: 0.1,
             lambda_dssim: 0.2,
             scale_loss_weight: 100.0,
             single_view_weight: 0.015,
@@ -608,6 +610,19 @@ impl TrainConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The flags' defaults (clap attributes) and `Default` are written separately; a run without
+    /// flags must get exactly `Default`.
+    #[test]
+    fn flag_defaults_equal_the_default_config() {
+        #[derive(clap::Parser)]
+        struct Flags {
+            #[command(flatten)]
+            config: TrainConfig,
+        }
+        let parsed = <Flags as clap::Parser>::try_parse_from(["train"]).expect("no flags parse");
+        assert_eq!(parsed.config, TrainConfig::default());
+    }
 
     #[test]
     fn explicit_flags_override_the_preset_and_json_round_trips() {

@@ -55,9 +55,9 @@ pub struct Args {
     /// Active SH degree (0..=3).
     #[arg(long, default_value_t = 3)]
     pub sh_degree: usize,
-    /// With --ply: the 2D covariance dilation in px^2 the surfels were trained with (3DGS 0.3);
-    /// with -m the run's own value is used.
-    #[arg(long, default_value_t = 0.3)]
+    /// With --ply: the 2D covariance dilation in px^2 the surfels were trained with (ours 0.1;
+    /// 3DGS and PGSR 0.3); with -m the run's own value is used.
+    #[arg(long, default_value_t = 0.1)]
     pub screen_dilation: f32,
 }
 
