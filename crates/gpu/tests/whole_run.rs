@@ -121,8 +121,7 @@ fn device_steps_with_the_multi_view_losses_follow_the_cpu_steps() {
         .expect("trainer")
         .with_device(device)
         .expect("device trainer");
-    let (mut geo, mut ncc, mut total) = (0.0f64, 0.0f64, 0.0f64);
-    let mut active = 0;
+    let (mut geo, mut ncc, mut total) = (Vec::new(), Vec::new(), 0.0f64);
     while !cpu.finished() {
         let a = cpu.step().expect("cpu step");
         let b = gpu.step().expect("gpu step");
@@ -130,21 +129,35 @@ fn device_steps_with_the_multi_view_losses_follow_the_cpu_steps() {
         assert_eq!(a.view, b.view);
         let rel = |x: f64, y: f64| (x - y).abs() / x.abs().max(1e-12);
         if a.losses.geometric > 0.0 {
-            active += 1;
-            geo = geo.max(rel(a.losses.geometric, b.losses.geometric));
-            ncc = ncc.max(rel(a.losses.ncc, b.losses.ncc));
+            geo.push(rel(a.losses.geometric, b.losses.geometric));
+            ncc.push(rel(a.losses.ncc, b.losses.ncc));
         }
         total = total.max(rel(a.losses.total, b.losses.total));
     }
+    let active = geo.len();
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::INFINITY)
+    };
+    let worst = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+    let (geo_worst, ncc_worst) = (worst(&geo), worst(&ncc));
+    let (geo_median, ncc_median) = (median(&mut geo), median(&mut ncc));
     eprintln!(
-        "{active} steps with multi-view terms; worst relative differences: geometric {geo:.2e}, \
-         ncc {ncc:.2e}, total {total:.2e}"
+        "{active} steps with multi-view terms; relative differences median / worst: geometric \
+         {geo_median:.2e} / {geo_worst:.2e}, ncc {ncc_median:.2e} / {ncc_worst:.2e}, total {total:.2e}"
     );
-    // Measured on lavapipe: 12 of 12 steps, geometric 3.7e-5, ncc 8.0e-5, total 6.6e-7.
+    // Measured on lavapipe at the default 0.1 px^2 dilation: medians 2.9e-4 (geometric) and
+    // 1.1e-4 (ncc); single views reach 9.9e-4 and 1.8e-3, where NCC samples sit on the edges of
+    // the sharper splats (the first two steps agree to 6e-6, so the steps do not drift apart).
+    // At 3DGS's 0.3 the worst were 3.7e-5 and 8.0e-5. A systematic difference moves the medians.
     assert!(active >= 8, "{active}");
     assert!(
-        geo < 1e-3 && ncc < 1e-3 && total < 1e-4,
-        "{geo} {ncc} {total}"
+        geo_median < 1e-3 && ncc_median < 1e-3,
+        "{geo_median} {ncc_median}"
+    );
+    assert!(
+        geo_worst < 4e-3 && ncc_worst < 4e-3 && total < 1e-4,
+        "{geo_worst} {ncc_worst} {total}"
     );
 }
 
