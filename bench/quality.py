@@ -172,6 +172,10 @@ def suite_bias():
         base = FAST + ["--no-mesh-loop"]
         for dil in ("0.3", "0.1", "0"):
             rows.append(row(f"{s['name']}-dil{dil}", s, base + ["--screen-dilation", dil]))
+        # Opacity compensation: the dilation blurs without adding opacity.
+        for dil in ("0.3", "0.1"):
+            rows.append(row(f"{s['name']}-dil{dil}-comp", s,
+                            base + ["--screen-dilation", dil, "--opacity-compensation"]))
         if obj == "spot" and rig == "hemisphere":
             rows.append(row(f"{s['name']}-mv-off-dil0.1", s,
                             base + MV_OFF + ["--screen-dilation", "0.1"]))

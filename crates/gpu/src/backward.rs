@@ -503,6 +503,7 @@ mod tests {
             sh_degree,
             near: 0.2,
             dilation: 0.17, // Not 3DGS's 0.3, so a shader that ignored the uniform would fail.
+            opacity_compensation: false,
         }
     }
 
@@ -544,12 +545,12 @@ mod tests {
         n: usize,
         w: u32,
         h: u32,
-        degree: usize,
+        settings: RenderSettings,
         which: [bool; 5],
     ) -> GradDiff {
         let surfels = random_surfels(seed, n);
         let camera = camera(w, h);
-        let settings = settings(degree);
+        let (degree, opacity_compensation) = (settings.sh_degree, settings.opacity_compensation);
         let mut state = RenderState::default();
         let cpu_out = splat::render(&surfels, &camera, &settings, &mut state).expect("cpu");
         let up = upstream(seed + 100, &cpu_out.alpha);
@@ -596,7 +597,8 @@ mod tests {
         assert_eq!(gpu, again, "the GPU backward is not deterministic");
         let diff = compare(&gpu, &cpu);
         eprintln!(
-            "{n} surfels {w} x {h}, degree {degree}, grads {which:?} ({} intersections; \
+            "{n} surfels {w} x {h}, degree {degree}, grads {which:?}, compensation \
+             {opacity_compensation} ({} intersections; \
              forward t_final {t_diff:e}, {last_diff} last differ): {diff:?}",
             frame.bins.total
         );
@@ -607,13 +609,26 @@ mod tests {
     #[test]
     fn gpu_render_backward_matches_splat_render_backward() {
         let Some(ctx) = test_context() else { return };
-        for (seed, n, w, h, degree, which) in [
-            (31u64, 2000usize, 96u32, 80u32, 3usize, [true; 5]),
-            (32, 6000, 150, 101, 3, [true; 5]),
-            (33, 3000, 61, 47, 1, [true, false, true, false, false]),
-            (34, 3000, 64, 64, 0, [false, true, false, true, true]),
+        for (seed, n, w, h, degree, which, compensated) in [
+            (31u64, 2000usize, 96u32, 80u32, 3usize, [true; 5], false),
+            (32, 6000, 150, 101, 3, [true; 5], false),
+            (
+                33,
+                3000,
+                61,
+                47,
+                1,
+                [true, false, true, false, false],
+                false,
+            ),
+            (34, 3000, 64, 64, 0, [false, true, false, true, true], false),
+            (35, 3000, 96, 80, 3, [true; 5], true),
         ] {
-            let d = run_case(&ctx, seed, n, w, h, degree, which);
+            let settings = RenderSettings {
+                opacity_compensation: compensated,
+                ..settings(degree)
+            };
+            let d = run_case(&ctx, seed, n, w, h, settings, which);
             // Relative to the group's largest gradient. The compositing terms are summed over
             // pixels in another order (measured <= 2e-6 on lavapipe for means, opacities, SH and
             // mean2D). Rotations and log-scales go through the conic -> covariance chain, whose

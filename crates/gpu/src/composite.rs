@@ -82,7 +82,6 @@ impl GpuImages {
             depth: px[8 * n..9 * n].to_vec(),
             // The device compositor does not track the median contributor (the TSDF renders
             // on the CPU).
-            median_depth: Vec::new(),
             radii,
             observe,
         })

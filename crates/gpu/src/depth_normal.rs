@@ -786,7 +786,6 @@ mod tests {
             normal: m.normal.clone(),
             distance: vec![0.0; n],
             depth: m.depth.clone(),
-            median_depth: Vec::new(),
             radii: Vec::new(),
             observe: Vec::new(),
         };
@@ -880,6 +879,7 @@ mod tests {
             sh_degree: 3,
             near: 0.2,
             dilation: 0.3,
+            opacity_compensation: false,
         }
     }
 

@@ -920,6 +920,7 @@ mod tests {
             sh_degree: 0,
             near: 0.2,
             dilation: 0.3,
+            opacity_compensation: false,
         }
     }
 

@@ -177,7 +177,8 @@ pub(crate) struct CameraParams {
     tiles_y: u32,
     count: u32,
     degree: u32,
-    _pad1: [u32; 2],
+    compensate: u32,
+    _pad1: u32,
 }
 
 /// The camera uniform for `count` surfels projected with `settings`.
@@ -206,7 +207,8 @@ pub(crate) fn camera_params(
         tiles_y,
         count,
         degree: settings.sh_degree as u32,
-        _pad1: [0; 2],
+        compensate: u32::from(settings.opacity_compensation),
+        _pad1: 0,
     })
 }
 
@@ -370,13 +372,18 @@ mod tests {
         let n = 20_000;
         let surfels = random_surfels(7, n);
         let gs = GpuSurfels::upload(&ctx, &surfels.params()).expect("upload");
-        for (w, h, degree) in [(96u32, 80u32, 3usize), (203, 117, 1)] {
+        for (w, h, degree, compensated) in [
+            (96u32, 80u32, 3usize, false),
+            (203, 117, 1, false),
+            (96, 80, 3, true),
+        ] {
             let cam = CameraF::<f32>::new(&camera(w, h));
             let settings = RenderSettings {
                 background: [0.1, 0.2, 0.3],
                 sh_degree: degree,
                 near: 0.2,
                 dilation: 0.17, // Not 3DGS's 0.3, so a shader that ignored the uniform would fail.
+                opacity_compensation: compensated,
             };
             let mut cpu = Vec::new();
             project_all(&surfels.params(), &cam, &settings, &mut cpu);
@@ -385,7 +392,7 @@ mod tests {
             let radii = out.read_radii(&ctx).expect("radii");
             assert!(radii.iter().zip(&gpu).all(|(r, s)| *r == s.radius));
             let d = compare(&gpu, &cpu);
-            eprintln!("{w} x {h}, degree {degree}: {d:?}");
+            eprintln!("{w} x {h}, degree {degree}, compensation {compensated}: {d:?}");
             // The scene must exercise both culling and visible splats.
             assert!(d.both_visible > n / 4 && d.both_visible < n, "{d:?}");
             // Discrete outputs: exact but for values that land on a rounding boundary.
@@ -398,7 +405,10 @@ mod tests {
             // cancels up to ~100x for thin surfels seen edge-on.
             assert!(d.conic_rel < 1e-4, "{d:?}");
             assert!(d.depth_rel < 1e-6, "{d:?}");
-            assert!(d.opacity < 1e-6, "{d:?}");
+            // Compensated opacities go through det_raw = (a - s)(c - s) - b^2, which cancels like
+            // det (measured 8.5e-6 on lavapipe).
+            let opacity_tol = if compensated { 2e-5 } else { 1e-6 };
+            assert!(d.opacity < opacity_tol, "{d:?}");
             assert!(d.feat < 1e-5, "{d:?}");
         }
     }

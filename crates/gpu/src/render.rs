@@ -108,6 +108,7 @@ mod tests {
             sh_degree: 3,
             near: 0.2,
             dilation: 0.3,
+            opacity_compensation: false,
         }
     }
 

@@ -57,16 +57,26 @@ impl SplitMix64 {
     /// Standard normal sample (Box-Muller).
     pub fn normal(&mut self) -> f64 {
         let u1 = 1.0 - self.next_f64();
-        let u2 = self.next_f64();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        box_muller(u1, self.next_f64())
     }
 
     /// Fisher-Yates shuffle in place.
     pub fn shuffle<T>(&mut self, items: &mut [T]) {
-        for i in (1..items.len()).rev() {
-            let j = self.below(i + 1);
-            items.swap(i, j);
-        }
+        fisher_yates(items, |n| self.below(n));
+    }
+}
+
+/// A standard normal sample from `u1` in (0, 1] and `u2` in [0, 1) (Box-Muller), for every
+/// generator of the workspace.
+pub fn box_muller(u1: f64, u2: f64) -> f64 {
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// Fisher-Yates shuffle of `items` in place, `below(n)` drawing uniformly from `0..n`.
+pub fn fisher_yates<T>(items: &mut [T], mut below: impl FnMut(usize) -> usize) {
+    for i in (1..items.len()).rev() {
+        let j = below(i + 1);
+        items.swap(i, j);
     }
 }
 

@@ -53,6 +53,9 @@ struct Geometry<F> {
     t: [[F; 3]; 2],
     cov: [F; 3],
     det: F,
+    /// Opacity factor `sqrt(det_raw / det)` of [`RenderSettings::opacity_compensation`] (1 when
+    /// off), with `det_raw` the determinant before the dilation.
+    compensation: F,
     conic: [F; 3],
     axis: usize,
     sign: F,
@@ -195,6 +198,12 @@ fn geometry<F: Real>(
         return None;
     }
     let conic = [cov[2] / det, -cov[1] / det, cov[0] / det];
+    let compensation = if settings.opacity_compensation {
+        let det_raw = (cov[0] - low_pass) * (cov[2] - low_pass) - cov[1] * cov[1];
+        (det_raw.max(zero) / det).sqrt()
+    } else {
+        F::one()
+    };
     let mut axis = 0;
     for k in 1..3 {
         if ls[k] < ls[axis] {
@@ -229,6 +238,7 @@ fn geometry<F: Real>(
         t,
         cov,
         det,
+        compensation,
         conic,
         axis,
         sign,
@@ -274,7 +284,7 @@ fn project_one<F: Real>(
             ..Splat::default()
         };
     }
-    let opacity = sigmoid(params.opacity_logits[i]);
+    let opacity = sigmoid(params.opacity_logits[i]) * g.compensation;
     // alpha >= 1/255 needs d^T conic d <= k = 2 ln(255 o); the ellipse's x extent is sqrt(k cov_xx).
     let k = cast::<F>(2.0) * (cast::<F>(255.0) * opacity).ln();
     let bbox = if k > F::zero() {
@@ -365,9 +375,9 @@ fn backward_one<F: Real>(
     for k in 0..3 {
         dm[k] = (d_dir[k] - geo.dir[k] * dd) / geo.dir_len;
     }
-    // Opacity.
+    // Opacity: the splat's is o * compensation.
     let o = sigmoid(params.opacity_logits[i]);
-    *d_logit = g.opacity * o * (F::one() - o);
+    *d_logit = g.opacity * geo.compensation * o * (F::one() - o);
     // Normal and plane distance: dist = -(n_c . p_c), n_c = sign W n_w.
     let mut d_nc = [g.feat[3], g.feat[4], g.feat[5]];
     let d_dist = g.feat[6];
@@ -394,6 +404,19 @@ fn backward_one<F: Real>(
         + dcb * (-F::one() / geo.det - two * b * b / det2)
         + dcc * (two * a * b / det2);
     let dc = dca * (-b * b / det2) + dcb * (a * b / det2) + dcc * (-a * a / det2);
+    let [da, db, dc] = if settings.opacity_compensation && geo.compensation > zero {
+        // compensation^2 = det_raw / det with det_raw = (a - s)(c - s) - b^2, det = ac - b^2.
+        let s: F = cast(f64::from(settings.dilation));
+        let det_raw = (a - s) * (c - s) - b * b;
+        let d_sq = g.opacity * o / (two * geo.compensation);
+        [
+            da + d_sq * ((c - s) / geo.det - det_raw * c / det2),
+            db + d_sq * (two * b * (det_raw / det2 - F::one() / geo.det)),
+            dc + d_sq * ((a - s) / geo.det - det_raw * a / det2),
+        ]
+    } else {
+        [da, db, dc]
+    };
     // cov2 = T Sigma T^T: with G = [[da, db/2], [db/2, dc]], dT = 2 G T Sigma, dSigma = T^T G T.
     let half: F = cast(0.5);
     let gm = [[da, half * db], [half * db, dc]];

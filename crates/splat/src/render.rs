@@ -40,6 +40,11 @@ pub struct RenderSettings {
     /// (3DGS's and PGSR's low-pass filter: 0.3). It widens every splat by the same number of
     /// pixels, which fattens silhouettes; training shrinks the geometry to compensate.
     pub dilation: f32,
+    /// Scale each splat's opacity by `sqrt(det(cov) / det(cov + dilation I))` (Mip-Splatting's 2D
+    /// filter, gsplat's "antialiased" mode), so the dilation blurs a splat without adding to its
+    /// integrated opacity. An edge-on surfel, whose undilated footprint is a line, then vanishes
+    /// instead of drawing a dilation-wide blob beyond the silhouette.
+    pub opacity_compensation: bool,
 }
 
 impl Default for RenderSettings {
@@ -49,6 +54,7 @@ impl Default for RenderSettings {
             sh_degree: 3,
             near: 0.2,
             dilation: 0.3,
+            opacity_compensation: false,
         }
     }
 }
@@ -86,10 +92,6 @@ pub struct RenderOutput<F = f32> {
     pub distance: Vec<F>,
     /// Unbiased plane depth (camera z), H x W; 0 where nothing was drawn.
     pub depth: Vec<F>,
-    /// Median depth (2DGS): the camera z where the ray meets the plane of the splat after which
-    /// the transmittance first falls to 0.5, H x W; 0 where it never does. Forward only (no
-    /// gradient), from the CPU renderer; other backends leave it empty.
-    pub median_depth: Vec<F>,
     /// Per surfel: screen radius in pixels (`ceil(3 sqrt(lambda_max))`), 0 when culled.
     pub radii: Vec<u32>,
     /// Per surfel: pixels where it was composited while `T > 0.5`.
@@ -208,6 +210,33 @@ impl<F> RenderState<F> {
 }
 
 impl<F: Real> RenderState<F> {
+    /// Median depth (2DGS) of the last render: the camera z where each pixel's ray meets the
+    /// plane of the splat after which the transmittance first fell to 0.5, row-major H x W; 0
+    /// where it never did (and everywhere before any render). Forward only (no gradient); computed
+    /// on request, so training renders do not pay for it.
+    pub fn median_depth(&self) -> Vec<F> {
+        let Some(camera) = &self.camera else {
+            return Vec::new();
+        };
+        let (w, h) = (camera.width, camera.height);
+        let tiles_x = w.div_ceil(TILE);
+        let mut out = vec![F::zero(); w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let t = tiles::tile_pixel_index(x, y, tiles_x);
+                let m = self.median[t];
+                if m > 0 {
+                    let list = self.bins.range(t / (TILE * TILE));
+                    let s = self.bins.surfel_from_isect[list.start + m as usize - 1];
+                    let g = &self.splats[s as usize].feat;
+                    let r = camera.pixel_ray(x, y);
+                    out[y * w + x] = crate::plane_depth::depth(g[6], [g[3], g[4], g[5]], r);
+                }
+            }
+        }
+        out
+    }
+
     /// Splat-pixel pairs the last forward visited (an upper bound on alpha evaluations; for
     /// benchmarks).
     pub fn visited_pairs(&self) -> u64 {
@@ -332,7 +361,6 @@ fn assemble_output<F: Real>(
         normal: vec![F::zero(); 3 * n],
         distance: vec![F::zero(); n],
         depth: vec![F::zero(); n],
-        median_depth: vec![F::zero(); n],
         radii: state.splats.iter().map(|s| s.radius).collect(),
         observe: vec![0; state.splats.len()],
     };
@@ -351,13 +379,6 @@ fn assemble_output<F: Real>(
             out.distance[p] = f[6];
             let r = camera.pixel_ray(x, y);
             out.depth[p] = crate::plane_depth::depth(f[6], [f[3], f[4], f[5]], r);
-            let m = state.median[t];
-            if m > 0 {
-                let list = state.bins.range(t / (TILE * TILE));
-                let s = state.bins.surfel_from_isect[list.start + m as usize - 1];
-                let g = &state.splats[s as usize].feat;
-                out.median_depth[p] = crate::plane_depth::depth(g[6], [g[3], g[4], g[5]], r);
-            }
         }
     }
     for (&s, &c) in state.bins.surfel_from_isect.iter().zip(&state.observe) {

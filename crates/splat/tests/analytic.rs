@@ -56,6 +56,7 @@ fn isotropic_gaussian_has_the_exact_peak_falloff_and_symmetry() {
         near: 0.2,
         // Not 3DGS's 0.3, so the falloff below shows the setting is the one applied.
         dilation: 0.45,
+        opacity_compensation: false,
     };
     let out = render(&surfels, &cam, &settings, &mut RenderState::default()).expect("render");
     let a = |x: usize, y: usize| out.alpha[y * 33 + x];
@@ -178,12 +179,14 @@ fn median_depth_is_the_layer_where_transmittance_crosses_one_half() {
         let mut surfels = Surfels::default();
         layer(&mut surfels, front, o_front);
         layer(&mut surfels, back, 0.99);
-        let out = render(&surfels, &cam, &settings, &mut RenderState::default()).expect("render");
+        let mut state = RenderState::default();
+        let out = render(&surfels, &cam, &settings, &mut state).expect("render");
+        let median = state.median_depth();
         let mut checked = 0;
         for y in 14..26 {
             for x in 14..26 {
                 let p = y * 40 + x;
-                let (m, d) = (f64::from(out.median_depth[p]), f64::from(out.depth[p]));
+                let (m, d) = (f64::from(median[p]), f64::from(out.depth[p]));
                 assert!((m - want).abs() < 1e-5, "median {m} vs {want} at ({x},{y})");
                 // The plane depth is the layers' blend: strictly between them.
                 assert!(d > front + 1e-3 && d < back - 1e-3, "plane depth {d}");
@@ -195,9 +198,10 @@ fn median_depth_is_the_layer_where_transmittance_crosses_one_half() {
     // Where the transmittance stays above 0.5 there is no median depth.
     let mut faint = Surfels::default();
     layer(&mut faint, front, 0.05);
-    let out = render(&faint, &cam, &settings, &mut RenderState::default()).expect("render");
+    let mut state = RenderState::default();
+    let out = render(&faint, &cam, &settings, &mut state).expect("render");
     assert!(out.alpha[20 * 40 + 20] < 0.5);
-    assert_eq!(out.median_depth[20 * 40 + 20], 0.0);
+    assert_eq!(state.median_depth()[20 * 40 + 20], 0.0);
 }
 
 fn random_surfels(seed: u64, n: usize) -> Surfels {

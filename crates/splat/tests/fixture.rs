@@ -19,6 +19,7 @@ fn matches_the_reference_fixture() {
         sh_degree: 3,
         near: 0.2,
         dilation: 0.3,
+        opacity_compensation: false,
     };
     let mut state = RenderState::default();
     for (k, cam) in common::fixture_cameras(&dir).iter().enumerate() {

@@ -81,6 +81,15 @@ fn compare(group: &str, which: Out, analytic: &[f64], numeric: &[f64]) {
 
 #[test]
 fn render_backward_matches_finite_differences_for_every_input_and_output() {
+    check_every_input_and_output(false);
+}
+
+#[test]
+fn compensated_opacity_backward_matches_finite_differences() {
+    check_every_input_and_output(true);
+}
+
+fn check_every_input_and_output(opacity_compensation: bool) {
     let cam = common::look_at(
         glam::DVec3::new(2.2, -2.0, 1.4),
         glam::DVec3::ZERO,
@@ -95,6 +104,7 @@ fn render_backward_matches_finite_differences_for_every_input_and_output() {
         near: 0.2,
         // Not the default: forward and backward must apply the same one.
         dilation: 0.25,
+        opacity_compensation,
     };
     let scene = random_scene(7, 20);
     let n_pix = 32 * 32;
@@ -106,6 +116,15 @@ fn render_backward_matches_finite_differences_for_every_input_and_output() {
         base.alpha.iter().any(|&a| a > 0.3),
         "the scene must cover the view"
     );
+    if opacity_compensation {
+        let plain = RenderSettings {
+            opacity_compensation: false,
+            ..settings
+        };
+        let without = render_params(scene.params(), &camf, &plain, &mut state).expect("render");
+        let (a, b): (f64, f64) = (base.alpha.iter().sum(), without.alpha.iter().sum());
+        assert!(a < 0.95 * b, "compensation must lower opacity: {a} vs {b}");
+    }
     let h = 1e-6;
     for which in [Out::Rgb, Out::Alpha, Out::Normal, Out::Distance, Out::Depth] {
         let mut grads = RenderGrads::default();

@@ -222,6 +222,12 @@ pub struct TrainConfig {
     /// (BENCHMARKS.md, quality suite `bias`).
     #[arg(long, default_value_t = 0.1, help_heading = "Losses")]
     pub screen_dilation: f32,
+    /// Scale each splat's opacity by sqrt(det(cov) / det(cov + dilation I)) (Mip-Splatting,
+    /// gsplat "antialiased"): the dilation then blurs without adding opacity, and edge-on
+    /// surfels no longer draw a blob beyond the silhouette.
+    #[arg(long, default_value_t = false, num_args = 0..=1, default_missing_value = "true",
+          action = clap::ArgAction::Set, help_heading = "Losses")]
+    pub opacity_compensation: bool,
 
     /// Weight of D-SSIM in the photometric loss (1 - w) L1 + w (1 - SSIM).
     #[arg(long, default_value_t = 0.2, help_heading = "Losses")]
@@ -355,6 +361,7 @@ impl Default for TrainConfig {
             exposure: false,
             exposure_lr: 1e-3,
             screen_dilation: 0.1,
+            opacity_compensation: false,
             lambda_dssim: 0.2,
             scale_loss_weight: 100.0,
             single_view_weight: 0.015,

@@ -41,9 +41,13 @@ pub fn tsdf_mesh(
             None
         };
         let rgb: Vec<f32> = out.rgb.iter().map(|v| v.clamp(0.0, 1.0)).collect();
+        let median;
         let depth = match config.tsdf_depth {
             TsdfDepth::Plane => &out.depth,
-            TsdfDepth::Median => &out.median_depth,
+            TsdfDepth::Median => {
+                median = state.median_depth();
+                &median
+            }
         };
         let frame = DepthFrame {
             camera: &view.camera,

@@ -160,6 +160,7 @@ fn render_settings_of(config: &TrainConfig, sh_degree: usize) -> RenderSettings 
         },
         sh_degree,
         dilation: config.screen_dilation,
+        opacity_compensation: config.opacity_compensation,
         ..RenderSettings::default()
     }
 }

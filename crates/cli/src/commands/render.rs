@@ -59,6 +59,11 @@ pub struct Args {
     /// 3DGS and PGSR 0.3); with -m the run's own value is used.
     #[arg(long, default_value_t = 0.1)]
     pub screen_dilation: f32,
+    /// With --ply: whether the surfels were trained with opacity compensation; with -m the
+    /// run's own setting is used.
+    #[arg(long, default_value_t = false, num_args = 0..=1, default_missing_value = "true",
+          action = clap::ArgAction::Set)]
+    pub opacity_compensation: bool,
 }
 
 fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
@@ -106,6 +111,8 @@ struct RunSettings {
     white_background: bool,
     /// The run's `screen_dilation` (runs from before it existed used 3DGS's 0.3).
     dilation: f32,
+    /// The run's `opacity_compensation` (off in runs from before it existed).
+    opacity_compensation: bool,
 }
 
 /// The latest `point_cloud/iteration_N/point_cloud.ply` of a run and its `config.json` settings.
@@ -139,6 +146,7 @@ fn run_settings(model: &Path) -> anyhow::Result<RunSettings> {
         eval: config["eval"].as_bool().unwrap_or(false),
         white_background: config["white_background"].as_bool().unwrap_or(false),
         dilation: config["screen_dilation"].as_f64().unwrap_or(0.3) as f32,
+        opacity_compensation: config["opacity_compensation"].as_bool().unwrap_or(false),
     })
 }
 
@@ -243,6 +251,7 @@ fn run_model(args: &Args, model: &Path) -> anyhow::Result<()> {
         sh_degree: args.sh_degree,
         near: 0.2,
         dilation: run.dilation,
+        opacity_compensation: run.opacity_compensation,
     };
     let mut state = RenderState::default();
     let mut scores = Vec::with_capacity(views.len());
@@ -328,6 +337,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         sh_degree: args.sh_degree,
         near: 0.2,
         dilation: args.screen_dilation,
+        opacity_compensation: args.opacity_compensation,
     };
     let rgb_dir = output.join("rgb");
     std::fs::create_dir_all(&rgb_dir).with_context(|| format!("creating {}", rgb_dir.display()))?;

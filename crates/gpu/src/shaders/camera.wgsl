@@ -23,6 +23,8 @@ struct Camera {
     tiles_y: u32,
     count: u32,
     degree: u32,
-    _pad1: u32,
+    // 1: scale opacities by sqrt(det(cov) / det(cov + dilation I))
+    // (RenderSettings::opacity_compensation).
+    compensate: u32,
     _pad2: u32,
 }

@@ -179,7 +179,12 @@ fn project_surfel(i: u32) -> Splat {
     let v = mean - cam.centre.xyz;
     let dir = v / sqrt(dot3(v, v));
     let color = max(sh_eval(i, dir, cam.degree) + vec3<f32>(0.5), vec3<f32>(0.0));
-    let opacity = 1.0 / (1.0 + exp(-opacity_logits[i]));
+    var compensation = 1.0;
+    if cam.compensate != 0u {
+        let det_raw = (cov.x - cam.dilation) * (cov.z - cam.dilation) - cov.y * cov.y;
+        compensation = sqrt(max(det_raw, 0.0) / det);
+    }
+    let opacity = (1.0 / (1.0 + exp(-opacity_logits[i]))) * compensation;
     // alpha >= 1/255 needs d^T conic d <= k = 2 ln(255 o); the ellipse's x extent is
     // sqrt(k cov_xx).
     let k = 2.0 * log(255.0 * opacity);

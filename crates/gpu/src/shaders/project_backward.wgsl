@@ -246,8 +246,15 @@ fn project_backward_surfel(i: u32) {
     let dd = dot3(dir, d_dir);
     let dm = (d_dir - dir * dd) / dir_len;
     // Opacity.
+    // Opacity: the splat's is o * compensation.
     let o = 1.0 / (1.0 + exp(-opacity_logits[i]));
-    out[obase + 10u] = g_opacity * o * (1.0 - o);
+    var compensation = 1.0;
+    var det_raw = 0.0;
+    if cam.compensate != 0u {
+        det_raw = (cov.x - cam.dilation) * (cov.z - cam.dilation) - cov.y * cov.y;
+        compensation = sqrt(max(det_raw, 0.0) / det);
+    }
+    out[obase + 10u] = g_opacity * compensation * o * (1.0 - o);
     // Normal and plane distance: dist = -(n_c . p_c), n_c = sign W n_w.
     let d_dist = g_feat[6];
     let d_nc = vec3<f32>(g_feat[3], g_feat[4], g_feat[5]) - d_dist * p_c;
@@ -272,10 +279,18 @@ fn project_backward_surfel(i: u32) {
     let dca = g_conic.x;
     let dcb = g_conic.y;
     let dcc = g_conic.z;
-    let da = dca * (-c * c / det2) + dcb * (bb * c / det2) + dcc * (-bb * bb / det2);
-    let db = dca * (2.0 * bb * c / det2) + dcb * (-1.0 / det - 2.0 * bb * bb / det2)
+    var da = dca * (-c * c / det2) + dcb * (bb * c / det2) + dcc * (-bb * bb / det2);
+    var db = dca * (2.0 * bb * c / det2) + dcb * (-1.0 / det - 2.0 * bb * bb / det2)
         + dcc * (2.0 * a * bb / det2);
-    let dc = dca * (-bb * bb / det2) + dcb * (a * bb / det2) + dcc * (-a * a / det2);
+    var dc = dca * (-bb * bb / det2) + dcb * (a * bb / det2) + dcc * (-a * a / det2);
+    if cam.compensate != 0u && compensation > 0.0 {
+        // compensation^2 = det_raw / det with det_raw = (a - s)(c - s) - b^2, det = ac - b^2.
+        let dil = cam.dilation;
+        let d_sq = g_opacity * o / (2.0 * compensation);
+        da = da + d_sq * ((c - dil) / det - det_raw * c / det2);
+        db = db + d_sq * (2.0 * bb * (det_raw / det2 - 1.0 / det));
+        dc = dc + d_sq * ((a - dil) / det - det_raw * a / det2);
+    }
     // cov2 = T Sigma T^T: with G = [[da, db/2], [db/2, dc]], dT = 2 G T Sigma, dSigma = T^T G T.
     var gm: array<vec2<f32>, 2>;
     gm[0] = vec2<f32>(da, 0.5 * db);
