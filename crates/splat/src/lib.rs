@@ -24,7 +24,7 @@ pub use depth_normal::{depth_normal, depth_normal_backward};
 pub use params::{SurfelBuffers, SurfelParams};
 pub use render::{
     render, render_backward, render_backward_params, render_params, RenderError, RenderGrads,
-    RenderOutput, RenderSettings, RenderState, SurfelGrads, TILE,
+    RenderOutput, RenderSettings, RenderState, SurfelGrads, DILATION_3DGS, TILE,
 };
 pub use surfels::{Surfels, SH_COEFFS};
 

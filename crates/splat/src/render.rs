@@ -37,7 +37,8 @@ pub struct RenderSettings {
     /// Splats whose camera-space z is `<= near` are culled (3DGS: 0.2).
     pub near: f32,
     /// Screen-space dilation added to both diagonal entries of every 2D covariance, in px^2
-    /// (3DGS's and PGSR's low-pass filter: 0.3). It widens every splat by the same number of
+    /// (3DGS's and PGSR's low-pass filter: [`DILATION_3DGS`]; ours 0.1, measured in
+    /// BENCHMARKS.md, quality suite `bias`). It widens every splat by the same number of
     /// pixels, which fattens silhouettes; training shrinks the geometry to compensate.
     pub dilation: f32,
     /// Scale each splat's opacity by `sqrt(det(cov) / det(cov + dilation I))` (Mip-Splatting's 2D
@@ -47,13 +48,19 @@ pub struct RenderSettings {
     pub opacity_compensation: bool,
 }
 
+/// The 2D covariance dilation of 3DGS and PGSR, px^2 (what their renders and runs of ours from
+/// before `screen_dilation` existed assume).
+pub const DILATION_3DGS: f32 = 0.3;
+
+/// The defaults every command and the trainer start from: the dilation and compensation here are
+/// the trainer's `--screen-dilation` and `--opacity-compensation` defaults.
 impl Default for RenderSettings {
     fn default() -> Self {
         Self {
             background: [0.0; 3],
             sh_degree: 3,
             near: 0.2,
-            dilation: 0.3,
+            dilation: 0.1,
             opacity_compensation: false,
         }
     }

@@ -220,13 +220,15 @@ pub struct TrainConfig {
     /// Screen-space dilation of every splat's 2D covariance, px^2. 3DGS/PGSR use 0.3, which
     /// fattens silhouettes and pulls surfaces about half a pixel inside; 0.1 measured better
     /// (BENCHMARKS.md, quality suite `bias`).
-    #[arg(long, default_value_t = 0.1, help_heading = "Losses")]
+    #[arg(long, default_value_t = splat::RenderSettings::default().dilation,
+          help_heading = "Losses")]
     pub screen_dilation: f32,
     /// Scale each splat's opacity by sqrt(det(cov) / det(cov + dilation I)) (Mip-Splatting,
     /// gsplat "antialiased"): the dilation then blurs without adding opacity, and edge-on
     /// surfels no longer draw a blob beyond the silhouette.
-    #[arg(long, default_value_t = false, num_args = 0..=1, default_missing_value = "true",
-          action = clap::ArgAction::Set, help_heading = "Losses")]
+    #[arg(long, default_value_t = splat::RenderSettings::default().opacity_compensation,
+          num_args = 0..=1, default_missing_value = "true", action = clap::ArgAction::Set,
+          help_heading = "Losses")]
     pub opacity_compensation: bool,
 
     /// Weight of D-SSIM in the photometric loss (1 - w) L1 + w (1 - SSIM).
@@ -360,8 +362,8 @@ impl Default for TrainConfig {
             sh_degree_interval: 1000,
             exposure: false,
             exposure_lr: 1e-3,
-            screen_dilation: 0.1,
-            opacity_compensation: false,
+            screen_dilation: splat::RenderSettings::default().dilation,
+            opacity_compensation: splat::RenderSettings::default().opacity_compensation,
             lambda_dssim: 0.2,
             scale_loss_weight: 100.0,
             single_view_weight: 0.015,

@@ -100,6 +100,8 @@ pub fn sphere_scene_sized(
     let settings = RenderSettings {
         background: [1.0; 3],
         sh_degree: 0,
+        // The scene the coevolution test was tuned on (trained at the same dilation).
+        dilation: splat::DILATION_3DGS,
         ..RenderSettings::default()
     };
     let mut state = RenderState::default();

@@ -191,10 +191,10 @@ fn base_config(iterations: usize) -> TrainConfig {
         max_surfels: 20_000,
         checkpoint_interval: 0,
         log_interval: 10,
-        // sphere_scene's images come from splat's renderer at its default dilation (3DGS's
-        // 0.3); a model trained with another one cannot reproduce them (at the trainer's 0.1 the
-        // warm-up's Chamfer triples, 0.0129 -> 0.0389).
-        screen_dilation: splat::RenderSettings::default().dilation,
+        // sphere_scene's images come from splat's renderer at 3DGS's dilation; a model trained
+        // with another one cannot reproduce them (at the trainer's 0.1 the warm-up's Chamfer
+        // triples, 0.0129 -> 0.0389).
+        screen_dilation: splat::DILATION_3DGS,
         mesh: train::MeshConfig {
             voxel_size: 0.03,
             mask_depth: true,

@@ -57,12 +57,12 @@ pub struct Args {
     pub sh_degree: usize,
     /// With --ply: the 2D covariance dilation in px^2 the surfels were trained with (ours 0.1;
     /// 3DGS and PGSR 0.3); with -m the run's own value is used.
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = RenderSettings::default().dilation)]
     pub screen_dilation: f32,
     /// With --ply: whether the surfels were trained with opacity compensation; with -m the
     /// run's own setting is used.
-    #[arg(long, default_value_t = false, num_args = 0..=1, default_missing_value = "true",
-          action = clap::ArgAction::Set)]
+    #[arg(long, default_value_t = RenderSettings::default().opacity_compensation,
+          num_args = 0..=1, default_missing_value = "true", action = clap::ArgAction::Set)]
     pub opacity_compensation: bool,
 }
 
@@ -145,7 +145,9 @@ fn run_settings(model: &Path) -> anyhow::Result<RunSettings> {
         resolution,
         eval: config["eval"].as_bool().unwrap_or(false),
         white_background: config["white_background"].as_bool().unwrap_or(false),
-        dilation: config["screen_dilation"].as_f64().unwrap_or(0.3) as f32,
+        dilation: config["screen_dilation"]
+            .as_f64()
+            .map_or(splat::DILATION_3DGS, |d| d as f32),
         opacity_compensation: config["opacity_compensation"].as_bool().unwrap_or(false),
     })
 }
