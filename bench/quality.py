@@ -69,9 +69,11 @@ MV_OFF = ["--multi-view-geo-weight", "0", "--multi-view-ncc-weight", "0"]
 WARMUP_AS_LONG = ["--no-mesh-loop", "--iterations", "3500"]
 
 
-def row(name, scene, flags, tau=0.01, extract=None, base=None, note=""):
+def row(name, scene, flags, tau=0.01, extract=None, base=None, note="", home=None):
+    """`home = (suite, run)`: the row is that suite's run (same scene, same command), trained
+    once for both tables."""
     return {"name": name, "scene": scene, "flags": flags, "tau": tau,
-            "extract": extract, "base": base, "note": note}
+            "extract": extract, "base": base, "note": note, "home": home}
 
 
 # The README's demo, flag for flag (its printed result is this row's).
@@ -183,12 +185,16 @@ def suite_bias():
 
 
 def suite_ablations():
+    def home(n, variant):
+        # The objects suite trains the same two runs of its objects; the scene is its own.
+        return ("objects", f"{n}-{variant}") if n.startswith("spot") else None
+
     rows = []
     for s in (scene_spec("spot", "hemisphere", 128), scene_mode()):
         n = s["name"]
         rows += [
-            row(f"{n}-full", s, FAST),
-            row(f"{n}-no-mesh-loop", s, FAST + WARMUP_AS_LONG),
+            row(f"{n}-full", s, FAST, home=home(n, "full")),
+            row(f"{n}-no-mesh-loop", s, FAST + WARMUP_AS_LONG, home=home(n, "warmup")),
             row(f"{n}-no-warmup", s, FAST + ["--no-warmup"]),
             row(f"{n}-flip-view", s, FAST + ["--normal-flip", "view"]),
             row(f"{n}-flip-random", s, FAST + ["--normal-flip", "random"]),
@@ -310,8 +316,13 @@ def binary_identity(binary: str) -> dict:
 
 def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: dict,
             identity: dict, rescore_only: bool = False, reuse_stale: bool = False) -> dict:
+    if r.get("home"):
+        suite, run_name = r["home"]
+        out = out.parent / suite
+    else:
+        run_name = r["name"]
     scene = ensure_scene(binary, r["scene"], out, reuse_stale)
-    run = out / "runs" / r["name"]
+    run = out / "runs" / run_name
     glob = [binary] + (["--threads", str(threads)] if threads else [])
     if r["base"]:
         base_run = out / "runs" / r["base"]
@@ -343,13 +354,13 @@ def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: 
         identity = {**identity, "commit": f"{identity['commit']} (model: "
                                           f"{base_result.get('commit', 'unknown')})"}
     run.mkdir(parents=True, exist_ok=True)
-    code, wall, rss = run_measured(cmd, run.parent / f"{r['name']}.log")
-    result = {"name": r["name"], "scene": r["scene"]["name"], "command": shlex.join(cmd),
+    code, wall, rss = run_measured(cmd, run.parent / f"{run_name}.log")
+    result = {"name": run_name, "scene": r["scene"]["name"], "command": shlex.join(cmd),
               "synth": shlex.join([binary, "synth", *r["scene"]["synth"]]), "exit": code,
               "wall_s": round(wall, 1), "peak_rss_mib": round(rss, 1), "tau": r["tau"],
               "note": r["note"], **identity}
     if code != 0:
-        result["error"] = f"exit {code}: see {run.parent / (r['name'] + '.log')}"
+        result["error"] = f"exit {code}: see {run.parent / (run_name + '.log')}"
         return result
     metrics_path = (out / "runs" / r["base"] if r["base"] else run) / "metrics.json"
     metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
@@ -471,6 +482,10 @@ def main() -> int:
                 r = futures[f]
                 try:
                     results[r["name"]] = f.result()
+                    if r.get("home"):
+                        # Shared with another suite: its record, under this table's name.
+                        results[r["name"]] = {**results[r["name"]], "name": r["name"],
+                                              "note": "the {} suite's {}".format(*r["home"])}
                 except Exception as e:  # a failed row is reported in the table, not fatal
                     results[r["name"]] = {"name": r["name"], "error": str(e)}
                 res = results[r["name"]]
