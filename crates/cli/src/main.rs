@@ -32,6 +32,8 @@ enum Command {
     Extract(commands::extract::Args),
     /// Render surfels into every camera of a scene split.
     Render(commands::render::Args),
+    /// Write an HTML report of a train run: charts, renders, the mesh, scores, configuration.
+    Report(commands::report::Args),
     /// Oriented points -> differentiable Poisson solve -> marching-cubes mesh.
     Poisson(commands::poisson::Args),
     /// Score a mesh against ground truth (Chamfer, DTU protocol, F1).
@@ -40,6 +42,9 @@ enum Command {
     Metrics(commands::metrics::Args),
     /// Render a scene with known geometry from a mesh or a built-in shape.
     Synth(commands::synth::Args),
+    /// Texture a mesh from the training images (UV atlas + optimised texture, CPU only):
+    /// a textured OBJ, test renders and their PSNR/SSIM.
+    Texture(commands::texture::Args),
     /// Run named benchmarks and print JSON.
     Bench(commands::bench::Args),
 }
@@ -68,10 +73,12 @@ fn main() {
         Command::Train(a) => commands::train::run(a),
         Command::Extract(a) => commands::extract::run(a),
         Command::Render(a) => commands::render::run(a),
+        Command::Report(a) => commands::report::run(a),
         Command::Poisson(a) => commands::poisson::run(a),
         Command::Eval(a) => commands::eval::run(a),
         Command::Metrics(a) => commands::metrics::run(a),
         Command::Synth(a) => commands::synth::run(a),
+        Command::Texture(a) => commands::texture::run(a),
         Command::Bench(a) => commands::bench::run(a),
     };
     if let Err(e) = result {

@@ -47,6 +47,7 @@ fn the_backend_is_chosen_aloud_and_wgpu_trains() {
             "20",
             "--no-mesh-loop",
             "--no-mesh",
+            "--no-report",
             "--white-background",
         ];
         args.extend_from_slice(extra);
@@ -138,6 +139,7 @@ fn stage_two_from_a_shared_warmup_runs_on_the_chosen_backend() {
         "--backend",
         "cpu",
         "--no-mesh-loop",
+        "--no-report",
     ];
     args.extend_from_slice(&common);
     let (code, _, err) = run(&args);
@@ -154,6 +156,7 @@ fn stage_two_from_a_shared_warmup_runs_on_the_chosen_backend() {
         &warm,
         "--backend",
         "wgpu",
+        "--no-report",
     ];
     args.extend_from_slice(&common);
     let (code, out, err) = run(&args);

@@ -69,6 +69,7 @@ fn render_of_a_run_saves_depth_and_alpha_maps() {
         "30",
         "--no-mesh-loop",
         "--no-mesh",
+        "--no-report",
         "--white-background",
     ]);
     run(&["render", "-m", &r, "-o", &o, "--save-depth"]);

@@ -8,6 +8,8 @@ pub mod info;
 pub mod metrics;
 pub mod poisson;
 pub mod render;
+pub mod report;
 mod run_source;
 pub mod synth;
+pub mod texture;
 pub mod train;

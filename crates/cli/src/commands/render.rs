@@ -198,7 +198,34 @@ fn write_depth_maps(
     Ok(())
 }
 
-fn run_model(args: &Args, model: &Path) -> anyhow::Result<()> {
+/// A `train` run ready to render: its latest surfels, the settings that decide what its views
+/// look like and its scene's cameras as the run saw them (resolution, split, background); no
+/// pixels are decoded yet. `render -m` and `report` both start from it.
+pub(crate) struct LoadedRun {
+    pub(crate) ply: PathBuf,
+    pub(crate) surfels: splat::Surfels,
+    background: [f32; 3],
+    pub(crate) source: PathBuf,
+    pub(crate) cameras: scene::SceneCameras,
+    dilation: f32,
+    opacity_compensation: bool,
+}
+
+impl LoadedRun {
+    /// The run's render settings with SH degree `sh_degree`.
+    pub(crate) fn settings(&self, sh_degree: usize) -> RenderSettings {
+        RenderSettings {
+            background: self.background,
+            sh_degree,
+            near: 0.2,
+            dilation: self.dilation,
+            opacity_compensation: self.opacity_compensation,
+        }
+    }
+}
+
+/// Loads run `model` (its scene: `source`, else the folder the run recorded).
+pub(crate) fn load_run(model: &Path, source: Option<&Path>) -> anyhow::Result<LoadedRun> {
     let run = run_settings(model)?;
     let surfels = splat::ply::read_surfels(&run.ply)
         .with_context(|| format!("reading surfels {}", run.ply.display()))?;
@@ -213,9 +240,24 @@ fn run_model(args: &Args, model: &Path) -> anyhow::Result<()> {
         background,
         ..LoadOptions::default()
     };
-    let source = super::run_source::resolve(model, args.source.as_deref())?;
-    let mut cams = scene::load_cameras(&source, &options)
+    let source = super::run_source::resolve(model, source)?;
+    let cameras = scene::load_cameras(&source, &options)
         .with_context(|| format!("loading scene {}", source.display()))?;
+    Ok(LoadedRun {
+        ply: run.ply,
+        surfels,
+        background,
+        source,
+        cameras,
+        dilation: run.dilation,
+        opacity_compensation: run.opacity_compensation,
+    })
+}
+
+fn run_model(args: &Args, model: &Path) -> anyhow::Result<()> {
+    let run = load_run(model, args.source.as_deref())?;
+    let settings = run.settings(args.sh_degree);
+    let (surfels, source, mut cams) = (run.surfels, run.source, run.cameras);
     let split_name = match args.split {
         Split::Train => "train",
         Split::Test => "test",
@@ -248,13 +290,6 @@ fn run_model(args: &Args, model: &Path) -> anyhow::Result<()> {
     if args.save_depth {
         create_depth_dirs(&output)?;
     }
-    let settings = RenderSettings {
-        background,
-        sh_degree: args.sh_degree,
-        near: 0.2,
-        dilation: run.dilation,
-        opacity_compensation: run.opacity_compensation,
-    };
     let mut state = RenderState::default();
     let mut scores = Vec::with_capacity(views.len());
     for v in views {

@@ -34,6 +34,9 @@ pub struct Args {
     /// Skip the final TSDF mesh.
     #[arg(long)]
     no_mesh: bool,
+    /// Do not write the HTML report (OUT/report/index.html, see `toposurfel report`) at the end.
+    #[arg(long)]
+    no_report: bool,
     /// Where the training iterations run: auto = wgpu on a hardware GPU, else cpu (the choice
     /// and its reason are printed).
     #[arg(long, value_enum, default_value_t = super::backend::Backend::Auto)]
@@ -133,5 +136,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         b.finish_and_clear();
     }
     println!("{}", serde_json::to_string_pretty(&summary)?);
+    let out = args.resume.as_ref().or(args.output.as_ref());
+    if let Some(out) = out.filter(|_| !args.no_report) {
+        // The run's outputs are complete: a report that cannot be written is worth a warning,
+        // not a failed run.
+        let options = super::report::Options::default();
+        let peak = super::report::peak_memory_mib();
+        let source = args.source.as_deref();
+        match super::report::write(out, source, &out.join("report"), &options, peak) {
+            Ok(page) => eprintln!("report: {}", page.display()),
+            Err(e) => eprintln!("warning: no report written: {}", crate::error_chain(&e)),
+        }
+    }
     Ok(())
 }
