@@ -1,19 +1,9 @@
 //! `train --backend`: the choice is printed, `wgpu` trains (the multi-view losses too) and says
 //! where, and without an adapter it fails with a message, not a panic.
 
-use std::process::Command;
+mod common;
 
-fn run(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_toposurfel"))
-        .args(args)
-        .output()
-        .expect("the binary runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use common::run;
 
 #[test]
 fn the_backend_is_chosen_aloud_and_wgpu_trains() {

@@ -4,21 +4,10 @@
 //! test does not lean on the writer it would otherwise be checking through. `--visible-from
 //! SCENE` restricts completeness and recall to what the scene's training cameras observe.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
-/// Runs the binary: (exit code, stdout, stderr).
-fn run(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_toposurfel"))
-        .args(args)
-        .output()
-        .expect("the binary runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
+use common::run;
+use std::path::{Path, PathBuf};
 
 /// The cube `[lo, hi]^3` as ASCII PLY, 12 outward triangles; `drop_top` leaves the z = hi face
 /// out (an open mesh).

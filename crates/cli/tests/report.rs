@@ -4,6 +4,9 @@
 //! writes the same page at the end; a real headless browser (when one is installed) draws it as
 //! a picture that is not blank; a folder that is not a run is refused with a clear message.
 
+mod common;
+
+use common::run;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::OnceLock;
@@ -13,19 +16,6 @@ use std::time::{Duration, Instant};
 const RES: u32 = 32;
 /// Test views of the tiny scene (fewer than the report's four, so every one is shown).
 const TEST_VIEWS: usize = 3;
-
-/// Runs the binary: (exit code, stdout, stderr).
-fn run(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_toposurfel"))
-        .args(args)
-        .output()
-        .expect("the binary runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
 
 fn run_ok(args: &[&str]) -> String {
     let (code, stdout, stderr) = run(args);

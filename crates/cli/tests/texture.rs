@@ -2,23 +2,14 @@
 //! Python has it), the quality on spot against the synthesiser's own reproduction limit, and the
 //! bad-input contract (exit 1, one `error:` line naming the file or value, never a panic).
 
+mod common;
+
+use common::run;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn toposurfel(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_toposurfel"))
-        .args(args)
-        .output()
-        .expect("the binary runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
 fn ok(args: &[&str]) -> String {
-    let (code, stdout, stderr) = toposurfel(args);
+    let (code, stdout, stderr) = run(args);
     assert_eq!(code, 0, "{args:?}: {stderr}");
     stdout
 }
@@ -259,7 +250,7 @@ fn spot_texture_is_within_a_db_of_the_reproduction_limit() {
 }
 
 fn assert_error(args: &[&str], needle: &str) {
-    let (code, _, stderr) = toposurfel(args);
+    let (code, _, stderr) = run(args);
     assert_eq!(code, 1, "{args:?}: {stderr}");
     // Progress notes may come first; the error is the last line, and the only one.
     let last = stderr.trim_end().lines().last().unwrap_or("");

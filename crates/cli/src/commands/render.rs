@@ -41,7 +41,7 @@ pub struct Args {
     #[arg(short = 'o', long, required_unless_present = "model")]
     pub output: Option<PathBuf>,
     /// Background colour `r,g,b` in [0, 1].
-    #[arg(long, value_parser = parse_rgb, default_value = "1,1,1")]
+    #[arg(long, value_parser = super::parse_rgb, default_value = "1,1,1")]
     pub bg: [f32; 3],
     /// Also write float32 `.npy` plane depth and alpha maps.
     #[arg(long)]
@@ -64,17 +64,6 @@ pub struct Args {
     #[arg(long, default_value_t = RenderSettings::default().opacity_compensation,
           num_args = 0..=1, default_missing_value = "true", action = clap::ArgAction::Set)]
     pub opacity_compensation: bool,
-}
-
-fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|p| p.trim().parse::<f32>().map_err(|e| format!("'{p}': {e}")))
-        .collect::<Result<_, _>>()?;
-    match v.as_slice() {
-        [r, g, b] if v.iter().all(|c| c.is_finite()) => Ok([*r, *g, *b]),
-        _ => Err(format!("expected three numbers r,g,b, got '{s}'")),
-    }
 }
 
 /// Writes a little-endian float32 `.npy` array of shape (h, w).

@@ -57,7 +57,7 @@ pub struct Args {
     pub eval: bool,
     /// Without -m: background colour `r,g,b` in [0, 1] (RGBA images are composited over it,
     /// pixels that see no face get it).
-    #[arg(long, value_parser = parse_rgb, default_value = "1,1,1")]
+    #[arg(long, value_parser = super::parse_rgb, default_value = "1,1,1")]
     pub bg: [f32; 3],
     /// Memory the command may use, GiB (default: what the system reports available); larger
     /// jobs are refused before any work.
@@ -65,17 +65,6 @@ pub struct Args {
     pub max_memory: Option<f64>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-}
-
-fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|p| p.trim().parse::<f32>().map_err(|e| format!("'{p}': {e}")))
-        .collect::<Result<_, _>>()?;
-    match v.as_slice() {
-        [r, g, b] if v.iter().all(|c| c.is_finite()) => Ok([*r, *g, *b]),
-        _ => Err(format!("expected three numbers r,g,b, got '{s}'")),
-    }
 }
 
 /// What to texture, resolved from the flags and, with -m, the run's files.
