@@ -375,6 +375,10 @@ def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: 
         # The model's figures are the base run's; the mesh is this row's own.
         result["wall_s"] = round(wall + (base_result.get("wall_s") or 0.0), 1)
         result["mesh_faces"] = None
+    page = (out / "runs" / (r["base"] or run_name)) / "report" / "index.html"
+    if page.exists():
+        # `train` writes the run's HTML report; the table links it.
+        result["report"] = str(page)
     done.write_text(json.dumps(result, indent=1))
     return result
 
@@ -419,8 +423,9 @@ def markdown(suite: str, results: list[dict], meta: dict) -> str:
             f"| {fmt(r['stage2_s'], 0)} | {fmt(r['wall_s'], 0)} | {fmt(r['peak_rss_mib'], 0)} |")
     lines += ["", "Commands (synth, then the row's), and the commit each row ran at:", ""]
     for r in results:
+        report = f"; [report]({r['report']})" if r.get("report") else ""
         lines.append(f"- `{r['name']}` ({r.get('commit', 'unknown')}): `{r.get('synth', '')}`; "
-                     f"`{r.get('command', '')}`")
+                     f"`{r.get('command', '')}`{report}")
     return "\n".join(lines) + "\n"
 
 

@@ -10,7 +10,7 @@ use crate::commands::render::LoadedRun;
 use anyhow::Context;
 use mesh::Mesh;
 use splat::RenderState;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Views at most this wide are shown enlarged with square pixels.
 const SMALL: u32 = 128;
@@ -21,6 +21,29 @@ pub struct Gallery {
     pub columns: Vec<String>,
     pub rows: Vec<ViewRow>,
     pub small: bool,
+    /// The stage-2 proxy snapshots from the first view: (caption, file).
+    pub proxy_strip: Vec<(String, String)>,
+}
+
+/// The run's proxy snapshots `mesh/proxy_iteration_N.ply`, ordered by stage-2 iteration.
+pub fn proxy_snapshots(run: &Path) -> Vec<(usize, PathBuf)> {
+    let Ok(entries) = std::fs::read_dir(run.join("mesh")) else {
+        return Vec::new();
+    };
+    let mut found: Vec<(usize, PathBuf)> = entries
+        .filter_map(Result::ok)
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let n = name
+                .strip_prefix("proxy_iteration_")?
+                .strip_suffix(".ply")?
+                .parse()
+                .ok()?;
+            Some((n, e.path()))
+        })
+        .collect();
+    found.sort();
+    found
 }
 
 /// The final mesh and, when the scene has a ground truth, each vertex's signed distance with
@@ -42,6 +65,7 @@ pub fn write(
     sh_degree: usize,
     count: usize,
     mesh: Option<&MeshInput>,
+    proxies: &[(usize, PathBuf)],
     dir: &Path,
 ) -> anyhow::Result<Gallery> {
     let settings = run.settings(sh_degree);
@@ -103,22 +127,53 @@ pub fn write(
             files,
         });
     }
+    let mut proxy_strip = Vec::with_capacity(proxies.len());
+    if let Some(view) = scene.test.first() {
+        for (iteration, path) in proxies {
+            let proxy = mesh::io::read_mesh(path)
+                .with_context(|| format!("reading the proxy snapshot {}", path.display()))?;
+            let name = format!("img/proxy_{iteration:06}.png");
+            shaded_mesh(&proxy, &view.camera)
+                .with_context(|| format!("rasterising {}", path.display()))?
+                .save(&dir.join(&name))?;
+            proxy_strip.push((format!("stage-2 iteration {iteration}"), name));
+        }
+    }
     Ok(Gallery {
         caption: format!("{} of {total} {split} views", rows.len()),
         columns,
         rows,
         small,
+        proxy_strip,
     })
 }
 
 #[cfg(test)]
 mod tests {
-    use super::spread;
+    use super::{proxy_snapshots, spread};
 
     #[test]
     fn report_views_spread_over_the_split() {
         assert_eq!(spread(10, 4), [0, 2, 5, 7]);
         assert_eq!(spread(3, 4), [0, 1, 2]);
         assert!(spread(0, 4).is_empty());
+    }
+
+    #[test]
+    fn proxy_snapshots_are_found_in_iteration_order() {
+        let dir = tempfile::tempdir().expect("tmp");
+        let mesh = dir.path().join("mesh");
+        std::fs::create_dir_all(&mesh).expect("mkdir");
+        for name in [
+            "proxy_iteration_1000.ply",
+            "proxy_iteration_250.ply",
+            "initial.ply",
+            "proxy_iteration_x.ply",
+        ] {
+            std::fs::write(mesh.join(name), b"").expect("write");
+        }
+        let found: Vec<usize> = proxy_snapshots(dir.path()).iter().map(|p| p.0).collect();
+        assert_eq!(found, [250, 1000]);
+        assert!(proxy_snapshots(&dir.path().join("missing")).is_empty());
     }
 }

@@ -29,6 +29,8 @@ pub struct Page {
     pub views_caption: String,
     pub view_columns: Vec<String>,
     pub view_rows: Vec<ViewRow>,
+    /// The proxy snapshots over stage 2 from the first view: (caption, file).
+    pub proxy_strip: Vec<(String, String)>,
     /// Whether the panels are small enough to be shown enlarged with square pixels.
     pub small_images: bool,
     /// Saturation distance of the mesh error colouring, when it is shown.
@@ -145,6 +147,7 @@ pub fn render(page: &Page) -> String {
         out.push_str("</div>\n");
     }
     views(&mut out, page);
+    proxy_strip(&mut out, &page.proxy_strip);
     if !page.timings.is_empty() {
         out.push_str(
             "<h2>Step time by phase</h2>\n<p class=\"legend\">Mean seconds per logged \
@@ -224,6 +227,30 @@ fn views(out: &mut String, page: &Page) {
     out.push_str("</table>\n");
 }
 
+fn proxy_strip(out: &mut String, strip: &[(String, String)]) {
+    if strip.is_empty() {
+        return;
+    }
+    out.push_str(
+        "<h2>Proxy mesh over stage 2</h2>\n<p class=\"legend\">The differentiable proxy (DPSR \
+         + marching cubes) as saved during stage 2, from the first view above.</p>\n\
+         <table class=\"views\">\n<tr>",
+    );
+    for (caption, _) in strip {
+        let _ = write!(out, "<th>{}</th>", escape(caption));
+    }
+    out.push_str("</tr>\n<tr>");
+    for (caption, file) in strip {
+        let _ = write!(
+            out,
+            "<td><img src=\"{}\" alt=\"proxy, {}\"></td>",
+            escape(file),
+            escape(caption)
+        );
+    }
+    out.push_str("</tr>\n</table>\n");
+}
+
 fn config(out: &mut String, rows: &[ConfigRow]) {
     if rows.is_empty() {
         return;
@@ -268,6 +295,10 @@ mod tests {
                 name: "r_0".into(),
                 files: vec!["img/00_render.png".into()],
             }],
+            proxy_strip: vec![(
+                "stage-2 iteration 250".into(),
+                "img/proxy_000250.png".into(),
+            )],
             small_images: true,
             mesh_error_scale: None,
             timings: vec![],
@@ -276,6 +307,8 @@ mod tests {
         let html = render(&page);
         assert!(html.contains("<title>run &lt;a&amp;b&gt;</title>"));
         assert!(html.contains("<img src=\"img/00_render.png\""));
+        assert!(html.contains("<img src=\"img/proxy_000250.png\""));
+        assert!(html.contains("Proxy mesh over stage 2"));
         assert!(html.contains("<svg></svg>"));
         assert!(!html.contains("<script"));
     }

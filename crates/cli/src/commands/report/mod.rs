@@ -204,11 +204,13 @@ pub fn write(
             .as_ref()
             .and_then(|s| Some((s.vertex_distance.as_deref()?, s.scale))),
     });
+    let proxies = gallery::proxy_snapshots(run);
     let gallery = gallery::write(
         loaded,
         sh_degree,
         options.views,
         mesh_input.as_ref(),
+        &proxies,
         output,
     )?;
     let page = html::Page {
@@ -231,6 +233,7 @@ pub fn write(
         views_caption: gallery.caption,
         view_columns: gallery.columns,
         view_rows: gallery.rows,
+        proxy_strip: gallery.proxy_strip,
         small_images: gallery.small,
         mesh_error_scale: scores
             .as_ref()
