@@ -9,6 +9,7 @@ pub mod metrics;
 pub mod poisson;
 pub mod render;
 pub mod report;
+mod run_config;
 mod run_source;
 pub mod synth;
 pub mod texture;

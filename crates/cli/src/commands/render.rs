@@ -92,30 +92,15 @@ fn stem(name: &str) -> String {
     base.replace(['/', '\\'], "_")
 }
 
-/// The settings of a `train` run that decide what its views look like.
+/// The settings of a `train` run that decide what its views look like, and its latest surfels.
 struct RunSettings {
     ply: PathBuf,
-    resolution: i32,
-    eval: bool,
-    white_background: bool,
-    /// The run's `screen_dilation` (runs from before it existed used 3DGS's 0.3).
-    dilation: f32,
-    /// The run's `opacity_compensation` (off in runs from before it existed).
-    opacity_compensation: bool,
+    config: super::run_config::RunConfig,
 }
 
 /// The latest `point_cloud/iteration_N/point_cloud.ply` of a run and its `config.json` settings.
 fn run_settings(model: &Path) -> anyhow::Result<RunSettings> {
-    let config_path = model.join("config.json");
-    let text = std::fs::read_to_string(&config_path)
-        .with_context(|| format!("{}: not a train output folder", config_path.display()))?;
-    let config: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{}: malformed JSON", config_path.display()))?;
-    let resolution = config["resolution"]
-        .as_i64()
-        .and_then(|r| i32::try_from(r).ok());
-    let resolution = resolution
-        .with_context(|| format!("{}: no integer 'resolution'", config_path.display()))?;
+    let config = super::run_config::read(model)?;
     let clouds = model.join("point_cloud");
     let latest = std::fs::read_dir(&clouds)
         .with_context(|| format!("{}: no surfels saved by the run", clouds.display()))?
@@ -129,16 +114,7 @@ fn run_settings(model: &Path) -> anyhow::Result<RunSettings> {
         .max_by_key(|(n, _)| *n);
     let (_, ply) =
         latest.with_context(|| format!("{}: no iteration_N/point_cloud.ply", clouds.display()))?;
-    Ok(RunSettings {
-        ply,
-        resolution,
-        eval: config["eval"].as_bool().unwrap_or(false),
-        white_background: config["white_background"].as_bool().unwrap_or(false),
-        dilation: config["screen_dilation"]
-            .as_f64()
-            .map_or(splat::DILATION_3DGS, |d| d as f32),
-        opacity_compensation: config["opacity_compensation"].as_bool().unwrap_or(false),
-    })
+    Ok(RunSettings { ply, config })
 }
 
 fn to_8bit(values: &[f32]) -> Vec<u8> {
@@ -218,14 +194,14 @@ pub(crate) fn load_run(model: &Path, source: Option<&Path>) -> anyhow::Result<Lo
     let run = run_settings(model)?;
     let surfels = splat::ply::read_surfels(&run.ply)
         .with_context(|| format!("reading surfels {}", run.ply.display()))?;
-    let background = if run.white_background {
+    let background = if run.config.white_background {
         [1.0; 3]
     } else {
         [0.0; 3]
     };
     let options = LoadOptions {
-        resolution: run.resolution,
-        eval: run.eval,
+        resolution: run.config.resolution,
+        eval: run.config.eval,
         background,
         ..LoadOptions::default()
     };
@@ -238,8 +214,8 @@ pub(crate) fn load_run(model: &Path, source: Option<&Path>) -> anyhow::Result<Lo
         background,
         source,
         cameras,
-        dilation: run.dilation,
-        opacity_compensation: run.opacity_compensation,
+        dilation: run.config.dilation,
+        opacity_compensation: run.config.opacity_compensation,
     })
 }
 

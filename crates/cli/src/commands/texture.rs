@@ -93,16 +93,7 @@ fn resolve(args: &Args) -> anyhow::Result<Job> {
             },
         });
     };
-    let config_path = model.join("config.json");
-    let text = std::fs::read_to_string(&config_path)
-        .with_context(|| format!("{}: not a train output folder", config_path.display()))?;
-    let config: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{}: malformed JSON", config_path.display()))?;
-    let resolution = config["resolution"]
-        .as_i64()
-        .and_then(|r| i32::try_from(r).ok())
-        .with_context(|| format!("{}: no integer 'resolution'", config_path.display()))?;
-    let white = config["white_background"].as_bool().unwrap_or(false);
+    let config = super::run_config::read(model)?;
     Ok(Job {
         mesh: args
             .mesh
@@ -111,9 +102,13 @@ fn resolve(args: &Args) -> anyhow::Result<Job> {
         source: super::run_source::resolve(model, args.source.as_deref())?,
         output: args.output.clone().unwrap_or_else(|| model.join("texture")),
         options: LoadOptions {
-            resolution,
-            eval: config["eval"].as_bool().unwrap_or(false),
-            background: if white { [1.0; 3] } else { [0.0; 3] },
+            resolution: config.resolution,
+            eval: config.eval,
+            background: if config.white_background {
+                [1.0; 3]
+            } else {
+                [0.0; 3]
+            },
             ..LoadOptions::default()
         },
     })
