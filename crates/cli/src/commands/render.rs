@@ -194,17 +194,8 @@ pub(crate) fn load_run(model: &Path, source: Option<&Path>) -> anyhow::Result<Lo
     let run = run_settings(model)?;
     let surfels = splat::ply::read_surfels(&run.ply)
         .with_context(|| format!("reading surfels {}", run.ply.display()))?;
-    let background = if run.config.white_background {
-        [1.0; 3]
-    } else {
-        [0.0; 3]
-    };
-    let options = LoadOptions {
-        resolution: run.config.resolution,
-        eval: run.config.eval,
-        background,
-        ..LoadOptions::default()
-    };
+    let options = run.config.load_options();
+    let background = options.background;
     let source = super::run_source::resolve(model, source)?;
     let cameras = scene::load_cameras(&source, &options)
         .with_context(|| format!("loading scene {}", source.display()))?;

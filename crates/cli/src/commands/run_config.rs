@@ -17,6 +17,22 @@ pub struct RunConfig {
     pub opacity_compensation: bool,
 }
 
+impl RunConfig {
+    /// How to load the run's scene as the run saw it (resolution, split, background).
+    pub fn load_options(&self) -> scene::LoadOptions {
+        scene::LoadOptions {
+            resolution: self.resolution,
+            eval: self.eval,
+            background: if self.white_background {
+                [1.0; 3]
+            } else {
+                [0.0; 3]
+            },
+            ..scene::LoadOptions::default()
+        }
+    }
+}
+
 /// Reads `model/config.json`; a missing file means the folder is not a run.
 pub fn read(model: &Path) -> anyhow::Result<RunConfig> {
     let path = model.join("config.json");

@@ -101,16 +101,7 @@ fn resolve(args: &Args) -> anyhow::Result<Job> {
             .unwrap_or_else(|| model.join("mesh").join("final.ply")),
         source: super::run_source::resolve(model, args.source.as_deref())?,
         output: args.output.clone().unwrap_or_else(|| model.join("texture")),
-        options: LoadOptions {
-            resolution: config.resolution,
-            eval: config.eval,
-            background: if config.white_background {
-                [1.0; 3]
-            } else {
-                [0.0; 3]
-            },
-            ..LoadOptions::default()
-        },
+        options: config.load_options(),
     })
 }
 
