@@ -68,6 +68,11 @@ fn main() {
             std::process::exit(1);
         }
     }
+    // A bad instruction-set override is refused here, before any kernel falls back silently.
+    if let Err(e) = splat::simd::from_env() {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
     let result = match cli.command {
         Command::Info(a) => commands::info::run(a),
         Command::Train(a) => commands::train::run(a),

@@ -20,6 +20,8 @@ pub struct BenchResult {
     pub name: String,
     pub size: String,
     pub threads: usize,
+    /// The instruction set of the lane kernels (`splat::simd::Level::name`).
+    pub simd: String,
     pub repeats: usize,
     pub median_ms: f64,
     pub min_ms: f64,
@@ -43,6 +45,7 @@ pub fn run(bench: &Benchmark) -> BenchResult {
         name: bench.name.to_string(),
         size: bench.size.to_string(),
         threads: rayon::current_num_threads(),
+        simd: splat::simd::level().name().to_string(),
         repeats,
         median_ms: times[times.len() / 2],
         min_ms: times[0],

@@ -25,8 +25,11 @@ use crate::camera_f::{cast, CameraF};
 use crate::plane_depth;
 use crate::project::Splat;
 use crate::render::{RenderGrads, RenderSettings, RenderState, TILE};
+use crate::simd::{self, Level};
 use crate::Real;
 use rayon::prelude::*;
+
+mod lanes;
 
 /// Blended features per splat: rgb (3), camera-space normal (3), plane distance (1).
 pub const FEAT: usize = 7;
@@ -88,8 +91,7 @@ fn clip(bbox: [i32; 4], b: [usize; 4]) -> Option<[usize; 4]> {
 /// clamp (so it depends on o and G).
 #[inline(always)]
 fn eval<F: Real>(s: &Splat<F>, dx: F, dy: F) -> Option<(F, F, bool)> {
-    let half: F = cast(0.5);
-    let power = -half * (s.conic[0] * dx * dx + s.conic[2] * dy * dy) - s.conic[1] * dx * dy;
+    let power = eval_power(s, dx, dy);
     if power > F::zero() {
         return None;
     }
@@ -103,12 +105,21 @@ fn eval<F: Real>(s: &Splat<F>, dx: F, dy: F) -> Option<(F, F, bool)> {
     Some((gauss, alpha, oa < amax))
 }
 
+/// The Gaussian's exponent at offset `(dx, dy)`.
+#[inline(always)]
+fn eval_power<F: Real>(s: &Splat<F>, dx: F, dy: F) -> F {
+    let half: F = cast(0.5);
+    -half * (s.conic[0] * dx * dx + s.conic[2] * dy * dy) - s.conic[1] * dx * dy
+}
+
 /// `f` padded with a zero to [`FEAT_PAD`] channels.
+#[inline(always)]
 fn pad<F: Real>(f: &[F; FEAT]) -> [F; FEAT_PAD] {
     std::array::from_fn(|c| if c < FEAT { f[c] } else { F::zero() })
 }
 
 /// Pixel x coordinates of the tile's columns.
+#[inline(always)]
 fn column_coords<F: Real>(x0: usize) -> [F; TILE] {
     std::array::from_fn(|i| cast((x0 + i) as f64))
 }
@@ -177,7 +188,10 @@ pub fn forward<F: Real>(state: &mut RenderState<F>) {
                     feat,
                     observe: obs,
                 };
-                forward_tile(scratch, b, out);
+                match simd::level() {
+                    Level::Reference => forward_tile(scratch, b, out),
+                    level => simd::run_at(level, lanes::Forward(scratch, b, out)),
+                }
             },
         );
 }
@@ -288,7 +302,12 @@ pub fn backward<F: Real>(
                     .iter()
                     .map(|&i| state.splats[i as usize]),
             );
-            backward_tile(state, cam, bg, grads, t, scratch, g);
+            let b = tile_bounds(t, bins.tiles_x, cam.width, cam.height);
+            let px = Replay::gather(state, cam, bg, grads, t, b);
+            match simd::level() {
+                Level::Reference => backward_tile(&px, b, scratch, g),
+                level => simd::run_at(level, lanes::Backward(&px, b, scratch, g)),
+            }
         });
     out
 }
@@ -336,72 +355,111 @@ fn pixel_grads<F: Real>(
     (g, extra)
 }
 
+/// One tile's per-pixel inputs to the backward, rows of [`TILE`] pixels (structure of arrays).
+pub(crate) struct Replay<F> {
+    /// Upstream feature gradients (the padding channel stays 0).
+    dfeat: [[[F; TILE]; TILE]; FEAT_PAD],
+    /// The alpha-output gradient.
+    dextra: [[F; TILE]; TILE],
+    /// Final transmittance.
+    tfin: [[F; TILE]; TILE],
+    /// Last contributor (1 + its index in the tile's list; 0: none).
+    last: [u32; TILE_PIXELS],
+    /// The pixels with a contributor, latest last contributor first: pixel p joins the replay
+    /// at splat `last[p] - 1`.
+    order: [u16; TILE_PIXELS],
+    n_order: usize,
+}
+
+impl<F: Real> Replay<F> {
+    fn gather(
+        state: &RenderState<F>,
+        cam: &CameraF<F>,
+        bg: [F; 3],
+        grads: &RenderGrads<'_, F>,
+        t: usize,
+        b: [usize; 4],
+    ) -> Self {
+        let zero = F::zero();
+        let base = t * TILE_PIXELS;
+        let mut r = Replay {
+            dfeat: [[[zero; TILE]; TILE]; FEAT_PAD],
+            dextra: [[zero; TILE]; TILE],
+            tfin: [[zero; TILE]; TILE],
+            last: [0; TILE_PIXELS],
+            order: [0; TILE_PIXELS],
+            n_order: 0,
+        };
+        for y in b[2]..b[3] {
+            let ly = y - b[2];
+            for x in b[0]..b[1] {
+                let lx = x - b[0];
+                let lp = ly * TILE + lx;
+                let (g, e) = pixel_grads(
+                    grads,
+                    bg,
+                    y * cam.width + x,
+                    &state.feat[base + lp],
+                    cam.pixel_ray(x, y),
+                );
+                for c in 0..FEAT {
+                    r.dfeat[c][ly][lx] = g[c];
+                }
+                r.dextra[ly][lx] = e;
+                r.tfin[ly][lx] = state.t_final[base + lp];
+                r.last[lp] = state.last[base + lp];
+                if r.last[lp] > 0 {
+                    r.order[r.n_order] = lp as u16;
+                    r.n_order += 1;
+                }
+            }
+        }
+        let last = r.last;
+        r.order[..r.n_order].sort_unstable_by_key(|&p| std::cmp::Reverse(last[p as usize]));
+        r
+    }
+
+    /// 1 + the index of the latest splat any pixel of the tile composited.
+    fn max_last(&self) -> u32 {
+        self.order[..self.n_order]
+            .first()
+            .map_or(0, |&p| self.last[p as usize])
+    }
+
+    /// Sets the bits of the pixels whose last contributor is splat `k` or one behind it in
+    /// `active` (rows of the tile); `joined` counts the pixels of `order` already in.
+    fn join(&self, k: u32, joined: &mut usize, active: &mut [u32; TILE]) {
+        while let Some(&p) = self.order[..self.n_order].get(*joined) {
+            if self.last[p as usize] <= k {
+                break;
+            }
+            active[p as usize / TILE] |= 1 << (p as usize % TILE);
+            *joined += 1;
+        }
+    }
+}
+
 // Kept out of line: one call per tile, and profiles attribute the cost.
 #[inline(never)]
 fn backward_tile<F: Real>(
-    state: &RenderState<F>,
-    cam: &CameraF<F>,
-    bg: [F; 3],
-    grads: &RenderGrads<'_, F>,
-    t: usize,
+    px: &Replay<F>,
+    b: [usize; 4],
     splats: &[Splat<F>],
     out: &mut [IsectGrad<F>],
 ) {
-    let b = tile_bounds(t, state.bins.tiles_x, cam.width, cam.height);
-    let base = t * TILE_PIXELS;
     let zero = F::zero();
     let one = F::one();
-    // Per pixel: upstream feature gradients, the alpha-output gradient, the features blended
-    // behind the current splat, T before it, final T, last contributor.
-    let mut dfeat = [[zero; FEAT_PAD]; TILE_PIXELS];
-    let mut dextra = [zero; TILE_PIXELS];
-    let mut rec = [[zero; FEAT_PAD]; TILE_PIXELS];
-    let mut tcur = [zero; TILE_PIXELS];
-    let mut tfin = [zero; TILE_PIXELS];
-    let mut last = [0u32; TILE_PIXELS];
-    let mut order = [0u16; TILE_PIXELS];
-    let mut n_px = 0;
-    for y in b[2]..b[3] {
-        let ly = y - b[2];
-        for x in b[0]..b[1] {
-            let lp = ly * TILE + (x - b[0]);
-            let (g, e) = pixel_grads(
-                grads,
-                bg,
-                y * cam.width + x,
-                &state.feat[base + lp],
-                cam.pixel_ray(x, y),
-            );
-            dfeat[lp] = pad(&g);
-            dextra[lp] = e;
-            tcur[lp] = state.t_final[base + lp];
-            tfin[lp] = tcur[lp];
-            last[lp] = state.last[base + lp];
-            if last[lp] > 0 {
-                order[n_px] = lp as u16;
-                n_px += 1;
-            }
-        }
-    }
-    // Pixels by last contributor, latest first: pixel p joins the replay at splat last[p] - 1.
-    let order = &mut order[..n_px];
-    order.sort_unstable_by_key(|&p| std::cmp::Reverse(last[p as usize]));
-    let max_last = order.first().map_or(0, |&p| last[p as usize]);
+    // Per pixel: the features blended behind the current splat, T before it.
+    let mut rec = [[[zero; TILE]; TILE]; FEAT_PAD];
+    let mut tcur = px.tfin;
     let mut joined = 0;
     // Per row, the bits of the pixels whose last contributor is this splat or one behind it.
     let mut active_bits = [0u32; TILE];
     let xs = column_coords::<F>(b[0]);
     let half: F = cast(0.5);
-    for k in (0..max_last as usize).rev() {
+    for k in (0..px.max_last() as usize).rev() {
         let s = &splats[k];
-        let kk = k as u32;
-        while let Some(&p) = order.get(joined) {
-            if last[p as usize] <= kk {
-                break;
-            }
-            active_bits[p as usize / TILE] |= 1 << (p as usize % TILE);
-            joined += 1;
-        }
+        px.join(k as u32, &mut joined, &mut active_bits);
         let Some(r) = clip(s.bbox, b) else { continue };
         let span = span_bits(r[0] - b[0], r[1] - b[0]);
         let sf = pad(&s.feat);
@@ -421,23 +479,22 @@ fn backward_tile<F: Real>(
                 let Some((gauss, alpha, free)) = eval(s, dx, dy) else {
                     continue;
                 };
-                let p = ly * TILE + lx;
                 let one_m = one - alpha;
-                let t_before = tcur[p] / one_m;
-                tcur[p] = t_before;
+                let t_before = tcur[ly][lx] / one_m;
+                tcur[ly][lx] = t_before;
                 let w = alpha * t_before;
-                let df = &dfeat[p];
-                let rc = &mut rec[p];
                 let mut dots = [zero; FEAT_PAD];
                 for c in 0..FEAT_PAD {
-                    acc_feat[c] = acc_feat[c] + w * df[c];
-                    dots[c] = (sf[c] - rc[c]) * df[c];
-                    rc[c] = alpha * sf[c] + one_m * rc[c];
+                    let df = px.dfeat[c][ly][lx];
+                    let rc = &mut rec[c][ly][lx];
+                    acc_feat[c] = acc_feat[c] + w * df;
+                    dots[c] = (sf[c] - *rc) * df;
+                    *rc = alpha * sf[c] + one_m * *rc;
                 }
                 // Pairwise sum of the channel terms (the padding channel adds 0).
                 let mut d_alpha = ((dots[0] + dots[4]) + (dots[2] + dots[6]))
                     + ((dots[1] + dots[5]) + (dots[3] + dots[7]));
-                d_alpha = d_alpha * t_before + tfin[p] / one_m * dextra[p];
+                d_alpha = d_alpha * t_before + px.tfin[ly][lx] / one_m * px.dextra[ly][lx];
                 if free {
                     acc.opacity = acc.opacity + gauss * d_alpha;
                     let dpow = alpha * d_alpha;

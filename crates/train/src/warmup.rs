@@ -58,6 +58,8 @@ pub struct RunSummary {
     pub finished: bool,
     /// Where the training iterations ran (`cpu`, or the device backend and its adapter).
     pub backend: String,
+    /// The instruction set of the CPU's lane kernels (`splat::simd::Level::name`).
+    pub simd: String,
     /// Stage 2 (absent with `--no-mesh-loop` or before it ran).
     pub stage2: Option<crate::stage2::Stage2Summary>,
 }
@@ -370,6 +372,7 @@ fn summary(
         mesh_faces: 0,
         finished,
         backend: "cpu".into(),
+        simd: splat::simd::level().name().into(),
         stage2: None,
     }
 }

@@ -21,7 +21,7 @@ pub fn choose(backend: Backend) -> anyhow::Result<Option<DeviceFactory>> {
     let rest = "; the final mesh and the evaluation run on the cpu";
     match backend {
         Backend::Cpu => {
-            eprintln!("backend: cpu");
+            eprintln!("backend: cpu ({})", splat::simd::level().name());
             Ok(None)
         }
         Backend::Wgpu => {

@@ -38,8 +38,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if !args.json {
         println!(
-            "{:<32} {:<32} {:>7} {:>11} {:>11} {:>11}",
-            "name", "size", "threads", "median ms", "min ms", "max ms"
+            "{:<32} {:<32} {:>7} {:>9} {:>11} {:>11} {:>11}",
+            "name", "size", "threads", "simd", "median ms", "min ms", "max ms"
         );
     }
     for b in selected {
@@ -48,8 +48,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             println!("{}", serde_json::to_string(&r)?);
         } else {
             println!(
-                "{:<32} {:<32} {:>7} {:>11.3} {:>11.3} {:>11.3}",
-                r.name, r.size, r.threads, r.median_ms, r.min_ms, r.max_ms
+                "{:<32} {:<32} {:>7} {:>9} {:>11.3} {:>11.3} {:>11.3}",
+                r.name, r.size, r.threads, r.simd, r.median_ms, r.min_ms, r.max_ms
             );
         }
     }
