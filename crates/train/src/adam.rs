@@ -91,16 +91,22 @@ pub fn adam_step(
     let step_scale = (1.0 / bc1) as f32;
     let sqrt_bc2 = bc2.sqrt() as f32;
     let (b1, b2, eps) = (settings.beta1, settings.beta2, settings.eps);
+    // Chunks large enough that rayon's per-task cost vanishes and the inner loop vectorises.
+    const CHUNK: usize = 4096;
     params
-        .par_iter_mut()
-        .zip(grads.par_iter())
-        .zip(moments.m.par_iter_mut().zip(moments.v.par_iter_mut()))
+        .par_chunks_mut(CHUNK)
+        .zip(grads.par_chunks(CHUNK))
+        .zip(moments.m.par_chunks_mut(CHUNK))
+        .zip(moments.v.par_chunks_mut(CHUNK))
         .enumerate()
-        .for_each(|(i, ((p, g), (m, v)))| {
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
-            // torch: p -= lr / bc1 * m / (sqrt(v) / sqrt(bc2) + eps)
-            *p -= lr_of(i) * step_scale * *m / (v.sqrt() / sqrt_bc2 + eps);
+        .for_each(|(chunk, (((p, g), m), v))| {
+            let base = chunk * CHUNK;
+            for i in 0..p.len() {
+                m[i] = b1 * m[i] + (1.0 - b1) * g[i];
+                v[i] = b2 * v[i] + (1.0 - b2) * g[i] * g[i];
+                // torch: p -= lr / bc1 * m / (sqrt(v) / sqrt(bc2) + eps)
+                p[i] -= lr_of(base + i) * step_scale * m[i] / (v[i].sqrt() / sqrt_bc2 + eps);
+            }
         });
 }
 

@@ -53,7 +53,10 @@ fn blur<T: Float + Send + Sync>(
     tmp.par_chunks_mut(row)
         .zip(src.par_chunks(row))
         .for_each(|(out, inp)| {
-            for x in 0..width {
+            // Where the window is clipped, tap by tap; inside, the same sums in the same order
+            // (taps left to right from zero) as contiguous passes over the row, which vectorise.
+            let clipped = |x: usize| x < RADIUS || x + RADIUS >= width;
+            for x in (0..width).filter(|&x| clipped(x)) {
                 let lo = x.saturating_sub(RADIUS);
                 let hi = (x + RADIUS).min(width - 1);
                 for c in 0..channels {
@@ -62,6 +65,16 @@ fn blur<T: Float + Send + Sync>(
                         acc = acc + w[xs + RADIUS - x] * inp[xs * channels + c];
                     }
                     out[x * channels + c] = acc;
+                }
+            }
+            if width > 2 * RADIUS {
+                let inner = &mut out[RADIUS * channels..(width - RADIUS) * channels];
+                inner.fill(T::zero());
+                for (k, &wk) in w.iter().enumerate() {
+                    let src = &inp[k * channels..k * channels + inner.len()];
+                    for (o, &i) in inner.iter_mut().zip(src) {
+                        *o = *o + wk * i;
+                    }
                 }
             }
         });
