@@ -116,6 +116,7 @@ fn forward_tile<F: Real>(splats: &[Splat<F>], b: [usize; 4], out: TileOut<'_, F>
         let Some(r) = clip(s.bbox, b) else { continue };
         let span = span_bits(r[0] - b[0], r[1] - b[0]);
         let tag = k as u32 + 1;
+        let sf = s.feat;
         let mut seen = 0u32;
         for y in r[2]..r[3] {
             let ly = y - b[2];
@@ -133,8 +134,10 @@ fn forward_tile<F: Real>(splats: &[Splat<F>], b: [usize; 4], out: TileOut<'_, F>
                 let hit = ok[l] & !end;
                 let wgt = alpha[l] * t;
                 for c in 0..FEAT {
+                    // Computed unconditionally: a select, not a masked gather of the feature.
                     let a = acc[c][ly][l];
-                    acc[c][ly][l] = if hit { a + s.feat[c] * wgt } else { a };
+                    let blended = a + sf[c] * wgt;
+                    acc[c][ly][l] = if hit { blended } else { a };
                 }
                 let above = t > half;
                 seen += u32::from(hit & above);
