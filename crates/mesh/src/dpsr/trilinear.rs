@@ -14,7 +14,29 @@ use num_traits::Float;
 use rayon::prelude::*;
 
 /// Planes per scatter task.
-const CHUNK_PLANES: usize = 2;
+const CHUNK_PLANES: usize = 4;
+
+/// `floor(x)` as an integer (0 for NaN or out of range), without a libm call: the baseline
+/// x86-64 build has no rounding instruction, and this runs for every point several times per
+/// iteration.
+#[inline(always)]
+fn floor_i64<T: Float>(x: T) -> i64 {
+    let t = x.to_i64().unwrap_or(0);
+    match T::from(t) {
+        Some(tf) if tf > x => t - 1,
+        _ => t,
+    }
+}
+
+/// `i mod r`, dividing only when `i` is outside `[0, r)` (points lie in the unit cube).
+#[inline(always)]
+fn wrap(i: i64, r: usize) -> usize {
+    if (0..r as i64).contains(&i) {
+        i as usize
+    } else {
+        i.rem_euclid(r as i64) as usize
+    }
+}
 
 /// The 8 corner indices and weights of `p`, with the weights' gradients w.r.t. `p`.
 #[inline]
@@ -25,11 +47,10 @@ pub(crate) fn corners<T: Float>(p: [T; 3], r: usize) -> ([usize; 8], [T; 8], [[T
     let mut f = [T::zero(); 3];
     for a in 0..3 {
         let x = p[a] * rf;
-        let fl = x.floor();
-        f[a] = x - fl;
-        let i = fl.to_i64().unwrap_or(0).rem_euclid(r as i64) as usize;
-        lo[a] = i;
-        hi[a] = (i + 1) % r;
+        let fl = floor_i64(x);
+        f[a] = x - T::from(fl).unwrap_or_else(T::zero);
+        lo[a] = wrap(fl, r);
+        hi[a] = if lo[a] + 1 == r { 0 } else { lo[a] + 1 };
     }
     let mut idx = [0usize; 8];
     let mut w = [T::zero(); 8];
@@ -69,13 +90,7 @@ impl<T: Float> PlaneBuckets<T> {
 
     pub(crate) fn build(&mut self, points: &[[T; 3]], vectors: &[[T; 3]], r: usize) {
         let rf = T::from(r).unwrap_or_else(T::one);
-        let plane = |p: &[T; 3]| {
-            (p[0] * rf)
-                .floor()
-                .to_i64()
-                .unwrap_or(0)
-                .rem_euclid(r as i64) as usize
-        };
+        let plane = |p: &[T; 3]| wrap(floor_i64(p[0] * rf), r);
         self.start.clear();
         self.start.resize(r + 1, 0);
         for p in points {
@@ -148,4 +163,23 @@ pub(crate) fn sample_grad<T: Float>(grid: &[T], p: [T; 3], r: usize) -> (T, [T; 
         }
     }
     (v, g)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn integer_floor_and_wrap_agree_with_floor_and_rem_euclid() {
+        for x in [
+            -3.5f64, -1.0, -0.25, 0.0, 0.999_999, 1.0, 95.5, 96.0, 1e-300, -1e-300,
+        ] {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+            assert_eq!(floor_i64(x as f32), (x as f32).floor() as i64, "{x} f32");
+        }
+        assert_eq!(floor_i64(f32::NAN), 0);
+        for i in [-97i64, -1, 0, 5, 95, 96, 200] {
+            assert_eq!(wrap(i, 96), i.rem_euclid(96) as usize, "{i}");
+        }
+    }
 }
