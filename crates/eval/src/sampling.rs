@@ -6,10 +6,10 @@
 //! and distances are reported to 1e-5.
 
 use crate::error::EvalError;
+use mesh::grid_hash::GridMap;
 use mesh::Mesh;
 use rayon::prelude::*;
 use scene::rng::SplitMix64;
-use std::collections::HashMap;
 
 /// Checks that `mesh` (named `what` in errors) has faces, finite vertices and valid indices.
 pub fn validate_mesh(mesh: &Mesh, what: &str) -> Result<(), EvalError> {
@@ -181,36 +181,6 @@ pub fn sample_dtu_grid(
 fn cell_of(p: &[f64; 3], cell: f64) -> [i64; 3] {
     p.map(|c| (c / cell).floor() as i64)
 }
-
-/// A multiply-rotate hasher for integer grid keys (the default SipHash is several times slower
-/// and its DoS resistance buys nothing here).
-#[derive(Default)]
-pub(crate) struct GridHasher(u64);
-
-impl std::hash::Hasher for GridHasher {
-    fn finish(&self) -> u64 {
-        // MurmurHash3's 64-bit finaliser: every input bit reaches the low bits hashbrown uses.
-        let mut z = self.0;
-        z = (z ^ (z >> 33)).wrapping_mul(0xFF51_AFD7_ED55_8CCD);
-        z = (z ^ (z >> 33)).wrapping_mul(0xC4CE_B9FE_1A85_EC53);
-        z ^ (z >> 33)
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for chunk in bytes.chunks(8) {
-            let mut b = [0u8; 8];
-            b[..chunk.len()].copy_from_slice(chunk);
-            self.write_u64(u64::from_le_bytes(b));
-        }
-    }
-    fn write_u64(&mut self, v: u64) {
-        self.0 = (self.0.rotate_left(23) ^ v).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    }
-    fn write_i64(&mut self, v: i64) {
-        self.write_u64(v as u64);
-    }
-}
-
-pub(crate) type GridMap<K, V> = HashMap<K, V, std::hash::BuildHasherDefault<GridHasher>>;
 
 /// Radius thinning as in the DTU script: shuffle the points (seeded here; the script is
 /// unseeded), then visit them in that order and keep each point not yet removed, removing every

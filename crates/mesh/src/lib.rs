@@ -5,6 +5,7 @@
 
 pub mod cleanup;
 pub mod dpsr;
+pub mod grid_hash;
 pub mod holes;
 pub mod io;
 pub mod isosurface;

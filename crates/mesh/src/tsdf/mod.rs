@@ -26,7 +26,7 @@ pub use integrate::{
     block_base, distance_multipliers, touched_block_keys, usable_depth, voxel_steps,
 };
 
-use std::collections::HashMap;
+use crate::grid_hash::GridMap;
 
 /// Voxels per block edge.
 pub const BLOCK: usize = 8;
@@ -107,7 +107,7 @@ impl Block {
 pub struct TsdfVolume {
     params: TsdfParams,
     /// Block index from block coordinates.
-    block_from_key: HashMap<[i32; 3], usize>,
+    block_from_key: GridMap<[i32; 3], usize>,
     keys: Vec<[i32; 3]>,
     blocks: Vec<Block>,
 }
@@ -128,7 +128,7 @@ impl TsdfVolume {
         }
         Ok(Self {
             params,
-            block_from_key: HashMap::new(),
+            block_from_key: GridMap::default(),
             keys: Vec::new(),
             blocks: Vec::new(),
         })
