@@ -8,7 +8,7 @@
 //! from the generated case table. A lattice node may be invalid (masked out, or not finite):
 //! cells touching it produce nothing.
 
-use super::table::{cases, EDGE_CORNERS};
+use super::table::{cases, CaseTable, EDGE_CORNERS};
 use super::{EdgeCrossing, IsoMesh, NO_NODE};
 use rayon::prelude::*;
 
@@ -18,6 +18,13 @@ pub(crate) trait Lattice: Sync {
     fn dims(&self) -> [usize; 3];
     /// Value at node `(i, j, k)`, `None` if the node is invalid.
     fn value(&self, i: usize, j: usize, k: usize) -> Option<f32>;
+    /// [`node_code`] of every node `(i, j, 0..nz)` into `out` (`nz` long): the hot first step
+    /// of both passes, so a lattice may give it a loop without per-node bounds logic.
+    fn codes_row(&self, i: usize, j: usize, iso: f32, out: &mut [u16]) {
+        for (k, c) in out.iter_mut().enumerate() {
+            *c = node_code(self.value(i, j, k), iso);
+        }
+    }
     /// Index of node `(i, j, k)` in the caller's value buffer, [`NO_NODE`] for a constant node.
     fn source(&self, i: usize, j: usize, k: usize) -> usize;
     /// Output coordinates of node (0, 0, 0); node `(i, j, k)` sits at `origin + (i, j, k)`.
@@ -40,7 +47,6 @@ fn slice_vertices<L: Lattice>(
     codes: (&[u16], Option<&[u16]>),
 ) -> SliceVerts {
     let [_, ny, nz] = lat.dims();
-    let o = lat.origin();
     let mut out = SliceVerts {
         keys: Vec::new(),
         positions: Vec::new(),
@@ -48,42 +54,76 @@ fn slice_vertices<L: Lattice>(
     };
     let c = codes.0;
     for j in 0..ny {
-        for k in 0..nz {
-            let n = j * nz + k;
-            let a = c[n];
-            if a == INVALID {
-                continue;
-            }
-            let neighbours = [
-                codes.1.map(|c1| c1[n]),
-                (j + 1 < ny).then(|| c[n + nz]),
-                (k + 1 < nz).then(|| c[n + 1]),
-            ];
-            for (axis, b) in neighbours.into_iter().enumerate() {
-                if b.is_none_or(|b| b == INVALID || b == a) {
-                    continue;
+        let row = &c[j * nz..(j + 1) * nz];
+        let next_i = codes.1.map(|c1| &c1[j * nz..(j + 1) * nz]);
+        let next_j = (j + 1 < ny).then(|| &c[(j + 1) * nz..(j + 2) * nz]);
+        for k0 in (0..nz).step_by(RUN) {
+            let k1 = (k0 + RUN).min(nz);
+            // Most of a grid is runs of nodes equal to each other (and to the first node past
+            // the run) and to their +i and +j neighbours: such a run owns no crossing edge.
+            let first = row[k0];
+            let quiet = row[k0..(k1 + 1).min(nz)]
+                .iter()
+                .fold(0, |acc, &x| acc | (x ^ first))
+                == 0
+                && next_i.is_none_or(|r| r[k0..k1] == row[k0..k1])
+                && next_j.is_none_or(|r| r[k0..k1] == row[k0..k1]);
+            if !quiet {
+                for k in k0..k1 {
+                    node_vertices(lat, [i, j, k], iso, codes, &mut out);
                 }
-                let mut m = [i, j, k];
-                m[axis] += 1;
-                let (Some(v0), Some(v1)) = (lat.value(i, j, k), lat.value(m[0], m[1], m[2])) else {
-                    continue;
-                };
-                let t = (iso - v0) / (v1 - v0);
-                let node0 = [o[0] + i as i64, o[1] + j as i64, o[2] + k as i64];
-                let mut p = node0.map(|x| x as f32);
-                p[axis] += t;
-                out.keys.push((n * 3 + axis) as u32);
-                out.positions.push(p);
-                out.crossings.push(EdgeCrossing {
-                    nodes: [lat.source(i, j, k), lat.source(m[0], m[1], m[2])],
-                    node0: node0.map(|x| x as i32),
-                    axis: axis as u8,
-                    t,
-                });
             }
         }
     }
     out
+}
+
+/// Nodes per run that [`slice_vertices`] tests for crossings at once.
+const RUN: usize = 32;
+
+/// The vertices on the crossing edges leaving node `(i, j, k)` toward +axis.
+fn node_vertices<L: Lattice>(
+    lat: &L,
+    [i, j, k]: [usize; 3],
+    iso: f32,
+    codes: (&[u16], Option<&[u16]>),
+    out: &mut SliceVerts,
+) {
+    let [_, ny, nz] = lat.dims();
+    let o = lat.origin();
+    let c = codes.0;
+    let n = j * nz + k;
+    let a = c[n];
+    if a == INVALID {
+        return;
+    }
+    let neighbours = [
+        codes.1.map(|c1| c1[n]),
+        (j + 1 < ny).then(|| c[n + nz]),
+        (k + 1 < nz).then(|| c[n + 1]),
+    ];
+    for (axis, b) in neighbours.into_iter().enumerate() {
+        if b.is_none_or(|b| b == INVALID || b == a) {
+            continue;
+        }
+        let mut m = [i, j, k];
+        m[axis] += 1;
+        let (Some(v0), Some(v1)) = (lat.value(i, j, k), lat.value(m[0], m[1], m[2])) else {
+            continue;
+        };
+        let t = (iso - v0) / (v1 - v0);
+        let node0 = [o[0] + i as i64, o[1] + j as i64, o[2] + k as i64];
+        let mut p = node0.map(|x| x as f32);
+        p[axis] += t;
+        out.keys.push((n * 3 + axis) as u32);
+        out.positions.push(p);
+        out.crossings.push(EdgeCrossing {
+            nodes: [lat.source(i, j, k), lat.source(m[0], m[1], m[2])],
+            node0: node0.map(|x| x as i32),
+            axis: axis as u8,
+            t,
+        });
+    }
 }
 
 fn fill_map(map: &mut [u32], slice: &SliceVerts, offset: u32) {
@@ -92,16 +132,20 @@ fn fill_map(map: &mut [u32], slice: &SliceVerts, offset: u32) {
     }
 }
 
-/// Per node of slice `i`: 0 outside, 1 inside, [`INVALID`] for an invalid node.
+/// A node's code: 0 outside, 1 inside (`value < iso`), [`INVALID`] for an invalid node.
+#[inline]
+fn node_code(value: Option<f32>, iso: f32) -> u16 {
+    match value {
+        Some(v) => u16::from(v < iso),
+        None => INVALID,
+    }
+}
+
+/// [`node_code`] of every node of slice `i`, layout `j nz + k`.
 fn slice_codes<L: Lattice>(lat: &L, i: usize, iso: f32, codes: &mut [u16]) {
-    let [_, ny, nz] = lat.dims();
-    for j in 0..ny {
-        for k in 0..nz {
-            codes[j * nz + k] = match lat.value(i, j, k) {
-                Some(v) => u16::from(v < iso),
-                None => INVALID,
-            };
-        }
+    let [_, _, nz] = lat.dims();
+    for (j, row) in codes.chunks_exact_mut(nz).enumerate() {
+        lat.codes_row(i, j, iso, row);
     }
 }
 
@@ -124,30 +168,55 @@ fn slab_triangles(
     for j in 0..ny - 1 {
         let row0 = &pair[j * nz..(j + 1) * nz];
         let row1 = &pair[(j + 1) * nz..(j + 2) * nz];
-        for k in 0..nz - 1 {
-            // Corner c = di + 2 dj + 4 dk.
-            let case =
-                usize::from(row0[k] | (row1[k] << 2) | (row0[k + 1] << 4) | (row1[k + 1] << 6));
-            if case == 0 || case >= 255 {
+        for k0 in (0..nz - 1).step_by(RUN) {
+            let k1 = (k0 + RUN).min(nz - 1);
+            // Cells k0..k1 read pairs k0..=k1 of both rows: all both-outside (0), all
+            // both-inside (3) or all invalid, they are empty.
+            let p = row0[k0];
+            let differs = |r: &[u16]| r[k0..=k1].iter().fold(0, |acc, &x| acc | (x ^ p));
+            let same = differs(row0) | differs(row1) == 0;
+            if same && (p == 0 || p == 3 || p >= INVALID) {
                 continue;
             }
-            let count = usize::from(table.count[case]);
-            for tri in &table.tris[case][..count] {
-                out.push(tri.map(|e| {
-                    let c0 = usize::from(EDGE_CORNERS[usize::from(e)][0]);
-                    let axis = usize::from(e) / 4;
-                    let (di, dj, dk) = (c0 & 1, (c0 >> 1) & 1, (c0 >> 2) & 1);
-                    let key = ((j + dj) * nz + k + dk) * 3 + axis;
-                    if di == 0 {
-                        maps.0[key]
-                    } else {
-                        maps.1[key]
-                    }
-                }));
+            for k in k0..k1 {
+                cell_triangles(table, [j, k, nz], (row0, row1), maps, out);
             }
         }
     }
 }
+
+/// The triangles of cell `(i, j, k)` of a slab, from the pair codes of its two `j` rows.
+#[inline]
+fn cell_triangles(
+    table: &CaseTable,
+    [j, k, nz]: [usize; 3],
+    (row0, row1): (&[u16], &[u16]),
+    maps: (&[u32], &[u32]),
+    out: &mut Vec<[u32; 3]>,
+) {
+    // Corner c = di + 2 dj + 4 dk.
+    let case = usize::from(row0[k] | (row1[k] << 2) | (row0[k + 1] << 4) | (row1[k + 1] << 6));
+    if case == 0 || case >= 255 {
+        return;
+    }
+    let count = usize::from(table.count[case]);
+    for tri in &table.tris[case][..count] {
+        out.push(tri.map(|e| {
+            let c0 = usize::from(EDGE_CORNERS[usize::from(e)][0]);
+            let axis = usize::from(e) / 4;
+            let (di, dj, dk) = (c0 & 1, (c0 >> 1) & 1, (c0 >> 2) & 1);
+            let key = ((j + dj) * nz + k + dk) * 3 + axis;
+            if di == 0 {
+                maps.0[key]
+            } else {
+                maps.1[key]
+            }
+        }));
+    }
+}
+
+/// Nodes below which a grid is extracted in one task.
+const SMALL_GRID: usize = 32 * 32 * 32;
 
 /// Runs marching cubes over `lat` at `iso`.
 pub(crate) fn extract<L: Lattice>(lat: &L, iso: f32) -> IsoMesh {
@@ -155,8 +224,12 @@ pub(crate) fn extract<L: Lattice>(lat: &L, iso: f32) -> IsoMesh {
     if nx < 2 || ny < 2 || nz < 2 {
         return IsoMesh::default();
     }
+    // A small grid (a TSDF block, itself one task of a parallel loop) is one task: splitting it
+    // would cost more in scheduling and scratch buffers than its cells take.
+    let min_len = if nx * ny * nz < SMALL_GRID { nx } else { 1 };
     let slices: Vec<SliceVerts> = (0..nx)
         .into_par_iter()
+        .with_min_len(min_len)
         .map_init(
             || (vec![0u16; ny * nz], vec![0u16; ny * nz]),
             |(c0, c1), i| {
@@ -180,6 +253,7 @@ pub(crate) fn extract<L: Lattice>(lat: &L, iso: f32) -> IsoMesh {
     let map_len = ny * nz * 3;
     let slab_tris: Vec<Vec<[u32; 3]>> = (0..nx - 1)
         .into_par_iter()
+        .with_min_len(min_len)
         .map_init(
             || {
                 (
@@ -256,6 +330,40 @@ impl Lattice for Dense<'_> {
                 ok.then_some(v)
             }
             None => self.pad,
+        }
+    }
+
+    fn codes_row(&self, i: usize, j: usize, iso: f32, out: &mut [u16]) {
+        let [nx, ny, nz] = self.dims;
+        let (row, values) = match self.pad {
+            Some(pad) => {
+                let pad = node_code(Some(pad), iso);
+                let (gi, gj) = (i.wrapping_sub(1), j.wrapping_sub(1));
+                if gi >= nx || gj >= ny {
+                    out.fill(pad);
+                    return;
+                }
+                out[0] = pad;
+                out[nz + 1] = pad;
+                ((gi * ny + gj) * nz, &mut out[1..=nz])
+            }
+            None => ((i * ny + j) * nz, &mut out[..nz]),
+        };
+        let grid = &self.values[row..row + nz];
+        // Branch-free over the row so it vectorises; the mask, when present, is a second pass.
+        for (c, &v) in values.iter_mut().zip(grid) {
+            *c = if v.is_finite() {
+                u16::from(v < iso)
+            } else {
+                INVALID
+            };
+        }
+        if let Some(valid) = self.valid {
+            for (c, &ok) in values.iter_mut().zip(&valid[row..row + nz]) {
+                if !ok {
+                    *c = INVALID;
+                }
+            }
         }
     }
 
