@@ -17,6 +17,7 @@ pub mod options;
 pub mod ply;
 pub mod resample;
 pub mod rng;
+pub mod simd;
 pub mod summary;
 pub mod test_data;
 mod transforms;

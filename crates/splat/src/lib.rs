@@ -16,7 +16,7 @@ pub mod ply;
 pub mod project;
 pub mod render;
 pub mod sh;
-pub mod simd;
+pub use scene::simd;
 pub mod surfels;
 pub mod tiles;
 

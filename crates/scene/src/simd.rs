@@ -1,9 +1,10 @@
 //! Which instruction set the lane kernels run on, chosen once per process at run time.
 //!
-//! The lane kernels are plain Rust loops over fixed rows of pixels; [`run`] compiles and calls
-//! them inside a function built for the widest instruction set the CPU has (AVX-512 or AVX2+FMA
-//! on x86-64, NEON on aarch64, through `pulp`), so one binary uses what every machine offers
-//! without a `target-cpu` flag and without `unsafe` here. Rust never fuses a multiply and an add
+//! The lane kernels (rows of pixels in `splat`, block rows of voxels in `mesh::tsdf`) are plain
+//! Rust loops over fixed-size rows; [`run`] compiles and calls them inside a function built for
+//! the widest instruction set the CPU has (AVX-512 or AVX2+FMA on x86-64, NEON on aarch64,
+//! through `pulp`), so one binary uses what every machine offers without a `target-cpu` flag
+//! and without `unsafe` here. Rust never fuses a multiply and an add
 //! on its own, so a lane kernel gives the same bits on every instruction set; only the order of
 //! its sums over pixels differs from the scalar reference loops.
 //!
