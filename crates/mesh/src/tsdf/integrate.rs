@@ -64,7 +64,13 @@ impl TsdfVolume {
             .zip(keys.par_iter())
             .zip(touched.par_iter())
             .filter(|(_, &t)| t)
-            .for_each(|((block, key), _)| kernel.update_block(block, *key));
+            .for_each(|((block, key), _)| {
+                scene::simd::run(UpdateBlock {
+                    kernel: &kernel,
+                    block,
+                    key: *key,
+                });
+            });
         Ok(())
     }
 }
@@ -84,6 +90,7 @@ pub fn touched_block_keys(params: &TsdfParams, frame: &DepthFrame) -> Vec<[i32; 
         .into_par_iter()
         .flat_map_iter(|j| {
             let mut row = Vec::new();
+            let mut last = None;
             for i in 0..w {
                 let Some(d) = usable_depth(frame, j * w + i, depth_trunc) else {
                     continue;
@@ -92,6 +99,12 @@ pub fn touched_block_keys(params: &TsdfParams, frame: &DepthFrame) -> Vec<[i32; 
                 let p = cam.unproject(u, v, f64::from(d));
                 let lo = (p - DVec3::splat(trunc)).to_array().map(key);
                 let hi = (p + DVec3::splat(trunc)).to_array().map(key);
+                // Neighbouring pixels mostly touch the same box of blocks: pushing it again
+                // would only feed the sort duplicates.
+                if last == Some((lo, hi)) {
+                    continue;
+                }
+                last = Some((lo, hi));
                 for a in lo[0]..=hi[0] {
                     for b in lo[1]..=hi[1] {
                         for c in lo[2]..=hi[2] {
@@ -156,9 +169,11 @@ struct FrameKernel<'a> {
     height: usize,
     voxel: f32,
     trunc: f32,
-    depth_trunc: f32,
-    /// `|ray| / z` at each pixel centre (Open3D's depth-to-camera-distance multiplier).
-    multiplier: Vec<f32>,
+    /// Per pixel, the usable depth (NaN where [`usable_depth`] rejects it) and `|ray| / z` at
+    /// the pixel centre (Open3D's depth-to-camera-distance multiplier), side by side so a
+    /// voxel reads one pair; one extra NaN pair at index `width * height` stands for "no
+    /// pixel", so the voxel update is the same branch-free arithmetic for every voxel.
+    samples: Vec<[f32; 2]>,
 }
 
 impl<'a> FrameKernel<'a> {
@@ -166,7 +181,13 @@ impl<'a> FrameKernel<'a> {
     fn new(frame: &'a DepthFrame<'a>, volume: &TsdfVolume) -> Self {
         let cam = frame.camera;
         let (w, h) = (cam.width as usize, cam.height as usize);
-        let multiplier = distance_multipliers(cam);
+        let depth_trunc = volume.params.depth_trunc;
+        let samples = distance_multipliers(cam)
+            .into_iter()
+            .enumerate()
+            .map(|(p, m)| [usable_depth(frame, p, depth_trunc).unwrap_or(f32::NAN), m])
+            .chain([[f32::NAN; 2]])
+            .collect();
         Self {
             frame,
             step: voxel_steps(cam, volume.params.voxel_length).map(Vec3::from_array),
@@ -178,58 +199,98 @@ impl<'a> FrameKernel<'a> {
             height: h,
             voxel: volume.params.voxel_length,
             trunc: volume.params.sdf_trunc,
-            depth_trunc: volume.params.depth_trunc,
-            multiplier,
+            samples,
         }
     }
 
-    /// Updates every voxel of the block with key `key`.
+    /// The sample index (pixel, or `width * height` when behind the camera or off the image)
+    /// each voxel of a block row projects to, and its camera-space depth. The projection of the
+    /// whole row is one branch-free loop so that it vectorises (two divisions per voxel
+    /// dominate otherwise); each lane does the scalar formula's operations in its order.
+    #[inline(always)]
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+    fn project_row(&self, row: Vec3) -> ([usize; BLOCK], [f32; BLOCK]) {
+        let s = self.step[2];
+        let (w, h) = (self.width as f32, self.height as f32);
+        let none = self.width * self.height;
+        let (mut z, mut pixels) = ([0f32; BLOCK], [none; BLOCK]);
+        for k in 0..BLOCK {
+            #[allow(clippy::cast_precision_loss)]
+            let kf = k as f32;
+            let (x, y) = (row.x + s.x * kf, row.y + s.y * kf);
+            z[k] = row.z + s.z * kf;
+            let u = self.fx * x / z[k] + self.cx;
+            let v = self.fy * y / z[k] + self.cy;
+            let inside = z[k] > 0.0 && u >= 0.0 && v >= 0.0 && u < w && v < h;
+            let (col, line) = (u as usize, v as usize);
+            let inside = inside && col < self.width && line < self.height;
+            pixels[k] = if inside {
+                line * self.width + col
+            } else {
+                none
+            };
+        }
+        (pixels, z)
+    }
+
+    /// Updates every voxel of the block with key `key`: a voxel whose pixel has a usable
+    /// depth and whose signed distance is above `-trunc` takes the running weighted average.
+    /// The row's update is written with selects over the lanes (no branch per voxel); a
+    /// rejected voxel's NaN distance fails the comparison.
+    #[inline(always)]
     fn update_block(&self, block: &mut Block, key: [i32; 3]) {
         // Camera-space centre of voxel (0, 0, 0) of the block, in f64 then f32 offsets.
         let base = Vec3::from_array(block_base(self.frame.camera, self.voxel, key));
         let step = self.step;
         let inv_trunc = 1.0 / self.trunc;
-        let color = self.frame.color;
         for i in 0..BLOCK {
             for j in 0..BLOCK {
+                #[allow(clippy::cast_precision_loss)]
                 let row: Vec3 = base + step[0] * i as f32 + step[1] * j as f32;
+                let (pixels, z) = self.project_row(row);
+                let samples: [[f32; 2]; BLOCK] = pixels.map(|p| self.samples[p]);
+                let n0 = (i * BLOCK + j) * BLOCK;
+                let tsdf = &mut block.tsdf[n0..n0 + BLOCK];
+                let weight = &mut block.weight[n0..n0 + BLOCK];
+                let (mut update, mut old_weight, mut inv) =
+                    ([false; BLOCK], [0.0; BLOCK], [0.0; BLOCK]);
                 for k in 0..BLOCK {
-                    let p = row + step[2] * k as f32;
-                    if p.z <= 0.0 {
-                        continue;
+                    let [d, multiplier] = samples[k];
+                    let sdf = (d - z[k]) * multiplier;
+                    update[k] = sdf > -self.trunc;
+                    let t = (sdf * inv_trunc).min(1.0);
+                    let w = weight[k];
+                    old_weight[k] = w;
+                    inv[k] = 1.0 / (w + 1.0);
+                    let blended = (tsdf[k] * w + t) * inv[k];
+                    tsdf[k] = if update[k] { blended } else { tsdf[k] };
+                    weight[k] = if update[k] { w + 1.0 } else { w };
+                }
+                if let Some(c) = self.frame.color {
+                    for k in (0..BLOCK).filter(|&k| update[k]) {
+                        let (p, w) = (pixels[k], old_weight[k]);
+                        let old = &mut block.color[n0 + k];
+                        *old = [0, 1, 2].map(|a| (old[a] * w + c[3 * p + a]) * inv[k]);
                     }
-                    let u = self.fx * p.x / p.z + self.cx;
-                    let vv = self.fy * p.y / p.z + self.cy;
-                    if !(u >= 0.0 && vv >= 0.0 && u < self.width as f32 && vv < self.height as f32)
-                    {
-                        continue;
-                    }
-                    let (col, line) = (u as usize, vv as usize);
-                    if col >= self.width || line >= self.height {
-                        continue;
-                    }
-                    let pixel = line * self.width + col;
-                    let Some(d) = usable_depth(self.frame, pixel, self.depth_trunc) else {
-                        continue;
-                    };
-                    let sdf = (d - p.z) * self.multiplier[pixel];
-                    if sdf <= -self.trunc {
-                        continue;
-                    }
-                    let tsdf = (sdf * inv_trunc).min(1.0);
-                    let n = (i * BLOCK + j) * BLOCK + k;
-                    let w = block.weight[n];
-                    let inv = 1.0 / (w + 1.0);
-                    block.tsdf[n] = (block.tsdf[n] * w + tsdf) * inv;
-                    if let Some(c) = color {
-                        let rgb = [c[3 * pixel], c[3 * pixel + 1], c[3 * pixel + 2]];
-                        let old = block.color[n];
-                        block.color[n] = [0, 1, 2].map(|a| (old[a] * w + rgb[a]) * inv);
-                    }
-                    block.weight[n] = w + 1.0;
                 }
             }
         }
+    }
+}
+
+/// [`FrameKernel::update_block`] built for the process's instruction set (`scene::simd`): the
+/// row loops are plain Rust that vectorise over a block row's 8 voxels; every level gives the
+/// same bits (no sums are reordered).
+struct UpdateBlock<'k, 'a> {
+    kernel: &'k FrameKernel<'a>,
+    block: &'k mut Block,
+    key: [i32; 3],
+}
+
+impl pulp::WithSimd for UpdateBlock<'_, '_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        self.kernel.update_block(self.block, self.key);
     }
 }
