@@ -1,12 +1,15 @@
-//! `toposurfel bench`: runs named benchmarks (all, or those whose name contains a given word) and
-//! prints one JSON object per benchmark, or a table.
+//! `toposurfel bench`: runs named benchmarks (all, or those whose name contains a given word; a
+//! word that is a whole benchmark name selects that one only) and prints one JSON object per
+//! benchmark, or a table.
 
 use crate::benches;
 
 /// Flags of `toposurfel bench`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Run only benchmarks whose name contains one of these words (default: all).
+    /// Run only benchmarks whose name contains one of these words (default: all); a word that is
+    /// a benchmark's whole name selects that benchmark only (`proxy_fwd_r256` is not also
+    /// `gpu_proxy_fwd_r256`).
     pub names: Vec<String>,
     /// Print JSON lines instead of a table.
     #[arg(long)]
@@ -18,9 +21,16 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let all = benches::all();
+    let selects = |word: &str, name: &str| {
+        if all.iter().any(|b| b.name == word) {
+            name == word
+        } else {
+            name.contains(word)
+        }
+    };
     let selected: Vec<_> = all
         .iter()
-        .filter(|b| args.names.is_empty() || args.names.iter().any(|n| b.name.contains(n.as_str())))
+        .filter(|b| args.names.is_empty() || args.names.iter().any(|n| selects(n, b.name)))
         .collect();
     if selected.is_empty() {
         let names: Vec<_> = all.iter().map(|b| b.name).collect();
