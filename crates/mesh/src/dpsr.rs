@@ -34,7 +34,7 @@ use rayon::prelude::*;
 use realfft::num_complex::Complex;
 use realfft::FftNum;
 pub use reconstruct::{poisson_mesh, PoissonOptions};
-use trilinear::{sample_grad, scatter, PlaneBuckets};
+use trilinear::{mark_sampled_rows, sample_grad, scatter, PlaneBuckets};
 
 /// The Laplacian regulariser of the spectral solve.
 const LAPLACIAN_EPS: f64 = 1e-6;
@@ -107,6 +107,8 @@ pub struct DpsrSolver<T: FftNum + Float> {
     keep: Option<Vec<T>>,
     blended: Vec<T>,
     buckets: PlaneBuckets<T>,
+    /// Per grid row `(i, j)`, whether a point's trilinear corner lies on it (the backward's).
+    sampled_rows: Vec<bool>,
     saved: Option<Saved<T>>,
 }
 
@@ -180,6 +182,7 @@ impl<T: FftNum + Float> DpsrSolver<T> {
             keep: None,
             blended: Vec::new(),
             buckets: PlaneBuckets::new(),
+            sampled_rows: Vec::new(),
             saved: None,
         })
     }
@@ -276,12 +279,17 @@ impl<T: FftNum + Float> DpsrSolver<T> {
         Ok(self.field())
     }
 
-    /// The transforms of one forward alone (three forward real 3D FFTs and one inverse, on the
-    /// solver's buffers, no scatter or spectral multiply): the floor of the solve's cost, for
-    /// benchmarks. Leaves the solver without a saved forward.
+    /// The transforms of one forward alone (three forward real 3D FFTs of a grid with no zero
+    /// row, so none is pruned, and one inverse, on the solver's buffers, no scatter or spectral
+    /// multiply): the floor of the solve's cost on a dense grid, for benchmarks. Leaves the
+    /// solver without a saved forward.
     pub fn transforms_only(&mut self) -> Result<(), DpsrError> {
         self.saved = None;
         for _ in 0..3 {
+            self.real
+                .par_iter_mut()
+                .enumerate()
+                .for_each(|(n, v)| *v = cast(1.0 + (n % 7) as f64));
             self.real_to_spec()?;
         }
         self.spec_to_phi()?;
@@ -319,6 +327,7 @@ impl<T: FftNum + Float> DpsrSolver<T> {
             },
             &mut self.half,
             &mut self.phi,
+            None,
         )
     }
 
@@ -427,7 +436,9 @@ impl<T: FftNum + Float> DpsrSolver<T> {
                 .collect(),
             vectors: vec![[T::zero(); 3]; np],
         };
-        // dL/dV_d = adjoint solve: forward FFT of dL/dr, conj(m_d), inverse.
+        // dL/dV_d = adjoint solve: forward FFT of dL/dr, conj(m_d), inverse; only sampled at
+        // the points, so the inverse computes only the grid rows their corners lie on.
+        mark_sampled_rows(points, r, &mut self.sampled_rows);
         tracing::trace_span!("dpsr_fft_forward").in_scope(|| self.real_to_spec())?;
         let op = &self.op;
         let spec = &self.spec;
@@ -446,6 +457,7 @@ impl<T: FftNum + Float> DpsrSolver<T> {
                     },
                     &mut self.half,
                     &mut self.real,
+                    Some(&self.sampled_rows),
                 )
             })?;
             let gv = &self.real;

@@ -100,10 +100,21 @@ impl<T: FftNum> Fft3<T> {
             .try_for_each_init(
                 || self.scratch(),
                 |s, (rplane, hplane)| -> Result<(), FftError> {
+                    // The transform of a zero row is zero, and of a zero plane too: a scattered
+                    // grid is mostly zero rows, and their transforms are skipped.
+                    let mut plane_is_zero = true;
                     for (row, out) in rplane.chunks_mut(r).zip(hplane.chunks_mut(nzc)) {
+                        if row.iter().all(|&x| x == T::zero()) {
+                            out.fill(Complex::new(T::zero(), T::zero()));
+                            continue;
+                        }
+                        plane_is_zero = false;
                         self.r2c
                             .process_with_scratch(row, out, &mut s.real)
                             .map_err(fft_err)?;
+                    }
+                    if plane_is_zero {
+                        return Ok(());
                     }
                     transpose(hplane, &mut s.lines, r, nzc);
                     self.fwd.process_with_scratch(&mut s.lines, &mut s.fft);
@@ -129,16 +140,27 @@ impl<T: FftNum> Fft3<T> {
     }
 
     /// Inverse transform: `source(j, lines)` fills `lines[kz * R + i]` with the spectrum of line
-    /// set `j`; the result (unnormalised) goes to `real`. `half` is scratch.
+    /// set `j`; the result (unnormalised) goes to `real`. `half` is scratch. With `rows` (one
+    /// flag per real row `(i, j)`, layout `i R + j`), only the flagged rows are computed (the
+    /// last two passes skip the rest, a plane at a time where none of its rows is flagged) and
+    /// the others are set to NaN, so that a read of one is loud.
     pub(crate) fn inverse<F>(
         &self,
         source: F,
         half: &mut [Complex<T>],
         real: &mut [T],
+        rows: Option<&[bool]>,
     ) -> Result<(), FftError>
     where
         F: Fn(usize, &mut [Complex<T>]) + Sync,
     {
+        if rows.is_some_and(|m| m.len() != self.r * self.r) {
+            return Err(FftError(format!(
+                "row mask of {} flags for a {}^3 grid",
+                rows.map_or(0, <[bool]>::len),
+                self.r
+            )));
+        }
         let (r, nzc) = (self.r, self.nzc);
         half.par_chunks_mut(r * nzc).enumerate().for_each_init(
             || self.scratch(),
@@ -150,9 +172,15 @@ impl<T: FftNum> Fft3<T> {
         );
         let half = &*half;
         let zero = T::zero();
+        let nan = T::from_f64(f64::NAN).unwrap_or(zero);
         real.par_chunks_mut(r * r).enumerate().try_for_each_init(
             || self.scratch(),
             |s, (i, rplane)| -> Result<(), FftError> {
+                let wanted = rows.map(|m| &m[i * r..(i + 1) * r]);
+                if wanted.is_some_and(|w| !w.contains(&true)) {
+                    rplane.fill(nan);
+                    return Ok(());
+                }
                 for j in 0..r {
                     let row = &half[(j * r + i) * nzc..(j * r + i + 1) * nzc];
                     for (kz, &v) in row.iter().enumerate() {
@@ -163,6 +191,10 @@ impl<T: FftNum> Fft3<T> {
                 // Back to rows [j][kz], one j at a time, for the complex-to-real transform.
                 let row = &mut s.row;
                 for (j, out) in rplane.chunks_mut(r).enumerate() {
+                    if wanted.is_some_and(|w| !w[j]) {
+                        out.fill(nan);
+                        continue;
+                    }
                     for (kz, v) in row.iter_mut().enumerate() {
                         *v = s.lines[kz * r + j];
                     }
@@ -187,5 +219,98 @@ fn transpose<T: Copy>(src: &[T], dst: &mut [T], rows: usize, cols: usize) {
         for (c, &v) in line.iter().enumerate() {
             dst[c * rows + r] = v;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use scene::rng::SplitMix64;
+
+    /// A grid that is zero except for a few rows, one of its planes entirely zero.
+    fn sparse_grid(r: usize, rng: &mut SplitMix64) -> Vec<f64> {
+        let mut g = vec![0.0; r * r * r];
+        for (i, j) in [(0, 1), (2, 2), (2, 5), (r - 1, 0)] {
+            for k in 0..r {
+                g[(i * r + j) * r + k] = rng.next_f64() - 0.5;
+            }
+        }
+        g
+    }
+
+    #[test]
+    fn forward_of_a_sparse_grid_matches_a_direct_dft() {
+        let r = 6;
+        let fft = Fft3::<f64>::new(r);
+        let nzc = fft.nzc;
+        let mut rng = SplitMix64::new(7);
+        let grid = sparse_grid(r, &mut rng);
+        let mut real = grid.clone();
+        let zero = Complex::new(0.0, 0.0);
+        let mut half = vec![zero; fft.spectrum_len()];
+        let mut spec = vec![zero; fft.spectrum_len()];
+        fft.forward(&mut real, &mut half, &mut spec, |_, lines, out| {
+            for i in 0..r {
+                for kz in 0..nzc {
+                    out[i * nzc + kz] = lines[kz * r + i];
+                }
+            }
+        })
+        .expect("transform");
+        let tau = std::f64::consts::TAU;
+        for j in 0..r {
+            for i in 0..r {
+                for kz in 0..nzc {
+                    let mut want = zero;
+                    for (n, &x) in grid.iter().enumerate() {
+                        let (a, b, c) = (n / (r * r), (n / r) % r, n % r);
+                        let phase = -tau * ((i * a + j * b + kz * c) as f64) / r as f64;
+                        want += Complex::new(phase.cos(), phase.sin()) * x;
+                    }
+                    let got = spec[(j * r + i) * nzc + kz];
+                    assert!(
+                        (got - want).norm() < 1e-12,
+                        "({i}, {j}, {kz}): {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn inverse_with_a_row_mask_computes_exactly_the_flagged_rows() {
+        let r = 8;
+        let fft = Fft3::<f64>::new(r);
+        let nzc = fft.nzc;
+        let mut rng = SplitMix64::new(11);
+        let spec: Vec<Complex<f64>> = (0..fft.spectrum_len())
+            .map(|_| Complex::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5))
+            .collect();
+        let source = |j: usize, lines: &mut [Complex<f64>]| {
+            for i in 0..r {
+                for kz in 0..nzc {
+                    lines[kz * r + i] = spec[(j * r + i) * nzc + kz];
+                }
+            }
+        };
+        let mut half = vec![Complex::new(0.0, 0.0); fft.spectrum_len()];
+        let (mut full, mut masked) = (vec![0.0; r * r * r], vec![0.0; r * r * r]);
+        fft.inverse(source, &mut half, &mut full, None)
+            .expect("transform");
+        // Plane 3 has no flagged row; the others a few.
+        let rows: Vec<bool> = (0..r * r).map(|n| n / r != 3 && (n * 7) % 5 == 0).collect();
+        fft.inverse(source, &mut half, &mut masked, Some(&rows))
+            .expect("transform");
+        for (n, (&a, &b)) in full.iter().zip(&masked).enumerate() {
+            if rows[n / r] {
+                assert_eq!(a.to_bits(), b.to_bits(), "node {n}");
+            } else {
+                assert!(b.is_nan(), "node {n} of an unflagged row: {b}");
+            }
+        }
+        let short = vec![true; r];
+        assert!(fft
+            .inverse(source, &mut half, &mut masked, Some(&short))
+            .is_err());
     }
 }

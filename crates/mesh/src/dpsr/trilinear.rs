@@ -149,6 +149,19 @@ pub(crate) fn scatter<T: Float + Send + Sync>(
         });
 }
 
+/// Sets `rows` (one flag per grid row `(i, j)`, layout `i R + j`) to whether a trilinear
+/// corner of some point lies on the row: the rows [`sample_grad`] reads.
+pub(crate) fn mark_sampled_rows<T: Float>(points: &[[T; 3]], r: usize, rows: &mut Vec<bool>) {
+    rows.clear();
+    rows.resize(r * r, false);
+    for &p in points {
+        let (idx, _, _) = corners(p, r);
+        for n in idx {
+            rows[n / r] = true;
+        }
+    }
+}
+
 /// Trilinear sample of `grid` at `p` and its gradient w.r.t. `p`.
 #[inline]
 pub(crate) fn sample_grad<T: Float>(grid: &[T], p: [T; 3], r: usize) -> (T, [T; 3]) {
