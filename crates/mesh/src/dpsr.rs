@@ -424,22 +424,26 @@ impl<T: FftNum + Float> DpsrSolver<T> {
             .enumerate()
             .for_each(|(n, v)| *v = *v + half_over_c * geff(n));
         self.real[0] = self.real[0] + gc;
-        // Position gradient of the shift: grad r(p) = 2 c grad phi(p).
-        let two_c = cast::<T>(2.0) * corner;
-        let mut grads = DpsrGrads {
-            points: points
-                .par_iter()
-                .map(|&p| {
-                    let g = sample_grad(phi, p, r).1;
-                    g.map(|x| gs_per_point * two_c * x)
-                })
-                .collect(),
-            vectors: vec![[T::zero(); 3]; np],
-        };
         // dL/dV_d = adjoint solve: forward FFT of dL/dr, conj(m_d), inverse; only sampled at
         // the points, so the inverse computes only the grid rows their corners lie on.
-        mark_sampled_rows(points, r, &mut self.sampled_rows);
         tracing::trace_span!("dpsr_fft_forward").in_scope(|| self.real_to_spec())?;
+        mark_sampled_rows(&self.buckets.points, r, &mut self.sampled_rows);
+        let phi = &self.phi;
+        // Position gradient of the shift: grad r(p) = 2 c grad phi(p). The gradients are
+        // gathered in bucket order (points sorted by grid plane, so the 8 corner reads of
+        // neighbouring points share cache lines) and put back in input order at the end; each
+        // point's sums are the same either way.
+        let two_c = cast::<T>(2.0) * corner;
+        let bucketed = &self.buckets;
+        let mut point_grads: Vec<[T; 3]> = bucketed
+            .points
+            .par_iter()
+            .map(|&p| {
+                let g = sample_grad(phi, p, r).1;
+                g.map(|x| gs_per_point * two_c * x)
+            })
+            .collect();
+        let mut vector_grads = vec![[T::zero(); 3]; np];
         let op = &self.op;
         let spec = &self.spec;
         for d in 0..3 {
@@ -461,11 +465,10 @@ impl<T: FftNum + Float> DpsrSolver<T> {
                 )
             })?;
             let gv = &self.real;
-            grads
-                .points
+            point_grads
                 .par_iter_mut()
-                .zip(grads.vectors.par_iter_mut())
-                .zip(points.par_iter().zip(vectors))
+                .zip(vector_grads.par_iter_mut())
+                .zip(bucketed.points.par_iter().zip(&bucketed.vectors))
                 .for_each(|((gp, gvec), (&p, v))| {
                     let (val, g) = sample_grad(gv, p, r);
                     gvec[d] = val;
@@ -473,6 +476,14 @@ impl<T: FftNum + Float> DpsrSolver<T> {
                         gp[a] = gp[a] + v[d] * g[a];
                     }
                 });
+        }
+        let mut grads = DpsrGrads {
+            points: vec![[T::zero(); 3]; np],
+            vectors: vec![[T::zero(); 3]; np],
+        };
+        for (m, &n) in bucketed.order.iter().enumerate() {
+            grads.points[n] = point_grads[m];
+            grads.vectors[n] = vector_grads[m];
         }
         Ok(grads)
     }

@@ -75,8 +75,10 @@ pub(crate) fn corners<T: Float>(p: [T; 3], r: usize) -> ([usize; 8], [T; 8], [[T
 /// vectors copied in bucket order so that scatters read memory sequentially.
 pub(crate) struct PlaneBuckets<T> {
     start: Vec<usize>,
-    points: Vec<[T; 3]>,
-    vectors: Vec<[T; 3]>,
+    pub(crate) points: Vec<[T; 3]>,
+    pub(crate) vectors: Vec<[T; 3]>,
+    /// The input index of each bucketed point.
+    pub(crate) order: Vec<usize>,
 }
 
 impl<T: Float> PlaneBuckets<T> {
@@ -85,6 +87,7 @@ impl<T: Float> PlaneBuckets<T> {
             start: Vec::new(),
             points: Vec::new(),
             vectors: Vec::new(),
+            order: Vec::new(),
         }
     }
 
@@ -104,11 +107,14 @@ impl<T: Float> PlaneBuckets<T> {
         self.points.resize(points.len(), zero);
         self.vectors.clear();
         self.vectors.resize(points.len(), zero);
+        self.order.clear();
+        self.order.resize(points.len(), 0);
         let mut fill = self.start.clone();
-        for (p, v) in points.iter().zip(vectors) {
+        for (n, (p, v)) in points.iter().zip(vectors).enumerate() {
             let i = plane(p);
             self.points[fill[i]] = *p;
             self.vectors[fill[i]] = *v;
+            self.order[fill[i]] = n;
             fill[i] += 1;
         }
     }
