@@ -95,6 +95,10 @@ struct Operator<T: FftNum> {
     /// Per-axis Gaussian factors (`G` is separable).
     gauss_c: Vec<T>,
     gauss_z: Vec<T>,
+    /// [`Operator::kernel`] at every bin, layout `(j R + i) nzc + kz` (a spectrum's): the six
+    /// spectral multiplies of a forward and backward read it instead of evaluating it (a
+    /// division and a dozen operations per bin each time); half a real grid of memory.
+    table: Vec<T>,
 }
 
 /// A DPSR solver for one resolution, with cached FFT plans and reusable buffers.
@@ -166,15 +170,22 @@ impl<T: FftNum + Float> DpsrSolver<T> {
         let freq_z: Vec<f64> = (0..fft.nzc).map(|i| i as f64).collect();
         let zero = Complex::new(T::zero(), T::zero());
         let spectrum_len = fft.spectrum_len();
+        let mut op = Operator {
+            r: res,
+            gauss_c: freq_c.iter().map(|&k| cast(g(k))).collect(),
+            gauss_z: freq_z.iter().map(|&k| cast(g(k))).collect(),
+            freq_c: freq_c.into_iter().map(cast).collect(),
+            freq_z: freq_z.into_iter().map(cast).collect(),
+            fft,
+            table: Vec::new(),
+        };
+        let nzc = op.fft.nzc;
+        op.table = (0..spectrum_len)
+            .into_par_iter()
+            .map(|n| op.kernel((n / nzc) % res, n / (res * nzc), n % nzc))
+            .collect();
         Ok(Self {
-            op: Operator {
-                r: res,
-                gauss_c: freq_c.iter().map(|&k| cast(g(k))).collect(),
-                gauss_z: freq_z.iter().map(|&k| cast(g(k))).collect(),
-                freq_c: freq_c.into_iter().map(cast).collect(),
-                freq_z: freq_z.into_iter().map(cast).collect(),
-                fft,
-            },
+            op,
             real: vec![T::zero(); n],
             half: vec![zero; spectrum_len],
             spec: vec![zero; spectrum_len],
@@ -262,7 +273,7 @@ impl<T: FftNum + Float> DpsrSolver<T> {
                     |j, lines, out| {
                         for i in 0..r {
                             for kz in 0..nzc {
-                                let s = op.kernel(i, j, kz) * op.omega(d, i, j, kz);
+                                let s = op.table[(j * r + i) * nzc + kz] * op.omega(d, i, j, kz);
                                 let v = lines[kz * r + i];
                                 // (-i s) (a + i b) = s b - i s a
                                 let o = &mut out[i * nzc + kz];
@@ -452,7 +463,7 @@ impl<T: FftNum + Float> DpsrSolver<T> {
                     |j, lines| {
                         for i in 0..r {
                             for kz in 0..nzc {
-                                let s = op.kernel(i, j, kz) * op.omega(d, i, j, kz);
+                                let s = op.table[(j * r + i) * nzc + kz] * op.omega(d, i, j, kz);
                                 let v = spec[(j * r + i) * nzc + kz];
                                 // (+i s) (a + i b) = -s b + i s a
                                 lines[kz * r + i] = Complex::new(-s * v.im, s * v.re);
