@@ -95,11 +95,17 @@ struct Operator<T: FftNum> {
     /// Per-axis Gaussian factors (`G` is separable).
     gauss_c: Vec<T>,
     gauss_z: Vec<T>,
-    /// [`Operator::kernel`] at every bin, layout `(j R + i) nzc + kz` (a spectrum's): the six
-    /// spectral multiplies of a forward and backward read it instead of evaluating it (a
-    /// division and a dozen operations per bin each time); half a real grid of memory.
-    table: Vec<T>,
+    /// [`Operator::kernel`] at every bin, layout `(j R + i) nzc + kz` (a spectrum's), for grids
+    /// up to [`TABLE_MAX_RES`]: the six spectral multiplies of a forward and backward read it
+    /// instead of evaluating it (a division and a dozen operations per bin each time); half a
+    /// real grid of memory.
+    table: Option<Vec<T>>,
 }
+
+/// The largest grid whose kernel is tabulated. Measured (2 threads, AMD EPYC): at R = 256 the
+/// table makes `proxy_fwdbwd_r256` 13% faster; at R = 512 it saves nothing (reading 270 MB six
+/// times costs what evaluating saves) and adds 262 MiB.
+const TABLE_MAX_RES: usize = 256;
 
 /// A DPSR solver for one resolution, with cached FFT plans and reusable buffers.
 pub struct DpsrSolver<T: FftNum + Float> {
@@ -134,6 +140,31 @@ impl<T: FftNum + Float> Operator<T> {
         let g = self.gauss_c[i] * self.gauss_c[j] * self.gauss_z[kz];
         let n = cast::<T>((self.r * self.r * self.r) as f64);
         g / ((-(tau * tau) * k2 + cast(LAPLACIAN_EPS)) * n)
+    }
+
+    /// Calls `f(i, kz, kernel(i, j, kz))` for every bin of line set `j`, in `(i, kz)` order,
+    /// reading the table where there is one (the choice is made once per line set, so that
+    /// neither loop branches per bin).
+    #[inline(always)]
+    fn each_bin(&self, j: usize, mut f: impl FnMut(usize, usize, T)) {
+        let (r, nzc) = (self.r, self.fft.nzc);
+        match &self.table {
+            Some(t) => {
+                let tj = &t[j * r * nzc..(j + 1) * r * nzc];
+                for (i, row) in tj.chunks_exact(nzc).enumerate() {
+                    for (kz, &kernel) in row.iter().enumerate() {
+                        f(i, kz, kernel);
+                    }
+                }
+            }
+            None => {
+                for i in 0..r {
+                    for kz in 0..nzc {
+                        f(i, kz, self.kernel(i, j, kz));
+                    }
+                }
+            }
+        }
     }
 
     fn omega(&self, d: usize, i: usize, j: usize, kz: usize) -> T {
@@ -177,13 +208,17 @@ impl<T: FftNum + Float> DpsrSolver<T> {
             freq_c: freq_c.into_iter().map(cast).collect(),
             freq_z: freq_z.into_iter().map(cast).collect(),
             fft,
-            table: Vec::new(),
+            table: None,
         };
-        let nzc = op.fft.nzc;
-        op.table = (0..spectrum_len)
-            .into_par_iter()
-            .map(|n| op.kernel((n / nzc) % res, n / (res * nzc), n % nzc))
-            .collect();
+        if res <= TABLE_MAX_RES {
+            let nzc = op.fft.nzc;
+            op.table = Some(
+                (0..spectrum_len)
+                    .into_par_iter()
+                    .map(|n| op.kernel((n / nzc) % res, n / (res * nzc), n % nzc))
+                    .collect(),
+            );
+        }
         Ok(Self {
             op,
             real: vec![T::zero(); n],
@@ -271,16 +306,14 @@ impl<T: FftNum + Float> DpsrSolver<T> {
                     &mut self.half,
                     &mut self.spec,
                     |j, lines, out| {
-                        for i in 0..r {
-                            for kz in 0..nzc {
-                                let s = op.table[(j * r + i) * nzc + kz] * op.omega(d, i, j, kz);
-                                let v = lines[kz * r + i];
-                                // (-i s) (a + i b) = s b - i s a
-                                let o = &mut out[i * nzc + kz];
-                                o.re = o.re + s * v.im;
-                                o.im = o.im - s * v.re;
-                            }
-                        }
+                        op.each_bin(j, |i, kz, kernel| {
+                            let s = kernel * op.omega(d, i, j, kz);
+                            let v = lines[kz * r + i];
+                            // (-i s) (a + i b) = s b - i s a
+                            let o = &mut out[i * nzc + kz];
+                            o.re = o.re + s * v.im;
+                            o.im = o.im - s * v.re;
+                        });
                     },
                 )
             })?;
@@ -461,14 +494,12 @@ impl<T: FftNum + Float> DpsrSolver<T> {
             tracing::trace_span!("dpsr_fft_inverse").in_scope(|| {
                 op.fft.inverse(
                     |j, lines| {
-                        for i in 0..r {
-                            for kz in 0..nzc {
-                                let s = op.table[(j * r + i) * nzc + kz] * op.omega(d, i, j, kz);
-                                let v = spec[(j * r + i) * nzc + kz];
-                                // (+i s) (a + i b) = -s b + i s a
-                                lines[kz * r + i] = Complex::new(-s * v.im, s * v.re);
-                            }
-                        }
+                        op.each_bin(j, |i, kz, kernel| {
+                            let s = kernel * op.omega(d, i, j, kz);
+                            let v = spec[(j * r + i) * nzc + kz];
+                            // (+i s) (a + i b) = -s b + i s a
+                            lines[kz * r + i] = Complex::new(-s * v.im, s * v.re);
+                        });
                     },
                     &mut self.half,
                     &mut self.real,
