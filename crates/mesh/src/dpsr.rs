@@ -530,3 +530,31 @@ impl<T: FftNum + Float> DpsrSolver<T> {
         Ok(grads)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Grids above `TABLE_MAX_RES` evaluate the kernel per bin: both paths must give the same
+    /// values in the same order.
+    #[test]
+    fn tabulated_and_evaluated_kernels_agree_bin_for_bin() {
+        for r in [6, 8] {
+            let mut solver = DpsrSolver::<f64>::new(r, 1.5).expect("solver");
+            let collect = |op: &Operator<f64>| {
+                let mut out = Vec::new();
+                for j in 0..r {
+                    op.each_bin(j, |i, kz, k| out.push((i, kz, k.to_bits())));
+                }
+                out
+            };
+            assert!(solver.op.table.is_some());
+            let tabulated = collect(&solver.op);
+            solver.op.table = None;
+            let evaluated = collect(&solver.op);
+            assert_eq!(tabulated.len(), r * r * solver.op.fft.nzc);
+            assert_eq!(tabulated, evaluated, "R = {r}");
+            assert!(tabulated.iter().any(|&(_, _, k)| f64::from_bits(k) != 0.0));
+        }
+    }
+}
