@@ -342,33 +342,20 @@ impl<T: FftNum + Float> DpsrSolver<T> {
 
     /// `spec = rfftn(real)`, unfiltered.
     fn real_to_spec(&mut self) -> Result<(), FftError> {
-        let (r, nzc) = (self.op.r, self.op.fft.nzc);
-        self.op.fft.forward(
+        let fft = &self.op.fft;
+        fft.forward(
             &mut self.real,
             &mut self.half,
             &mut self.spec,
-            |_, lines, out| {
-                for i in 0..r {
-                    for kz in 0..nzc {
-                        out[i * nzc + kz] = lines[kz * r + i];
-                    }
-                }
-            },
+            |_, lines, out| fft.store_lines(lines, out),
         )
     }
 
     /// `phi = irfftn(spec)`.
     fn spec_to_phi(&mut self) -> Result<(), FftError> {
-        let (r, nzc) = (self.op.r, self.op.fft.nzc);
-        let spec = &self.spec;
-        self.op.fft.inverse(
-            |j, lines| {
-                for i in 0..r {
-                    for kz in 0..nzc {
-                        lines[kz * r + i] = spec[(j * r + i) * nzc + kz];
-                    }
-                }
-            },
+        let (fft, spec) = (&self.op.fft, &self.spec);
+        fft.inverse(
+            |j, lines| fft.load_lines(spec, j, lines),
             &mut self.half,
             &mut self.phi,
             None,

@@ -211,6 +211,19 @@ impl<T: FftNum> Fft3<T> {
             },
         )
     }
+
+    /// Stores a line set (`lines[kz * R + i]`, as a sink receives it) into its spectrum chunk
+    /// (`out_j[i nzc + kz]`).
+    pub(crate) fn store_lines(&self, lines: &[Complex<T>], out_j: &mut [Complex<T>]) {
+        transpose(lines, out_j, self.nzc, self.r);
+    }
+
+    /// Loads line set `j` of a `[j][i][kz]` spectrum into `lines[kz * R + i]` (a source's
+    /// layout).
+    pub(crate) fn load_lines(&self, spec: &[Complex<T>], j: usize, lines: &mut [Complex<T>]) {
+        let chunk = self.r * self.nzc;
+        transpose(&spec[j * chunk..(j + 1) * chunk], lines, self.r, self.nzc);
+    }
 }
 
 /// `dst[c * rows + r] = src[r * cols + c]` for a `rows x cols` matrix.
@@ -250,11 +263,7 @@ mod tests {
         let mut half = vec![zero; fft.spectrum_len()];
         let mut spec = vec![zero; fft.spectrum_len()];
         fft.forward(&mut real, &mut half, &mut spec, |_, lines, out| {
-            for i in 0..r {
-                for kz in 0..nzc {
-                    out[i * nzc + kz] = lines[kz * r + i];
-                }
-            }
+            fft.store_lines(lines, out);
         })
         .expect("transform");
         let tau = std::f64::consts::TAU;
@@ -281,18 +290,11 @@ mod tests {
     fn inverse_with_a_row_mask_computes_exactly_the_flagged_rows() {
         let r = 8;
         let fft = Fft3::<f64>::new(r);
-        let nzc = fft.nzc;
         let mut rng = SplitMix64::new(11);
         let spec: Vec<Complex<f64>> = (0..fft.spectrum_len())
             .map(|_| Complex::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5))
             .collect();
-        let source = |j: usize, lines: &mut [Complex<f64>]| {
-            for i in 0..r {
-                for kz in 0..nzc {
-                    lines[kz * r + i] = spec[(j * r + i) * nzc + kz];
-                }
-            }
-        };
+        let source = |j: usize, lines: &mut [Complex<f64>]| fft.load_lines(&spec, j, lines);
         let mut half = vec![Complex::new(0.0, 0.0); fft.spectrum_len()];
         let (mut full, mut masked) = (vec![0.0; r * r * r], vec![0.0; r * r * r]);
         fft.inverse(source, &mut half, &mut full, None)
