@@ -570,7 +570,7 @@ mod tests {
             d_distance: &dis,
             d_depth: &dep,
         };
-        let cpu = splat::render_backward(&surfels, &camera, &settings, &state, &grads)
+        let cpu = splat::render_backward(&surfels, &camera, &settings, &mut state, &grads)
             .expect("cpu backward");
         let gs = GpuSurfels::upload(ctx, &surfels.params()).expect("surfels");
         let cam = CameraF::<f32>::new(&camera);
@@ -767,7 +767,7 @@ mod tests {
             .expect("gpu backward")
             .read(&ctx)
             .expect("read");
-        let cpu = splat::render_backward(&surfels, &camera, &settings, &state, &grads)
+        let cpu = splat::render_backward(&surfels, &camera, &settings, &mut state, &grads)
             .expect("cpu backward");
         let d = compare(&gpu, &cpu);
         eprintln!("{d:?}");

@@ -188,16 +188,62 @@ pub fn forward<F: Real>(state: &mut RenderState<F>) {
                     feat,
                     observe: obs,
                 };
-                match simd::level() {
-                    Level::Reference => forward_tile(scratch, b, out),
-                    level => simd::run_at(level, lanes::Forward(scratch, b, out)),
-                }
+                F::tile_forward(scratch, b, out);
             },
         );
 }
 
+/// The per-tile kernels of one float type: f32 runs the lane kernels at the process's
+/// instruction set (the reference loops at `TOPOSURFEL_SIMD=reference`), f64 (the
+/// finite-difference tests) the reference loops. Sealed: this module is private.
+pub trait TileKernels: Sized {
+    fn tile_forward(splats: &[Splat<Self>], b: [usize; 4], out: TileOut<'_, Self>);
+    fn tile_backward(
+        px: &Replay<Self>,
+        b: [usize; 4],
+        splats: &[Splat<Self>],
+        out: &mut [IsectGrad<Self>],
+    );
+}
+
+impl TileKernels for f32 {
+    fn tile_forward(splats: &[Splat<f32>], b: [usize; 4], out: TileOut<'_, f32>) {
+        match simd::level() {
+            Level::Reference => forward_tile(splats, b, out),
+            level => simd::run_at(level, lanes::Forward(splats, b, out)),
+        }
+    }
+
+    fn tile_backward(
+        px: &Replay<f32>,
+        b: [usize; 4],
+        splats: &[Splat<f32>],
+        out: &mut [IsectGrad<f32>],
+    ) {
+        match simd::level() {
+            Level::Reference => backward_tile(px, b, splats, out),
+            level => simd::run_at(level, lanes::Backward(px, b, splats, out)),
+        }
+    }
+}
+
+impl TileKernels for f64 {
+    fn tile_forward(splats: &[Splat<f64>], b: [usize; 4], out: TileOut<'_, f64>) {
+        forward_tile(splats, b, out)
+    }
+
+    fn tile_backward(
+        px: &Replay<f64>,
+        b: [usize; 4],
+        splats: &[Splat<f64>],
+        out: &mut [IsectGrad<f64>],
+    ) {
+        backward_tile(px, b, splats, out)
+    }
+}
+
 /// One tile's slices of the forward's per-pixel outputs (and its intersections' `observe`).
-struct TileOut<'a, F> {
+pub struct TileOut<'a, F> {
     t_final: &'a mut [F],
     last: &'a mut [u32],
     /// 1 + index of the splat after which T first fell to 0.5 or below (0: it never did).
@@ -286,11 +332,13 @@ pub fn backward<F: Real>(
     cam: &CameraF<F>,
     settings: &RenderSettings,
     grads: &RenderGrads<'_, F>,
-) -> Vec<IsectGrad<F>> {
+    out: &mut Vec<IsectGrad<F>>,
+) {
     let _span = tracing::trace_span!("splat_composite_backward").entered();
     let bins = &state.bins;
-    let mut out = vec![IsectGrad::default(); bins.surfel_from_isect.len()];
-    let per_tile = split_by_tile(&mut out, &bins.isect_from_tile);
+    // Every entry is written below (the tile kernels write each of their intersections).
+    out.resize(bins.surfel_from_isect.len(), IsectGrad::default());
+    let per_tile = split_by_tile(out, &bins.isect_from_tile);
     let bg = settings.background.map(|v| cast::<F>(f64::from(v)));
     per_tile
         .into_par_iter()
@@ -304,12 +352,12 @@ pub fn backward<F: Real>(
             );
             let b = tile_bounds(t, bins.tiles_x, cam.width, cam.height);
             let px = Replay::gather(state, cam, bg, grads, t, b);
-            match simd::level() {
-                Level::Reference => backward_tile(&px, b, scratch, g),
-                level => simd::run_at(level, lanes::Backward(&px, b, scratch, g)),
-            }
+            // The kernels write the intersections up to the tile's last contributor; the ones
+            // behind it get no gradient (the buffer is reused between calls).
+            let written = (px.max_last() as usize).min(g.len());
+            g[written..].fill(IsectGrad::default());
+            F::tile_backward(&px, b, scratch, g);
         });
-    out
 }
 
 /// Upstream gradients of one pixel (row-major index `p`), with the plane-depth chain folded into
@@ -356,7 +404,7 @@ fn pixel_grads<F: Real>(
 }
 
 /// One tile's per-pixel inputs to the backward, rows of [`TILE`] pixels (structure of arrays).
-pub(crate) struct Replay<F> {
+pub struct Replay<F> {
     /// Upstream feature gradients (the padding channel stays 0).
     dfeat: [[[F; TILE]; TILE]; FEAT_PAD],
     /// The alpha-output gradient.
@@ -460,7 +508,10 @@ fn backward_tile<F: Real>(
     for k in (0..px.max_last() as usize).rev() {
         let s = &splats[k];
         px.join(k as u32, &mut joined, &mut active_bits);
-        let Some(r) = clip(s.bbox, b) else { continue };
+        let Some(r) = clip(s.bbox, b) else {
+            out[k] = IsectGrad::default();
+            continue;
+        };
         let span = span_bits(r[0] - b[0], r[1] - b[0]);
         let sf = pad(&s.feat);
         let mut acc = IsectGrad::default();

@@ -24,13 +24,16 @@ pub use camera_f::CameraF;
 pub use depth_normal::{depth_normal, depth_normal_backward};
 pub use params::{SurfelBuffers, SurfelParams};
 pub use render::{
-    render, render_backward, render_backward_params, render_params, RenderError, RenderGrads,
-    RenderOutput, RenderSettings, RenderState, SurfelGrads, DILATION_3DGS, TILE,
+    render, render_backward, render_backward_into, render_backward_params,
+    render_backward_params_into, render_params, RenderError, RenderGrads, RenderOutput,
+    RenderSettings, RenderState, SurfelGrads, DILATION_3DGS, TILE,
 };
 pub use surfels::{Surfels, SH_COEFFS};
 
 /// The float types the kernels run in: f32 for speed, f64 for finite-difference tests.
-pub trait Real: num_traits::Float + Default + Send + Sync + std::fmt::Debug + 'static {
+pub trait Real:
+    num_traits::Float + Default + Send + Sync + std::fmt::Debug + 'static + composite::TileKernels
+{
     /// `e^self` as the compositor evaluates it: exact `exp` unless a type overrides it. f32 uses
     /// a branch-free, inlined polynomial (relative error < 2.5e-7, about 2 ulp) instead of a libm
     /// call; f64 stays exact so the finite-difference tests keep their precision.

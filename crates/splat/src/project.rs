@@ -498,11 +498,13 @@ pub fn backward_all<F: Real>(
     settings: &RenderSettings,
     state: &RenderState<F>,
     isect: &[IsectGrad<F>],
+    per_surfel: &mut Vec<IsectGrad<F>>,
     out: &mut SurfelGrads<F>,
 ) {
     let _span = tracing::trace_span!("splat_project_backward").entered();
     let n = params.count();
-    let mut per_surfel = vec![IsectGrad::<F>::default(); n];
+    per_surfel.clear();
+    per_surfel.resize(n, IsectGrad::default());
     for (&s, g) in state.bins.surfel_from_isect.iter().zip(isect) {
         per_surfel[s as usize].add(g);
     }
@@ -527,6 +529,10 @@ pub fn backward_all<F: Real>(
         .enumerate()
         .with_min_len(512)
         .for_each(|(i, (((((dm, dq), ds), dl), dsh), (m2, m2a)))| {
+            let z = F::zero();
+            // `out` is reused between calls: every entry is written, culled surfels' with 0.
+            (*dm, *dq, *ds, *dl, *m2, *m2a) = ([z; 3], [z; 4], [z; 3], z, [z; 2], [z; 2]);
+            dsh.fill([z; 3]);
             let g = &per_surfel[i];
             if state.splats[i].radius == 0 {
                 return;

@@ -155,6 +155,18 @@ impl<F: Real> SurfelGrads<F> {
         }
     }
 
+    /// Every buffer sized for `n` surfels (contents unspecified: the backward overwrites them).
+    fn resize(&mut self, n: usize) {
+        let z = F::zero();
+        self.means.resize(n, [z; 3]);
+        self.rotations.resize(n, [z; 4]);
+        self.log_scales.resize(n, [z; 3]);
+        self.opacity_logits.resize(n, z);
+        self.sh.resize(n * SH_COEFFS, [z; 3]);
+        self.mean2d.resize(n, [z; 2]);
+        self.mean2d_abs.resize(n, [z; 2]);
+    }
+
     /// `|dL/d mean2D|` of surfel `i` (what 3DGS accumulates per view for densification).
     pub fn mean2d_norm(&self, i: usize) -> F {
         let [x, y] = self.mean2d[i];
@@ -186,6 +198,11 @@ pub struct RenderState<F = f32> {
     pub(crate) feat: Vec<[F; composite::FEAT]>,
     /// Per intersection (aligned with `bins`): pixels observed with T > 0.5.
     pub(crate) observe: Vec<u32>,
+    /// Backward scratch, per intersection: the compositing gradients (kept so a training loop
+    /// does not map, fault in and unmap a buffer of this size at every step).
+    pub(crate) isect_grads: Vec<composite::IsectGrad<F>>,
+    /// Backward scratch, per surfel: those gradients summed.
+    pub(crate) surfel_sums: Vec<composite::IsectGrad<F>>,
 }
 
 impl<F> RenderState<F> {
@@ -282,15 +299,31 @@ pub fn render_backward(
     surfels: &Surfels,
     camera: &Camera,
     settings: &RenderSettings,
-    state: &RenderState<f32>,
+    state: &mut RenderState<f32>,
     grads: &RenderGrads<'_, f32>,
 ) -> Result<SurfelGrads<f32>, RenderError> {
-    render_backward_params(
+    let mut out = SurfelGrads::default();
+    render_backward_into(surfels, camera, settings, state, grads, &mut out)?;
+    Ok(out)
+}
+
+/// [`render_backward`] into `out`, whose buffers are resized and overwritten (a training loop
+/// passes the same one every step).
+pub fn render_backward_into(
+    surfels: &Surfels,
+    camera: &Camera,
+    settings: &RenderSettings,
+    state: &mut RenderState<f32>,
+    grads: &RenderGrads<'_, f32>,
+    out: &mut SurfelGrads<f32>,
+) -> Result<(), RenderError> {
+    render_backward_params_into(
         surfels.params(),
         &CameraF::new(camera),
         settings,
         state,
         grads,
+        out,
     )
 }
 
@@ -316,9 +349,23 @@ pub fn render_backward_params<F: Real>(
     params: SurfelParams<'_, F>,
     camera: &CameraF<F>,
     settings: &RenderSettings,
-    state: &RenderState<F>,
+    state: &mut RenderState<F>,
     grads: &RenderGrads<'_, F>,
 ) -> Result<SurfelGrads<F>, RenderError> {
+    let mut out = SurfelGrads::default();
+    render_backward_params_into(params, camera, settings, state, grads, &mut out)?;
+    Ok(out)
+}
+
+/// [`render_backward_into`] in any precision.
+pub fn render_backward_params_into<F: Real>(
+    params: SurfelParams<'_, F>,
+    camera: &CameraF<F>,
+    settings: &RenderSettings,
+    state: &mut RenderState<F>,
+    grads: &RenderGrads<'_, F>,
+    out: &mut SurfelGrads<F>,
+) -> Result<(), RenderError> {
     check_params(&params, settings)?;
     if state.camera.as_ref() != Some(camera)
         || state.settings.as_ref() != Some(settings)
@@ -343,10 +390,22 @@ pub fn render_backward_params<F: Real>(
         }
     }
     let _span = tracing::trace_span!("splat_render_backward", surfels = params.count()).entered();
-    let isect_grads = composite::backward(state, camera, settings, grads);
-    let mut out = SurfelGrads::zeros(params.count());
-    project::backward_all(&params, camera, settings, state, &isect_grads, &mut out);
-    Ok(out)
+    let mut isect_grads = std::mem::take(&mut state.isect_grads);
+    composite::backward(state, camera, settings, grads, &mut isect_grads);
+    let mut sums = std::mem::take(&mut state.surfel_sums);
+    out.resize(params.count());
+    project::backward_all(
+        &params,
+        camera,
+        settings,
+        state,
+        &isect_grads,
+        &mut sums,
+        out,
+    );
+    state.isect_grads = isect_grads;
+    state.surfel_sums = sums;
+    Ok(())
 }
 
 /// Row-major outputs from the tile-major pixel buffers, and the plane depth.

@@ -9,8 +9,8 @@ use glam::{DMat3, DVec3};
 use scene::rng::SplitMix64;
 use scene::Camera;
 use splat::{
-    depth_normal, render, render_backward, CameraF, RenderError, RenderGrads, RenderSettings,
-    RenderState, Surfels, SH_COEFFS,
+    depth_normal, render, render_backward, render_backward_into, CameraF, RenderError, RenderGrads,
+    RenderSettings, RenderState, SurfelGrads, Surfels, SH_COEFFS,
 };
 
 fn axis_camera(w: u32, h: u32, f: f64) -> Camera {
@@ -269,7 +269,7 @@ fn reused_state_thread_count_and_errors() {
     let settings = RenderSettings::default();
     let a = random_surfels(1, 300);
     let b = random_surfels(2, 120);
-    let run = |threads: usize, s: &Surfels, state: &mut RenderState| {
+    let run = |threads: usize, s: &Surfels, state: &mut RenderState, g: &mut SurfelGrads| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -287,14 +287,20 @@ fn reused_state_thread_count_and_errors() {
                 d_depth: &d_depth,
                 ..RenderGrads::default()
             };
-            let g = render_backward(s, &cam, &settings, state, &grads).expect("backward");
-            (out, g)
+            render_backward_into(s, &cam, &settings, state, &grads, g).expect("backward");
+            (out, g.clone())
         })
     };
-    let mut state = RenderState::default();
-    let _ = run(2, &a, &mut state);
-    let reused = run(2, &b, &mut state);
-    let fresh1 = run(1, &b, &mut RenderState::default());
+    // The state's buffers and the gradient buffers are reused from a larger render.
+    let (mut state, mut kept) = (RenderState::default(), SurfelGrads::default());
+    let _ = run(2, &a, &mut state, &mut kept);
+    let reused = run(2, &b, &mut state, &mut kept);
+    let fresh1 = run(
+        1,
+        &b,
+        &mut RenderState::default(),
+        &mut SurfelGrads::default(),
+    );
     assert!(reused.0.alpha.iter().any(|&v| v > 0.5));
     assert_eq!(
         reused.0, fresh1.0,
@@ -326,14 +332,14 @@ fn reused_state_thread_count_and_errors() {
         ..RenderGrads::default()
     };
     assert!(matches!(
-        render_backward(&b, &cam, &settings, &state, &grads),
+        render_backward(&b, &cam, &settings, &mut state, &grads),
         Err(RenderError::GradientSize {
             name: "d_alpha",
             ..
         })
     ));
     assert_eq!(
-        render_backward(&a, &cam, &settings, &state, &RenderGrads::default()),
+        render_backward(&a, &cam, &settings, &mut state, &RenderGrads::default()),
         Err(RenderError::StateMismatch)
     );
 }

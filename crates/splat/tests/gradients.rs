@@ -136,7 +136,7 @@ fn check_every_input_and_output(opacity_compensation: bool) {
             Out::Depth => grads.d_depth = &w1,
         }
         render_params(scene.params(), &camf, &settings, &mut state).expect("render");
-        let g = render_backward_params(scene.params(), &camf, &settings, &state, &grads)
+        let g = render_backward_params(scene.params(), &camf, &settings, &mut state, &grads)
             .expect("backward");
         let mut scratch = RenderState::<f64>::default();
         let mut fd = |edit: &dyn Fn(&mut SurfelBuffers<f64>, f64)| {

@@ -21,7 +21,7 @@ use crate::step::{
     optimiser_step, LearningRates, LossValues, MultiViewGrads, MultiViewInputs, OutputGrads,
 };
 use scene::Scene;
-use splat::{CameraF, RenderGrads, RenderSettings, RenderState};
+use splat::{CameraF, RenderGrads, RenderSettings, RenderState, SurfelGrads};
 use std::time::Instant;
 
 /// Extra terms a later stage adds to the warm-up's step (stage 2's mesh losses): called once the
@@ -103,6 +103,9 @@ pub struct Trainer<'a> {
     /// Per training view, the NCC grey image at `ncc_scale` (computed on first use).
     greys: Vec<Option<Vec<f32>>>,
     neighbour_state: RenderState,
+    /// The parameter gradients of the step and of the neighbour's depth (reused every step).
+    surfel_grads: SurfelGrads,
+    neighbour_grads: SurfelGrads,
     multi_view: MultiViewGrads,
     /// The device running the iterations (`None`: this host, [`Self::step_with`]'s CPU path).
     device: Option<Box<dyn DeviceBackend>>,
@@ -216,6 +219,8 @@ impl<'a> Trainer<'a> {
             neighbours: scene::neighbours(cameras, &config.neighbour_params()),
             greys: vec![None; scene.train.len()],
             neighbour_state: RenderState::default(),
+            surfel_grads: SurfelGrads::default(),
+            neighbour_grads: SurfelGrads::default(),
             multi_view: MultiViewGrads::default(),
             weights: vec![None; scene.train.len()],
             scene,
@@ -475,36 +480,39 @@ impl<'a> Trainer<'a> {
             d_distance: &self.grads.d_distance,
             ..RenderGrads::default()
         };
-        let mut grads = splat::render_backward(
+        let grads = &mut self.surfel_grads;
+        splat::render_backward_into(
             &self.state.model.surfels,
             camera,
             &settings,
-            &self.render_state,
+            &mut self.render_state,
             &grads_in,
+            grads,
         )?;
         if let Some(j) = neighbour.filter(|_| self.config.multi_view_geo_weight > 0.0) {
-            let neighbour_grads = splat::render_backward(
+            splat::render_backward_into(
                 &self.state.model.surfels,
                 &self.scene.train[j].camera,
                 &settings,
-                &self.neighbour_state,
+                &mut self.neighbour_state,
                 &RenderGrads {
                     d_depth: &self.multi_view.d_depth,
                     ..RenderGrads::default()
                 },
+                &mut self.neighbour_grads,
             )?;
-            add_parameter_grads(&mut grads, &neighbour_grads);
+            add_parameter_grads(grads, &self.neighbour_grads);
         }
         let visible = out.visibility();
         losses.scale = add_scale_loss(
             &self.state.model,
             &visible,
             self.config.scale_loss_weight,
-            &mut grads,
+            grads,
         );
         losses.total += self.config.scale_loss_weight * losses.scale;
         if let Some(h) = hook {
-            h.add_surfel_grads(iteration, &self.state.model, &mut grads)?;
+            h.add_surfel_grads(iteration, &self.state.model, grads)?;
         }
         times.backward = t.elapsed().as_secs_f64();
         if !losses.total.is_finite() {
@@ -528,7 +536,7 @@ impl<'a> Trainer<'a> {
 
         let t = Instant::now();
         let lr = LearningRates::at(&self.config, iteration, extent);
-        optimiser_step(&mut self.state.model, &grads, &lr);
+        optimiser_step(&mut self.state.model, grads, &lr);
         if exposure.is_some() {
             let e = &mut self.state.exposure;
             e.optimiser_step(v, self.grads.d_exposure, lr.exposure);
@@ -546,7 +554,7 @@ impl<'a> Trainer<'a> {
         let mut trimmed = 0;
         let due = DensityDue::at(c, iteration);
         if iteration < c.densify_until {
-            accumulate_density_stats(model, &out, &grads);
+            accumulate_density_stats(model, &out, grads);
         }
         if due.densify {
             densify = Some(densify_and_prune(model, c, extent, &mut self.state.rng));

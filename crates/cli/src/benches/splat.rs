@@ -10,7 +10,7 @@ use glam::{DMat3, DVec3};
 use scene::rng::SplitMix64;
 use scene::Camera;
 use splat::{
-    render, render_backward, RenderGrads, RenderSettings, RenderState, Surfels, SH_COEFFS,
+    render, render_backward_into, RenderGrads, RenderSettings, RenderState, Surfels, SH_COEFFS,
 };
 
 pub(super) fn camera(size: u32) -> Camera {
@@ -86,6 +86,7 @@ fn sized_bench(
                 ..RenderSettings::default()
             };
             let mut state = RenderState::default();
+            let mut grads = splat::SurfelGrads::default();
             if let Ok(out) = render(&s, &cam, &settings, &mut state) {
                 let covered = out.alpha.iter().filter(|&&a| a > 0.5).count();
                 eprintln!(
@@ -111,7 +112,8 @@ fn sized_bench(
                         d_depth: &d_depth,
                         ..RenderGrads::default()
                     };
-                    let _ = std::hint::black_box(render_backward(&s, &cam, &settings, &state, &g));
+                    let r = render_backward_into(&s, &cam, &settings, &mut state, &g, &mut grads);
+                    let _ = std::hint::black_box(r);
                 }
             })
         }),

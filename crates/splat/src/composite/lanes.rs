@@ -1,184 +1,334 @@
-//! The compositing kernels vectorised over pixels: one splat against a whole row of the tile
-//! ([`TILE`] pixels, one AVX-512 or two AVX2 vectors of f32) at a time, the per-pixel branches
-//! of the reference loops turned into selects.
+//! The compositing kernels of f32 vectorised over pixels: one splat against a row of the tile
+//! ([`TILE`] pixels: one AVX-512 vector, two AVX2 vectors, four NEON vectors, or sixteen scalars
+//! at the baseline) at a time, written with `pulp`'s vector types so the instructions are ours,
+//! not the auto-vectoriser's. Left to LLVM, the per-pixel branches of the reference loops became
+//! masked loads and stores (`vmaskmovps`), microcoded on AMD cores: there the AVX2 build ran
+//! slower than the SSE2 one. Here every branch is a select and every store unconditional.
 //!
 //! Each pixel sees exactly the operations of the reference loops in `composite.rs`, in the same
-//! order, so the forward's images are bit-identical to them; the backward's per-splat sums over
-//! pixels are kept per lane and reduced pairwise at the end of the splat, which changes their
-//! rounding (never their terms). Rows with no pixel in play are skipped, and so is the splat once
-//! the tile has no pixel left. The bodies are `#[inline(always)]`: [`simd::run_at`] builds them
-//! inside a function compiled for the CPU's widest instruction set.
+//! order (Rust never fuses a multiply and an add, and pulp's `mul` and `add` are separate
+//! instructions), so the forward's images are bit-identical to them on every instruction set;
+//! the backward's per-splat sums over pixels are kept per lane and reduced pairwise at the end of
+//! the splat, which changes their rounding against the reference (never their terms) but not
+//! between instruction sets. Rows with no pixel in play are skipped, and so is the splat once the
+//! tile has no pixel left. The bodies are `#[inline(always)]`: [`simd::run_at`] builds them
+//! inside a function compiled for the CPU's instruction set.
+//!
+//! [`simd::run_at`]: crate::simd::run_at
 
 use super::{
-    cast, clip, column_coords, eval_power, pad, span_bits, IsectGrad, Real, Replay, Splat, TileOut,
-    ALPHA_MAX, ALPHA_MIN, FEAT, FEAT_PAD, TILE, TILE_PIXELS, T_MIN,
+    clip, column_coords, span_bits, IsectGrad, Replay, Splat, TileOut, ALPHA_MAX, ALPHA_MIN, FEAT,
+    TILE, TILE_PIXELS, T_MIN,
+};
+use pulp::Simd;
+
+/// Bit `l` of a row mask in lane `l`: rows of a mask become vector masks by one `and`.
+const LANE_BITS: [u32; TILE] = {
+    let mut bits = [0u32; TILE];
+    let mut l = 0;
+    while l < TILE {
+        bits[l] = 1 << l;
+        l += 1;
+    }
+    bits
 };
 
-/// Whether bit `l` of a row mask is set.
+/// The vectors of a row of the tile.
 #[inline(always)]
-fn bit(mask: u32, l: usize) -> bool {
-    (mask >> l) & 1 != 0
+fn row<S: Simd>(r: &[f32; TILE]) -> &[S::f32s] {
+    S::as_simd_f32s(r).0
 }
 
-/// The splat's alpha at every pixel of a row: `(power, gauss, o * gauss, alpha)` per lane, with
-/// the lanes the reference skips (`power > 0`, `alpha < 1/255`, or not in `mask`) false in the
-/// returned mask.
 #[inline(always)]
-fn row_alpha<F: Real>(
-    s: &Splat<F>,
-    mask: u32,
-    dy: F,
-    xs: &[F; TILE],
-) -> ([F; TILE], [F; TILE], [F; TILE], [bool; TILE]) {
-    let zero = F::zero();
-    let amax: F = cast(ALPHA_MAX);
-    let amin: F = cast(ALPHA_MIN);
-    let mut gauss = [zero; TILE];
-    let mut oa = [zero; TILE];
-    let mut alpha = [zero; TILE];
-    let mut ok = [false; TILE];
-    for l in 0..TILE {
-        let power = eval_power(s, s.xy[0] - xs[l], dy);
-        gauss[l] = power.fast_exp();
-        oa[l] = s.opacity * gauss[l];
-        alpha[l] = oa[l].min(amax);
-        // Negated so a NaN lane is kept exactly as the reference keeps it.
-        #[allow(clippy::neg_cmp_op_on_partial_ord)]
-        let kept = !(power > zero) & !(alpha[l] < amin);
-        ok[l] = bit(mask, l) & kept;
+fn row_mut<S: Simd>(r: &mut [f32; TILE]) -> &mut [S::f32s] {
+    S::as_mut_simd_f32s(r).0
+}
+
+#[inline(always)]
+fn row_u32_mut<S: Simd>(r: &mut [u32; TILE]) -> &mut [S::u32s] {
+    S::as_mut_simd_u32s(r).0
+}
+
+/// A zero the optimiser cannot see, or-ed into the old value of every select that is stored
+/// back where it was loaded from: LLVM folds `store(select(m, new, load p), p)` into a masked
+/// store (`vmaskmovps`), microcoded on AMD cores (where it made the AVX2 lanes slower than
+/// SSE2), and an `or` with an opaque zero (one cheap instruction) keeps the blend and a plain
+/// store.
+#[derive(Clone, Copy)]
+struct Keep<S: Simd>(S::u32s);
+
+impl<S: Simd> Keep<S> {
+    #[inline(always)]
+    fn new(simd: S) -> Self {
+        Keep(simd.splat_u32s(std::hint::black_box(0)))
     }
-    (gauss, oa, alpha, ok)
+
+    #[inline(always)]
+    fn f32s(self, simd: S, old: S::f32s) -> S::f32s {
+        simd.transmute_f32s_u32s(simd.or_u32s(simd.transmute_u32s_f32s(old), self.0))
+    }
+
+    #[inline(always)]
+    fn u32s(self, simd: S, old: S::u32s) -> S::u32s {
+        simd.or_u32s(old, self.0)
+    }
 }
 
-/// Pairwise sum of a row of lanes (fixed order: deterministic).
+/// The bitwise or of a vector's lanes.
 #[inline(always)]
-fn lane_sum<F: Real>(v: &[F; TILE]) -> F {
+fn or_lanes<S: Simd>(v: S::u32s) -> u32 {
+    let mut lanes = [0u32; TILE];
+    row_u32_mut::<S>(&mut lanes)[0] = v;
+    lanes.iter().fold(0, |a, &b| a | b)
+}
+
+/// The sum of a vector's lanes (counts: exact).
+#[inline(always)]
+fn sum_lanes<S: Simd>(v: S::u32s) -> u32 {
+    let mut lanes = [0u32; TILE];
+    row_u32_mut::<S>(&mut lanes)[0] = v;
+    lanes.iter().sum()
+}
+
+/// `crate::exp_f32` on a vector, operation for operation (so bit for bit).
+#[inline(always)]
+fn exp<S: Simd>(simd: S, x: S::f32s) -> S::f32s {
+    const SHIFT: f32 = 12_582_912.0;
+    let c = |v: f32| simd.splat_f32s(v);
+    // `f32::clamp`: NaN stays NaN.
+    let x = simd.select_f32s(simd.less_than_f32s(x, c(-87.0)), c(-87.0), x);
+    let x = simd.select_f32s(simd.greater_than_f32s(x, c(88.0)), c(88.0), x);
+    let k = simd.add_f32s(simd.mul_f32s(x, c(std::f32::consts::LOG2_E)), c(SHIFT));
+    let n = simd.sub_f32s(k, c(SHIFT));
+    let r = simd.sub_f32s(
+        simd.sub_f32s(x, simd.mul_f32s(n, c(0.693_359_4))),
+        simd.mul_f32s(n, c(-2.121_944_4e-4)),
+    );
+    let mut p = c(1.987_569_1e-4);
+    for coeff in [
+        1.398_199_9e-3,
+        8.333_452e-3,
+        4.166_579_6e-2,
+        0.166_666_66,
+        0.5,
+    ] {
+        p = simd.add_f32s(simd.mul_f32s(p, r), c(coeff));
+    }
+    let y = simd.add_f32s(
+        simd.add_f32s(simd.mul_f32s(simd.mul_f32s(p, r), r), r),
+        c(1.0),
+    );
+    let n_bits = simd.sub_u32s(
+        simd.transmute_u32s_f32s(k),
+        simd.splat_u32s(SHIFT.to_bits()),
+    );
+    let scaled = simd.wrapping_dyn_shl_u32s(n_bits, simd.splat_u32s(23));
+    simd.transmute_f32s_u32s(simd.add_u32s(simd.transmute_u32s_f32s(y), scaled))
+}
+
+/// One splat's values at the pixels of one row vector.
+struct PixelAlpha<S: Simd> {
+    /// Centre minus pixel x.
+    dx: S::f32s,
+    gauss: S::f32s,
+    /// `opacity * gauss` (before the 0.99 clamp).
+    oa: S::f32s,
+    alpha: S::f32s,
+    /// The lanes the reference composites: in `mask`, `power <= 0`, `alpha >= 1/255`.
+    ok: S::m32s,
+}
+
+/// The splat's alpha at the pixels of row vector `v` (columns `xs`, mask bits `lane_bits`);
+/// `c2dydy` is the row's `conic[2] dy dy`, a scalar as in the reference.
+#[inline(always)]
+fn pixel_alpha<S: Simd>(
+    simd: S,
+    s: &Splat<f32>,
+    mask: S::u32s,
+    lane_bits: S::u32s,
+    dy: f32,
+    c2dydy: f32,
+    xs: S::f32s,
+) -> PixelAlpha<S> {
+    let c = |v: f32| simd.splat_f32s(v);
+    let dx = simd.sub_f32s(c(s.xy[0]), xs);
+    // `eval_power`: -0.5 (a dx dx + c dy dy) - b dx dy.
+    let quad = simd.add_f32s(
+        simd.mul_f32s(simd.mul_f32s(c(s.conic[0]), dx), dx),
+        c(c2dydy),
+    );
+    let power = simd.sub_f32s(
+        simd.mul_f32s(c(-0.5), quad),
+        simd.mul_f32s(simd.mul_f32s(c(s.conic[1]), dx), c(dy)),
+    );
+    let gauss = exp(simd, power);
+    let oa = simd.mul_f32s(c(s.opacity), gauss);
+    let amax = c(ALPHA_MAX as f32);
+    // `f32::min`: a NaN `oa` gives 0.99, as in the reference.
+    let alpha = simd.select_f32s(simd.less_than_f32s(oa, amax), oa, amax);
+    let in_mask =
+        simd.not_m32s(simd.equal_u32s(simd.and_u32s(mask, lane_bits), simd.splat_u32s(0)));
+    // Negated comparisons keep a NaN lane exactly as the reference keeps it.
+    let kept = simd.and_m32s(
+        simd.not_m32s(simd.greater_than_f32s(power, c(0.0))),
+        simd.not_m32s(simd.less_than_f32s(alpha, c(ALPHA_MIN as f32))),
+    );
+    PixelAlpha {
+        dx,
+        gauss,
+        oa,
+        alpha,
+        ok: simd.and_m32s(in_mask, kept),
+    }
+}
+
+/// Pairwise sum of a row of lanes (fixed order: the same bits on every instruction set).
+#[inline(always)]
+fn lane_sum(v: &[f32; TILE]) -> f32 {
     let mut w = *v;
     let mut n = TILE;
     while n > 1 {
         n /= 2;
         for i in 0..n {
-            w[i] = w[i] + w[i + n];
+            w[i] += w[i + n];
         }
     }
     w[0]
 }
 
 /// [`forward_tile`] as a kernel for [`crate::simd::run_at`].
-pub(super) struct Forward<'a, 'o, F>(pub &'a [Splat<F>], pub [usize; 4], pub TileOut<'o, F>);
+pub(super) struct Forward<'a, 'o>(pub &'a [Splat<f32>], pub [usize; 4], pub TileOut<'o, f32>);
 
-impl<F: Real> pulp::WithSimd for Forward<'_, '_, F> {
+impl pulp::WithSimd for Forward<'_, '_> {
     type Output = ();
     #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _: S) {
-        forward_tile(self.0, self.1, self.2)
+    fn with_simd<S: Simd>(self, simd: S) {
+        forward_tile(simd, self.0, self.1, self.2)
     }
 }
 
 /// [`backward_tile`] as a kernel for [`crate::simd::run_at`].
-pub(super) struct Backward<'a, F>(
-    pub &'a Replay<F>,
+pub(super) struct Backward<'a>(
+    pub &'a Replay<f32>,
     pub [usize; 4],
-    pub &'a [Splat<F>],
-    pub &'a mut [IsectGrad<F>],
+    pub &'a [Splat<f32>],
+    pub &'a mut [IsectGrad<f32>],
 );
 
-impl<F: Real> pulp::WithSimd for Backward<'_, F> {
+impl pulp::WithSimd for Backward<'_> {
     type Output = ();
     #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _: S) {
-        backward_tile(self.0, self.1, self.2, self.3)
+    fn with_simd<S: Simd>(self, simd: S) {
+        backward_tile(simd, self.0, self.1, self.2, self.3)
     }
 }
 
 /// The forward of one tile; the same outputs as `composite::forward_tile`.
 #[inline(always)]
-fn forward_tile<F: Real>(splats: &[Splat<F>], b: [usize; 4], out: TileOut<'_, F>) {
-    let zero = F::zero();
-    let one = F::one();
-    let half: F = cast(0.5);
-    let t_min: F = cast(T_MIN);
+fn forward_tile<S: Simd>(simd: S, splats: &[Splat<f32>], b: [usize; 4], out: TileOut<'_, f32>) {
+    let c = |v: f32| simd.splat_f32s(v);
+    let nv = TILE / S::F32_LANES;
     let (w, h) = (b[1] - b[0], b[3] - b[2]);
     let mut live_bits = [0u32; TILE];
     for bits in &mut live_bits[..h] {
         *bits = span_bits(0, w);
     }
     let mut live = (w * h) as u32;
-    let mut tf = [[one; TILE]; TILE];
+    let mut tf = [[1.0f32; TILE]; TILE];
     let mut last = [[0u32; TILE]; TILE];
     let mut median = [[0u32; TILE]; TILE];
-    let mut acc = [[[zero; TILE]; TILE]; FEAT];
-    let xs = column_coords::<F>(b[0]);
+    let mut acc = [[[0.0f32; TILE]; TILE]; FEAT];
+    // Per row, the lane bits of the pixels the current splat terminated (first vector only).
+    let mut ended = [[0u32; TILE]; TILE];
+    let xs_row = column_coords::<f32>(b[0]);
+    let xs = row::<S>(&xs_row);
+    let lane_bits = S::as_simd_u32s(&LANE_BITS).0;
+    let keep = Keep::new(simd);
+    let (zero_u, one_u) = (simd.splat_u32s(0), simd.splat_u32s(1));
     for (k, s) in splats.iter().enumerate() {
         if live == 0 {
             break;
         }
         let Some(r) = clip(s.bbox, b) else { continue };
         let span = span_bits(r[0] - b[0], r[1] - b[0]);
-        let tag = k as u32 + 1;
-        let sf = s.feat;
-        let mut seen = 0u32;
+        let tag = simd.splat_u32s(k as u32 + 1);
+        let sf: [S::f32s; FEAT] = std::array::from_fn(|ch| c(s.feat[ch]));
+        let mut seen = zero_u;
+        let mut any_ended = zero_u;
         for y in r[2]..r[3] {
             let ly = y - b[2];
             let mask = live_bits[ly] & span;
             if mask == 0 {
                 continue;
             }
-            let dy = s.xy[1] - cast(y as f64);
-            let (_, _, alpha, ok) = row_alpha(s, mask, dy, &xs);
-            let mut ended = 0u32;
-            for l in 0..TILE {
-                let t = tf[ly][l];
-                let test_t = t * (one - alpha[l]);
-                let end = ok[l] & (test_t < t_min);
-                let hit = ok[l] & !end;
-                let wgt = alpha[l] * t;
-                for c in 0..FEAT {
-                    // Computed unconditionally: a select, not a masked gather of the feature.
-                    let a = acc[c][ly][l];
-                    let blended = a + sf[c] * wgt;
-                    acc[c][ly][l] = if hit { blended } else { a };
+            let maskv = simd.splat_u32s(mask);
+            let dy = s.xy[1] - y as f32;
+            let c2dydy = s.conic[2] * dy * dy;
+            let mut row_ended = zero_u;
+            for v in 0..nv {
+                let px = pixel_alpha(simd, s, maskv, lane_bits[v], dy, c2dydy, xs[v]);
+                let t = row::<S>(&tf[ly])[v];
+                let test_t = simd.mul_f32s(t, simd.sub_f32s(c(1.0), px.alpha));
+                let end = simd.and_m32s(px.ok, simd.less_than_f32s(test_t, c(T_MIN as f32)));
+                let hit = simd.and_m32s(px.ok, simd.not_m32s(end));
+                let wgt = simd.mul_f32s(px.alpha, t);
+                for (ch, f) in sf.iter().enumerate() {
+                    let a = &mut row_mut::<S>(&mut acc[ch][ly])[v];
+                    let blended = simd.add_f32s(*a, simd.mul_f32s(*f, wgt));
+                    *a = simd.select_f32s(hit, blended, keep.f32s(simd, *a));
                 }
-                let above = t > half;
-                seen += u32::from(hit & above);
-                if hit & above & (test_t <= half) {
-                    median[ly][l] = tag;
-                }
-                if hit {
-                    tf[ly][l] = test_t;
-                    last[ly][l] = tag;
-                }
-                ended |= u32::from(end) << l;
+                let hit_above = simd.and_m32s(hit, simd.greater_than_f32s(t, c(0.5)));
+                seen = simd.add_u32s(seen, simd.select_u32s(hit_above, one_u, zero_u));
+                let crossed =
+                    simd.and_m32s(hit_above, simd.less_than_or_equal_f32s(test_t, c(0.5)));
+                let m = &mut row_u32_mut::<S>(&mut median[ly])[v];
+                *m = simd.select_u32s(crossed, tag, keep.u32s(simd, *m));
+                let l = &mut row_u32_mut::<S>(&mut last[ly])[v];
+                *l = simd.select_u32s(hit, tag, keep.u32s(simd, *l));
+                row_mut::<S>(&mut tf[ly])[v] = simd.select_f32s(hit, test_t, keep.f32s(simd, t));
+                row_ended = simd.or_u32s(row_ended, simd.select_u32s(end, lane_bits[v], zero_u));
             }
-            live_bits[ly] &= !ended;
-            live -= ended.count_ones();
+            row_u32_mut::<S>(&mut ended[ly])[0] = row_ended;
+            any_ended = simd.or_u32s(any_ended, row_ended);
         }
-        out.observe[k] += seen;
+        // Pixels terminate once each, so this is rare: the rows' bits are gathered only then.
+        if or_lanes::<S>(any_ended) != 0 {
+            for y in r[2]..r[3] {
+                let ly = y - b[2];
+                if live_bits[ly] & span == 0 {
+                    continue;
+                }
+                let bits = ended[ly][..S::F32_LANES].iter().fold(0, |a, &b| a | b);
+                live_bits[ly] &= !bits;
+                live -= bits.count_ones();
+            }
+        }
+        out.observe[k] += sum_lanes::<S>(seen);
     }
     for p in 0..TILE_PIXELS {
         let (ly, lx) = (p / TILE, p % TILE);
         out.t_final[p] = tf[ly][lx];
         out.last[p] = last[ly][lx];
         out.median[p] = median[ly][lx];
-        for c in 0..FEAT {
-            out.feat[p][c] = acc[c][ly][lx];
+        for ch in 0..FEAT {
+            out.feat[p][ch] = acc[ch][ly][lx];
         }
     }
 }
 
 /// Per-lane sums of one splat's gradient over the rows it covers.
-struct LaneGrad<F> {
-    xy: [[F; TILE]; 2],
-    xy_abs: [[F; TILE]; 2],
-    conic: [[F; TILE]; 3],
-    opacity: [F; TILE],
-    feat: [[F; TILE]; FEAT],
+struct LaneGrad {
+    xy: [[f32; TILE]; 2],
+    xy_abs: [[f32; TILE]; 2],
+    conic: [[f32; TILE]; 3],
+    opacity: [f32; TILE],
+    feat: [[f32; TILE]; FEAT],
 }
 
-impl<F: Real> LaneGrad<F> {
+impl LaneGrad {
     #[inline(always)]
     fn zero() -> Self {
-        let z = [F::zero(); TILE];
+        let z = [0.0; TILE];
         LaneGrad {
             xy: [z; 2],
             xy_abs: [z; 2],
@@ -189,98 +339,156 @@ impl<F: Real> LaneGrad<F> {
     }
 
     #[inline(always)]
-    fn reduce(&self) -> IsectGrad<F> {
+    fn reduce(&self) -> IsectGrad<f32> {
         IsectGrad {
-            xy: [lane_sum(&self.xy[0]), lane_sum(&self.xy[1])],
-            conic: [
-                lane_sum(&self.conic[0]),
-                lane_sum(&self.conic[1]),
-                lane_sum(&self.conic[2]),
-            ],
+            xy: self.xy.each_ref().map(lane_sum),
+            conic: self.conic.each_ref().map(lane_sum),
             opacity: lane_sum(&self.opacity),
-            feat: std::array::from_fn(|c| lane_sum(&self.feat[c])),
-            xy_abs: [lane_sum(&self.xy_abs[0]), lane_sum(&self.xy_abs[1])],
+            feat: self.feat.each_ref().map(lane_sum),
+            xy_abs: self.xy_abs.each_ref().map(lane_sum),
         }
     }
 }
 
-/// `acc += v` where `on`, else unchanged (a select, so the lane stays exact when off).
+/// `acc[v] += x` in the lanes of `on` (a select: the other lanes stay exact).
 #[inline(always)]
-fn add_if<F: Real>(acc: &mut F, on: bool, v: F) {
-    *acc = if on { *acc + v } else { *acc };
+fn add_where<S: Simd>(
+    simd: S,
+    keep: Keep<S>,
+    acc: &mut [f32; TILE],
+    v: usize,
+    on: S::m32s,
+    x: S::f32s,
+) {
+    let a = &mut row_mut::<S>(acc)[v];
+    *a = simd.select_f32s(on, simd.add_f32s(*a, x), keep.f32s(simd, *a));
 }
 
 /// The backward of one tile; the same gradients as `composite::backward_tile` up to the order
 /// of the sums over pixels.
 #[inline(always)]
-fn backward_tile<F: Real>(
-    px: &Replay<F>,
+fn backward_tile<S: Simd>(
+    simd: S,
+    px: &Replay<f32>,
     b: [usize; 4],
-    splats: &[Splat<F>],
-    out: &mut [IsectGrad<F>],
+    splats: &[Splat<f32>],
+    out: &mut [IsectGrad<f32>],
 ) {
-    let zero = F::zero();
-    let one = F::one();
-    let half: F = cast(0.5);
-    let amax: F = cast(ALPHA_MAX);
-    let mut rec = [[[zero; TILE]; TILE]; FEAT];
+    let c = |v: f32| simd.splat_f32s(v);
+    let nv = TILE / S::F32_LANES;
+    let mut rec = [[[0.0f32; TILE]; TILE]; FEAT];
     let mut tcur = px.tfin;
     let mut joined = 0;
     let mut active_bits = [0u32; TILE];
-    let xs = column_coords::<F>(b[0]);
+    let xs_row = column_coords::<f32>(b[0]);
+    let xs = row::<S>(&xs_row);
+    let lane_bits = S::as_simd_u32s(&LANE_BITS).0;
+    let keep = Keep::new(simd);
     for k in (0..px.max_last() as usize).rev() {
         let s = &splats[k];
         px.join(k as u32, &mut joined, &mut active_bits);
-        let Some(r) = clip(s.bbox, b) else { continue };
+        let Some(r) = clip(s.bbox, b) else {
+            out[k] = IsectGrad::default();
+            continue;
+        };
         let span = span_bits(r[0] - b[0], r[1] - b[0]);
-        let sf = pad(&s.feat);
+        let sf: [S::f32s; FEAT] = std::array::from_fn(|ch| c(s.feat[ch]));
+        let (conic0, conic1) = (c(s.conic[0]), c(s.conic[1]));
         let mut acc = LaneGrad::zero();
+        let mut touched = false;
         for y in r[2]..r[3] {
             let ly = y - b[2];
             let mask = active_bits[ly] & span;
             if mask == 0 {
                 continue;
             }
-            let dy = s.xy[1] - cast(y as f64);
-            let (gauss, oa, alpha, ok) = row_alpha(s, mask, dy, &xs);
-            for l in 0..TILE {
-                let dx = s.xy[0] - xs[l];
-                let on = ok[l];
-                let free = on & (oa[l] < amax);
-                let one_m = one - alpha[l];
-                let t_before = tcur[ly][l] / one_m;
-                if on {
-                    tcur[ly][l] = t_before;
+            touched = true;
+            let maskv = simd.splat_u32s(mask);
+            let dy = s.xy[1] - y as f32;
+            let c2dydy = s.conic[2] * dy * dy;
+            // Row constants, the same products the reference forms per pixel.
+            let (c1dy, c2dy, half_dydy) = (s.conic[1] * dy, s.conic[2] * dy, 0.5 * dy * dy);
+            for v in 0..nv {
+                let pa = pixel_alpha(simd, s, maskv, lane_bits[v], dy, c2dydy, xs[v]);
+                let (dx, alpha, on) = (pa.dx, pa.alpha, pa.ok);
+                let free = simd.and_m32s(on, simd.less_than_f32s(pa.oa, c(ALPHA_MAX as f32)));
+                let one_m = simd.sub_f32s(c(1.0), alpha);
+                let t = &mut row_mut::<S>(&mut tcur[ly])[v];
+                let t_before = simd.div_f32s(*t, one_m);
+                *t = simd.select_f32s(on, t_before, keep.f32s(simd, *t));
+                let w = simd.mul_f32s(alpha, t_before);
+                let mut dots = [c(0.0); FEAT];
+                for ch in 0..FEAT {
+                    let df = row::<S>(&px.dfeat[ch][ly])[v];
+                    let rc = &mut row_mut::<S>(&mut rec[ch][ly])[v];
+                    add_where(simd, keep, &mut acc.feat[ch], v, on, simd.mul_f32s(w, df));
+                    dots[ch] = simd.mul_f32s(simd.sub_f32s(sf[ch], *rc), df);
+                    let blended =
+                        simd.add_f32s(simd.mul_f32s(alpha, sf[ch]), simd.mul_f32s(one_m, *rc));
+                    *rc = simd.select_f32s(on, blended, keep.f32s(simd, *rc));
                 }
-                let w = alpha[l] * t_before;
-                let mut dots = [zero; FEAT_PAD];
-                for c in 0..FEAT {
-                    let df = px.dfeat[c][ly][l];
-                    let rc = rec[c][ly][l];
-                    add_if(&mut acc.feat[c][l], on, w * df);
-                    dots[c] = (sf[c] - rc) * df;
-                    if on {
-                        rec[c][ly][l] = alpha[l] * sf[c] + one_m * rc;
-                    }
-                }
-                // The reference's pairwise order (its padding channel adds 0).
-                let mut d_alpha = ((dots[0] + dots[4]) + (dots[2] + dots[6]))
-                    + ((dots[1] + dots[5]) + (dots[3] + dots[7]));
-                d_alpha = d_alpha * t_before + px.tfin[ly][l] / one_m * px.dextra[ly][l];
-                let dpow = alpha[l] * d_alpha;
-                let gx = -dpow * (s.conic[0] * dx + s.conic[1] * dy);
-                let gy = -dpow * (s.conic[2] * dy + s.conic[1] * dx);
-                add_if(&mut acc.opacity[l], free, gauss[l] * d_alpha);
-                add_if(&mut acc.conic[0][l], free, -(half * dx * dx * dpow));
-                add_if(&mut acc.conic[1][l], free, -(dx * dy * dpow));
-                add_if(&mut acc.conic[2][l], free, -(half * dy * dy * dpow));
-                add_if(&mut acc.xy[0][l], free, gx);
-                add_if(&mut acc.xy[1][l], free, gy);
-                add_if(&mut acc.xy_abs[0][l], free, gx.abs());
-                add_if(&mut acc.xy_abs[1][l], free, gy.abs());
+                // The reference's pairwise order; its padding channel adds 0.
+                let add = |a, b| simd.add_f32s(a, b);
+                let mut d_alpha = add(
+                    add(add(dots[0], dots[4]), add(dots[2], dots[6])),
+                    add(add(dots[1], dots[5]), add(dots[3], c(0.0))),
+                );
+                let tfin = row::<S>(&px.tfin[ly])[v];
+                let dextra = row::<S>(&px.dextra[ly])[v];
+                d_alpha = add(
+                    simd.mul_f32s(d_alpha, t_before),
+                    simd.mul_f32s(simd.div_f32s(tfin, one_m), dextra),
+                );
+                let dpow = simd.mul_f32s(alpha, d_alpha);
+                let neg_dpow = simd.neg_f32s(dpow);
+                let gx = simd.mul_f32s(neg_dpow, add(simd.mul_f32s(conic0, dx), c(c1dy)));
+                let gy = simd.mul_f32s(neg_dpow, add(c(c2dy), simd.mul_f32s(conic1, dx)));
+                let half_dxdx = simd.mul_f32s(simd.mul_f32s(c(0.5), dx), dx);
+                let dxdy = simd.mul_f32s(dx, c(dy));
+                let neg = |x| simd.neg_f32s(x);
+                add_where(
+                    simd,
+                    keep,
+                    &mut acc.opacity,
+                    v,
+                    free,
+                    simd.mul_f32s(pa.gauss, d_alpha),
+                );
+                add_where(
+                    simd,
+                    keep,
+                    &mut acc.conic[0],
+                    v,
+                    free,
+                    neg(simd.mul_f32s(half_dxdx, dpow)),
+                );
+                add_where(
+                    simd,
+                    keep,
+                    &mut acc.conic[1],
+                    v,
+                    free,
+                    neg(simd.mul_f32s(dxdy, dpow)),
+                );
+                add_where(
+                    simd,
+                    keep,
+                    &mut acc.conic[2],
+                    v,
+                    free,
+                    neg(simd.mul_f32s(c(half_dydy), dpow)),
+                );
+                add_where(simd, keep, &mut acc.xy[0], v, free, gx);
+                add_where(simd, keep, &mut acc.xy[1], v, free, gy);
+                add_where(simd, keep, &mut acc.xy_abs[0], v, free, simd.abs_f32s(gx));
+                add_where(simd, keep, &mut acc.xy_abs[1], v, free, simd.abs_f32s(gy));
             }
         }
-        out[k] = acc.reduce();
+        out[k] = if touched {
+            acc.reduce()
+        } else {
+            IsectGrad::default()
+        };
     }
 }
 
@@ -288,7 +496,7 @@ fn backward_tile<F: Real>(
 mod tests {
     //! The lane kernels against the scalar reference loops on random splats, at every
     //! instruction set this CPU has: the forward bit for bit, the backward within rounding.
-    use super::super::{backward_tile as ref_backward, forward_tile as ref_forward};
+    use super::super::{backward_tile as ref_backward, forward_tile as ref_forward, FEAT_PAD};
     use super::*;
     use crate::simd::{self, Level};
     use scene::rng::SplitMix64;
