@@ -182,11 +182,21 @@ fn pixel_alpha<S: Simd>(
     }
 }
 
-/// Pairwise sum of a row of lanes (fixed order: the same bits on every instruction set).
+/// Pairwise sum of a row of lanes in a fixed tree (`w[i] += w[i + n]` for n = 8, 4, 2, 1), the
+/// steps across vectors as vector adds and the rest in lanes: the same bits on every
+/// instruction set.
 #[inline(always)]
-fn lane_sum(v: &[f32; TILE]) -> f32 {
+fn lane_sum<S: Simd>(simd: S, v: &[f32; TILE]) -> f32 {
     let mut w = *v;
-    let mut n = TILE;
+    let vs = row_mut::<S>(&mut w);
+    let mut n = vs.len();
+    while n > 1 {
+        n /= 2;
+        for i in 0..n {
+            vs[i] = simd.add_f32s(vs[i], vs[i + n]);
+        }
+    }
+    let mut n = S::F32_LANES;
     while n > 1 {
         n /= 2;
         for i in 0..n {
@@ -194,6 +204,12 @@ fn lane_sum(v: &[f32; TILE]) -> f32 {
         }
     }
     w[0]
+}
+
+/// The row vectors a splat's columns `[x0, x1)` (tile-local) fall in.
+#[inline(always)]
+fn vectors<S: Simd>(x0: usize, x1: usize) -> std::ops::Range<usize> {
+    x0 / S::F32_LANES..x1.div_ceil(S::F32_LANES)
 }
 
 /// [`forward_tile`] as a kernel for [`crate::simd::run_at`].
@@ -227,7 +243,6 @@ impl pulp::WithSimd for Backward<'_> {
 #[inline(always)]
 fn forward_tile<S: Simd>(simd: S, splats: &[Splat<f32>], b: [usize; 4], out: TileOut<'_, f32>) {
     let c = |v: f32| simd.splat_f32s(v);
-    let nv = TILE / S::F32_LANES;
     let (w, h) = (b[1] - b[0], b[3] - b[2]);
     let mut live_bits = [0u32; TILE];
     for bits in &mut live_bits[..h] {
@@ -251,6 +266,7 @@ fn forward_tile<S: Simd>(simd: S, splats: &[Splat<f32>], b: [usize; 4], out: Til
         }
         let Some(r) = clip(s.bbox, b) else { continue };
         let span = span_bits(r[0] - b[0], r[1] - b[0]);
+        let columns = vectors::<S>(r[0] - b[0], r[1] - b[0]);
         let tag = simd.splat_u32s(k as u32 + 1);
         let sf: [S::f32s; FEAT] = std::array::from_fn(|ch| c(s.feat[ch]));
         let mut seen = zero_u;
@@ -265,7 +281,7 @@ fn forward_tile<S: Simd>(simd: S, splats: &[Splat<f32>], b: [usize; 4], out: Til
             let dy = s.xy[1] - y as f32;
             let c2dydy = s.conic[2] * dy * dy;
             let mut row_ended = zero_u;
-            for v in 0..nv {
+            for v in columns.clone() {
                 let px = pixel_alpha(simd, s, maskv, lane_bits[v], dy, c2dydy, xs[v]);
                 let t = row::<S>(&tf[ly])[v];
                 let test_t = simd.mul_f32s(t, simd.sub_f32s(c(1.0), px.alpha));
@@ -339,13 +355,14 @@ impl LaneGrad {
     }
 
     #[inline(always)]
-    fn reduce(&self) -> IsectGrad<f32> {
+    fn reduce<S: Simd>(&self, simd: S) -> IsectGrad<f32> {
+        let sum = |v: &[f32; TILE]| lane_sum(simd, v);
         IsectGrad {
-            xy: self.xy.each_ref().map(lane_sum),
-            conic: self.conic.each_ref().map(lane_sum),
-            opacity: lane_sum(&self.opacity),
-            feat: self.feat.each_ref().map(lane_sum),
-            xy_abs: self.xy_abs.each_ref().map(lane_sum),
+            xy: self.xy.each_ref().map(sum),
+            conic: self.conic.each_ref().map(sum),
+            opacity: sum(&self.opacity),
+            feat: self.feat.each_ref().map(sum),
+            xy_abs: self.xy_abs.each_ref().map(sum),
         }
     }
 }
@@ -375,7 +392,6 @@ fn backward_tile<S: Simd>(
     out: &mut [IsectGrad<f32>],
 ) {
     let c = |v: f32| simd.splat_f32s(v);
-    let nv = TILE / S::F32_LANES;
     let mut rec = [[[0.0f32; TILE]; TILE]; FEAT];
     let mut tcur = px.tfin;
     let mut joined = 0;
@@ -392,6 +408,7 @@ fn backward_tile<S: Simd>(
             continue;
         };
         let span = span_bits(r[0] - b[0], r[1] - b[0]);
+        let columns = vectors::<S>(r[0] - b[0], r[1] - b[0]);
         let sf: [S::f32s; FEAT] = std::array::from_fn(|ch| c(s.feat[ch]));
         let (conic0, conic1) = (c(s.conic[0]), c(s.conic[1]));
         let mut acc = LaneGrad::zero();
@@ -408,7 +425,7 @@ fn backward_tile<S: Simd>(
             let c2dydy = s.conic[2] * dy * dy;
             // Row constants, the same products the reference forms per pixel.
             let (c1dy, c2dy, half_dydy) = (s.conic[1] * dy, s.conic[2] * dy, 0.5 * dy * dy);
-            for v in 0..nv {
+            for v in columns.clone() {
                 let pa = pixel_alpha(simd, s, maskv, lane_bits[v], dy, c2dydy, xs[v]);
                 let (dx, alpha, on) = (pa.dx, pa.alpha, pa.ok);
                 let free = simd.and_m32s(on, simd.less_than_f32s(pa.oa, c(ALPHA_MAX as f32)));
@@ -485,7 +502,7 @@ fn backward_tile<S: Simd>(
             }
         }
         out[k] = if touched {
-            acc.reduce()
+            acc.reduce(simd)
         } else {
             IsectGrad::default()
         };
