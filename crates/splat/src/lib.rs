@@ -51,7 +51,7 @@ impl Real for f32 {
 impl Real for f64 {}
 
 /// `e^x` for f32 without branches or table lookups (Cephes `expf`): `x = n ln 2 + r` with
-/// `|r| <= ln 2 / 2` (Cody-Waite split of ln 2), `e^r` by a degree-7 polynomial, `2^n` added to
+/// `|r| <= ln 2 / 2` (Cody-Waite split of ln 2), `e^r` by a degree-7 polynomial (Estrin), `2^n` added to
 /// the exponent bits. Relative error below 2.5e-7 for `x` in [-87, 88]; inputs outside are clamped
 /// there (so it never returns 0 or infinity); NaN stays NaN.
 #[inline(always)]
@@ -62,13 +62,14 @@ fn exp_f32(x: f32) -> f32 {
     let k = x * std::f32::consts::LOG2_E + SHIFT;
     let n = k - SHIFT;
     let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
-    let mut p = 1.987_569_1e-4_f32;
-    p = p * r + 1.398_199_9e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 0.166_666_66;
-    p = p * r + 0.5;
-    let y = p * r * r + r + 1.0;
+    // Estrin's scheme (three independent pairs, then r^2 and r^4): half the dependent steps of
+    // Horner's, which bound the compositor's inner loop.
+    let r2 = r * r;
+    let q0 = 0.166_666_66 * r + 0.5;
+    let q1 = 8.333_452e-3 * r + 4.166_579_6e-2;
+    let q2 = 1.987_569_1e-4 * r + 1.398_199_9e-3;
+    let p = (q0 + q1 * r2) + q2 * (r2 * r2);
+    let y = p * r2 + r + 1.0;
     let n_bits = (k.to_bits() as i32).wrapping_sub(SHIFT.to_bits() as i32);
     f32::from_bits((y.to_bits() as i32).wrapping_add(n_bits << 23) as u32)
 }

@@ -106,12 +106,31 @@ pub fn bin_and_sort<F: Real>(
         segments.push(head);
         rest = tail;
     }
-    segments.into_par_iter().for_each(|seg| {
-        seg.sort_by(|&a, &b| {
-            let (da, db) = (splats[a as usize].depth, splats[b as usize].depth);
-            da.partial_cmp(&db).unwrap_or(std::cmp::Ordering::Equal)
+    // Each tile's list is in surfel order, so an unstable sort of (depth key, surfel) is the
+    // stable sort by depth, on packed integers rather than through the splats per comparison.
+    segments
+        .into_par_iter()
+        .for_each_init(Vec::new, |keys: &mut Vec<u64>, seg| {
+            keys.clear();
+            keys.extend(seg.iter().map(|&i| {
+                let d = splats[i as usize].depth.to_f32().unwrap_or(f32::NAN);
+                u64::from(depth_key(d)) << 32 | u64::from(i)
+            }));
+            keys.sort_unstable();
+            for (out, k) in seg.iter_mut().zip(keys.iter()) {
+                *out = *k as u32;
+            }
         });
-    });
+}
+
+/// `d` as an unsigned integer in the same order as the floats (negatives below positives).
+fn depth_key(d: f32) -> u32 {
+    let b = d.to_bits();
+    if b >> 31 == 1 {
+        !b
+    } else {
+        b | 0x8000_0000
+    }
 }
 
 #[cfg(test)]
@@ -126,5 +145,48 @@ mod tests {
         // Far off-screen to the left: empty rectangle.
         assert_eq!(tile_rect([-100.0f32, 10.0], 3, 4, 3)[..2], [0, 0]);
         assert_eq!(tile_pixel_index(17, 2, 3), 256 + 2 * 16 + 1);
+    }
+
+    #[test]
+    fn each_tile_is_the_stable_depth_sort_of_its_splats() {
+        let mut rng = scene::rng::SplitMix64::new(7);
+        // Depths from a few values (ties keep surfel order) and of both signs.
+        let splats: Vec<Splat<f32>> = (0..400)
+            .map(|i| Splat {
+                xy: [rng.range(-8.0, 72.0) as f32, rng.range(-8.0, 56.0) as f32],
+                depth: [3.5f32, -0.25, 1.0, 0.0, 3.5, 1e-3][i % 6] * (1 + i % 3) as f32,
+                radius: if i % 11 == 0 {
+                    0
+                } else {
+                    rng.range(1.0, 20.0) as u32
+                },
+                ..Splat::default()
+            })
+            .collect();
+        let mut bins = TileBins::default();
+        bin_and_sort(&splats, 64, 48, &mut bins);
+        let mut covered = 0;
+        for t in 0..bins.tiles() {
+            let (tx, ty) = (t % bins.tiles_x, t / bins.tiles_x);
+            let mut expected: Vec<u32> = (0..splats.len() as u32)
+                .filter(|&i| {
+                    let s = &splats[i as usize];
+                    let [x0, x1, y0, y1] = tile_rect(s.xy, s.radius, 4, 3);
+                    s.radius > 0 && (x0..x1).contains(&tx) && (y0..y1).contains(&ty)
+                })
+                .collect();
+            expected.sort_by(|&a, &b| {
+                splats[a as usize]
+                    .depth
+                    .total_cmp(&splats[b as usize].depth)
+            });
+            assert_eq!(
+                &bins.surfel_from_isect[bins.range(t)],
+                &expected[..],
+                "tile {t}"
+            );
+            covered += expected.len();
+        }
+        assert!(covered > 400, "{covered} intersections");
     }
 }

@@ -90,34 +90,46 @@ fn sum_lanes<S: Simd>(v: S::u32s) -> u32 {
     lanes.iter().sum()
 }
 
+/// `a x + b` (two roundings; closures would not inherit the vector instruction set, so helpers
+/// like this one are functions).
+#[inline(always)]
+fn linear<S: Simd>(simd: S, a: f32, x: S::f32s, b: f32) -> S::f32s {
+    simd.add_f32s(simd.mul_f32s(simd.splat_f32s(a), x), simd.splat_f32s(b))
+}
+
 /// `crate::exp_f32` on a vector, operation for operation (so bit for bit).
 #[inline(always)]
 fn exp<S: Simd>(simd: S, x: S::f32s) -> S::f32s {
     const SHIFT: f32 = 12_582_912.0;
-    let c = |v: f32| simd.splat_f32s(v);
     // `f32::clamp`: NaN stays NaN.
-    let x = simd.select_f32s(simd.less_than_f32s(x, c(-87.0)), c(-87.0), x);
-    let x = simd.select_f32s(simd.greater_than_f32s(x, c(88.0)), c(88.0), x);
-    let k = simd.add_f32s(simd.mul_f32s(x, c(std::f32::consts::LOG2_E)), c(SHIFT));
-    let n = simd.sub_f32s(k, c(SHIFT));
+    let x = simd.select_f32s(
+        simd.less_than_f32s(x, simd.splat_f32s(-87.0)),
+        simd.splat_f32s(-87.0),
+        x,
+    );
+    let x = simd.select_f32s(
+        simd.greater_than_f32s(x, simd.splat_f32s(88.0)),
+        simd.splat_f32s(88.0),
+        x,
+    );
+    let k = simd.add_f32s(
+        simd.mul_f32s(x, simd.splat_f32s(std::f32::consts::LOG2_E)),
+        simd.splat_f32s(SHIFT),
+    );
+    let n = simd.sub_f32s(k, simd.splat_f32s(SHIFT));
     let r = simd.sub_f32s(
-        simd.sub_f32s(x, simd.mul_f32s(n, c(0.693_359_4))),
-        simd.mul_f32s(n, c(-2.121_944_4e-4)),
+        simd.sub_f32s(x, simd.mul_f32s(n, simd.splat_f32s(0.693_359_4))),
+        simd.mul_f32s(n, simd.splat_f32s(-2.121_944_4e-4)),
     );
-    let mut p = c(1.987_569_1e-4);
-    for coeff in [
-        1.398_199_9e-3,
-        8.333_452e-3,
-        4.166_579_6e-2,
-        0.166_666_66,
-        0.5,
-    ] {
-        p = simd.add_f32s(simd.mul_f32s(p, r), c(coeff));
-    }
-    let y = simd.add_f32s(
-        simd.add_f32s(simd.mul_f32s(simd.mul_f32s(p, r), r), r),
-        c(1.0),
+    let r2 = simd.mul_f32s(r, r);
+    let q0 = linear(simd, 0.166_666_66, r, 0.5);
+    let q1 = linear(simd, 8.333_452e-3, r, 4.166_579_6e-2);
+    let q2 = linear(simd, 1.987_569_1e-4, r, 1.398_199_9e-3);
+    let p = simd.add_f32s(
+        simd.add_f32s(q0, simd.mul_f32s(q1, r2)),
+        simd.mul_f32s(q2, simd.mul_f32s(r2, r2)),
     );
+    let y = simd.add_f32s(simd.add_f32s(simd.mul_f32s(p, r2), r), simd.splat_f32s(1.0));
     let n_bits = simd.sub_u32s(
         simd.transmute_u32s_f32s(k),
         simd.splat_u32s(SHIFT.to_bits()),
@@ -150,28 +162,30 @@ fn pixel_alpha<S: Simd>(
     c2dydy: f32,
     xs: S::f32s,
 ) -> PixelAlpha<S> {
-    let c = |v: f32| simd.splat_f32s(v);
-    let dx = simd.sub_f32s(c(s.xy[0]), xs);
+    let dx = simd.sub_f32s(simd.splat_f32s(s.xy[0]), xs);
     // `eval_power`: -0.5 (a dx dx + c dy dy) - b dx dy.
     let quad = simd.add_f32s(
-        simd.mul_f32s(simd.mul_f32s(c(s.conic[0]), dx), dx),
-        c(c2dydy),
+        simd.mul_f32s(simd.mul_f32s(simd.splat_f32s(s.conic[0]), dx), dx),
+        simd.splat_f32s(c2dydy),
     );
     let power = simd.sub_f32s(
-        simd.mul_f32s(c(-0.5), quad),
-        simd.mul_f32s(simd.mul_f32s(c(s.conic[1]), dx), c(dy)),
+        simd.mul_f32s(simd.splat_f32s(-0.5), quad),
+        simd.mul_f32s(
+            simd.mul_f32s(simd.splat_f32s(s.conic[1]), dx),
+            simd.splat_f32s(dy),
+        ),
     );
     let gauss = exp(simd, power);
-    let oa = simd.mul_f32s(c(s.opacity), gauss);
-    let amax = c(ALPHA_MAX as f32);
+    let oa = simd.mul_f32s(simd.splat_f32s(s.opacity), gauss);
+    let amax = simd.splat_f32s(ALPHA_MAX as f32);
     // `f32::min`: a NaN `oa` gives 0.99, as in the reference.
     let alpha = simd.select_f32s(simd.less_than_f32s(oa, amax), oa, amax);
     let in_mask =
         simd.not_m32s(simd.equal_u32s(simd.and_u32s(mask, lane_bits), simd.splat_u32s(0)));
     // Negated comparisons keep a NaN lane exactly as the reference keeps it.
     let kept = simd.and_m32s(
-        simd.not_m32s(simd.greater_than_f32s(power, c(0.0))),
-        simd.not_m32s(simd.less_than_f32s(alpha, c(ALPHA_MIN as f32))),
+        simd.not_m32s(simd.greater_than_f32s(power, simd.splat_f32s(0.0))),
+        simd.not_m32s(simd.less_than_f32s(alpha, simd.splat_f32s(ALPHA_MIN as f32))),
     );
     PixelAlpha {
         dx,
@@ -242,7 +256,6 @@ impl pulp::WithSimd for Backward<'_> {
 /// The forward of one tile; the same outputs as `composite::forward_tile`.
 #[inline(always)]
 fn forward_tile<S: Simd>(simd: S, splats: &[Splat<f32>], b: [usize; 4], out: TileOut<'_, f32>) {
-    let c = |v: f32| simd.splat_f32s(v);
     let (w, h) = (b[1] - b[0], b[3] - b[2]);
     let mut live_bits = [0u32; TILE];
     for bits in &mut live_bits[..h] {
@@ -268,7 +281,10 @@ fn forward_tile<S: Simd>(simd: S, splats: &[Splat<f32>], b: [usize; 4], out: Til
         let span = span_bits(r[0] - b[0], r[1] - b[0]);
         let columns = vectors::<S>(r[0] - b[0], r[1] - b[0]);
         let tag = simd.splat_u32s(k as u32 + 1);
-        let sf: [S::f32s; FEAT] = std::array::from_fn(|ch| c(s.feat[ch]));
+        let mut sf = [simd.splat_f32s(0.0); FEAT];
+        for (v, &f) in sf.iter_mut().zip(&s.feat) {
+            *v = simd.splat_f32s(f);
+        }
         let mut seen = zero_u;
         let mut any_ended = zero_u;
         for y in r[2]..r[3] {
@@ -284,8 +300,11 @@ fn forward_tile<S: Simd>(simd: S, splats: &[Splat<f32>], b: [usize; 4], out: Til
             for v in columns.clone() {
                 let px = pixel_alpha(simd, s, maskv, lane_bits[v], dy, c2dydy, xs[v]);
                 let t = row::<S>(&tf[ly])[v];
-                let test_t = simd.mul_f32s(t, simd.sub_f32s(c(1.0), px.alpha));
-                let end = simd.and_m32s(px.ok, simd.less_than_f32s(test_t, c(T_MIN as f32)));
+                let test_t = simd.mul_f32s(t, simd.sub_f32s(simd.splat_f32s(1.0), px.alpha));
+                let end = simd.and_m32s(
+                    px.ok,
+                    simd.less_than_f32s(test_t, simd.splat_f32s(T_MIN as f32)),
+                );
                 let hit = simd.and_m32s(px.ok, simd.not_m32s(end));
                 let wgt = simd.mul_f32s(px.alpha, t);
                 for (ch, f) in sf.iter().enumerate() {
@@ -293,10 +312,12 @@ fn forward_tile<S: Simd>(simd: S, splats: &[Splat<f32>], b: [usize; 4], out: Til
                     let blended = simd.add_f32s(*a, simd.mul_f32s(*f, wgt));
                     *a = simd.select_f32s(hit, blended, keep.f32s(simd, *a));
                 }
-                let hit_above = simd.and_m32s(hit, simd.greater_than_f32s(t, c(0.5)));
+                let hit_above = simd.and_m32s(hit, simd.greater_than_f32s(t, simd.splat_f32s(0.5)));
                 seen = simd.add_u32s(seen, simd.select_u32s(hit_above, one_u, zero_u));
-                let crossed =
-                    simd.and_m32s(hit_above, simd.less_than_or_equal_f32s(test_t, c(0.5)));
+                let crossed = simd.and_m32s(
+                    hit_above,
+                    simd.less_than_or_equal_f32s(test_t, simd.splat_f32s(0.5)),
+                );
                 let m = &mut row_u32_mut::<S>(&mut median[ly])[v];
                 *m = simd.select_u32s(crossed, tag, keep.u32s(simd, *m));
                 let l = &mut row_u32_mut::<S>(&mut last[ly])[v];
@@ -356,14 +377,21 @@ impl LaneGrad {
 
     #[inline(always)]
     fn reduce<S: Simd>(&self, simd: S) -> IsectGrad<f32> {
-        let sum = |v: &[f32; TILE]| lane_sum(simd, v);
-        IsectGrad {
-            xy: self.xy.each_ref().map(sum),
-            conic: self.conic.each_ref().map(sum),
-            opacity: sum(&self.opacity),
-            feat: self.feat.each_ref().map(sum),
-            xy_abs: self.xy_abs.each_ref().map(sum),
+        let mut g = IsectGrad {
+            opacity: lane_sum(simd, &self.opacity),
+            ..IsectGrad::default()
+        };
+        for k in 0..2 {
+            g.xy[k] = lane_sum(simd, &self.xy[k]);
+            g.xy_abs[k] = lane_sum(simd, &self.xy_abs[k]);
         }
+        for k in 0..3 {
+            g.conic[k] = lane_sum(simd, &self.conic[k]);
+        }
+        for k in 0..FEAT {
+            g.feat[k] = lane_sum(simd, &self.feat[k]);
+        }
+        g
     }
 }
 
@@ -391,7 +419,6 @@ fn backward_tile<S: Simd>(
     splats: &[Splat<f32>],
     out: &mut [IsectGrad<f32>],
 ) {
-    let c = |v: f32| simd.splat_f32s(v);
     let mut rec = [[[0.0f32; TILE]; TILE]; FEAT];
     let mut tcur = px.tfin;
     let mut joined = 0;
@@ -409,8 +436,11 @@ fn backward_tile<S: Simd>(
         };
         let span = span_bits(r[0] - b[0], r[1] - b[0]);
         let columns = vectors::<S>(r[0] - b[0], r[1] - b[0]);
-        let sf: [S::f32s; FEAT] = std::array::from_fn(|ch| c(s.feat[ch]));
-        let (conic0, conic1) = (c(s.conic[0]), c(s.conic[1]));
+        let mut sf = [simd.splat_f32s(0.0); FEAT];
+        for (v, &f) in sf.iter_mut().zip(&s.feat) {
+            *v = simd.splat_f32s(f);
+        }
+        let (conic0, conic1) = (simd.splat_f32s(s.conic[0]), simd.splat_f32s(s.conic[1]));
         let mut acc = LaneGrad::zero();
         let mut touched = false;
         for y in r[2]..r[3] {
@@ -428,13 +458,16 @@ fn backward_tile<S: Simd>(
             for v in columns.clone() {
                 let pa = pixel_alpha(simd, s, maskv, lane_bits[v], dy, c2dydy, xs[v]);
                 let (dx, alpha, on) = (pa.dx, pa.alpha, pa.ok);
-                let free = simd.and_m32s(on, simd.less_than_f32s(pa.oa, c(ALPHA_MAX as f32)));
-                let one_m = simd.sub_f32s(c(1.0), alpha);
+                let free = simd.and_m32s(
+                    on,
+                    simd.less_than_f32s(pa.oa, simd.splat_f32s(ALPHA_MAX as f32)),
+                );
+                let one_m = simd.sub_f32s(simd.splat_f32s(1.0), alpha);
                 let t = &mut row_mut::<S>(&mut tcur[ly])[v];
                 let t_before = simd.div_f32s(*t, one_m);
                 *t = simd.select_f32s(on, t_before, keep.f32s(simd, *t));
                 let w = simd.mul_f32s(alpha, t_before);
-                let mut dots = [c(0.0); FEAT];
+                let mut dots = [simd.splat_f32s(0.0); FEAT];
                 for ch in 0..FEAT {
                     let df = row::<S>(&px.dfeat[ch][ly])[v];
                     let rc = &mut row_mut::<S>(&mut rec[ch][ly])[v];
@@ -445,24 +478,34 @@ fn backward_tile<S: Simd>(
                     *rc = simd.select_f32s(on, blended, keep.f32s(simd, *rc));
                 }
                 // The reference's pairwise order; its padding channel adds 0.
-                let add = |a, b| simd.add_f32s(a, b);
-                let mut d_alpha = add(
-                    add(add(dots[0], dots[4]), add(dots[2], dots[6])),
-                    add(add(dots[1], dots[5]), add(dots[3], c(0.0))),
+                let mut d_alpha = simd.add_f32s(
+                    simd.add_f32s(
+                        simd.add_f32s(dots[0], dots[4]),
+                        simd.add_f32s(dots[2], dots[6]),
+                    ),
+                    simd.add_f32s(
+                        simd.add_f32s(dots[1], dots[5]),
+                        simd.add_f32s(dots[3], simd.splat_f32s(0.0)),
+                    ),
                 );
                 let tfin = row::<S>(&px.tfin[ly])[v];
                 let dextra = row::<S>(&px.dextra[ly])[v];
-                d_alpha = add(
+                d_alpha = simd.add_f32s(
                     simd.mul_f32s(d_alpha, t_before),
                     simd.mul_f32s(simd.div_f32s(tfin, one_m), dextra),
                 );
                 let dpow = simd.mul_f32s(alpha, d_alpha);
                 let neg_dpow = simd.neg_f32s(dpow);
-                let gx = simd.mul_f32s(neg_dpow, add(simd.mul_f32s(conic0, dx), c(c1dy)));
-                let gy = simd.mul_f32s(neg_dpow, add(c(c2dy), simd.mul_f32s(conic1, dx)));
-                let half_dxdx = simd.mul_f32s(simd.mul_f32s(c(0.5), dx), dx);
-                let dxdy = simd.mul_f32s(dx, c(dy));
-                let neg = |x| simd.neg_f32s(x);
+                let gx = simd.mul_f32s(
+                    neg_dpow,
+                    simd.add_f32s(simd.mul_f32s(conic0, dx), simd.splat_f32s(c1dy)),
+                );
+                let gy = simd.mul_f32s(
+                    neg_dpow,
+                    simd.add_f32s(simd.splat_f32s(c2dy), simd.mul_f32s(conic1, dx)),
+                );
+                let half_dxdx = simd.mul_f32s(simd.mul_f32s(simd.splat_f32s(0.5), dx), dx);
+                let dxdy = simd.mul_f32s(dx, simd.splat_f32s(dy));
                 add_where(
                     simd,
                     keep,
@@ -477,7 +520,7 @@ fn backward_tile<S: Simd>(
                     &mut acc.conic[0],
                     v,
                     free,
-                    neg(simd.mul_f32s(half_dxdx, dpow)),
+                    simd.neg_f32s(simd.mul_f32s(half_dxdx, dpow)),
                 );
                 add_where(
                     simd,
@@ -485,7 +528,7 @@ fn backward_tile<S: Simd>(
                     &mut acc.conic[1],
                     v,
                     free,
-                    neg(simd.mul_f32s(dxdy, dpow)),
+                    simd.neg_f32s(simd.mul_f32s(dxdy, dpow)),
                 );
                 add_where(
                     simd,
@@ -493,7 +536,7 @@ fn backward_tile<S: Simd>(
                     &mut acc.conic[2],
                     v,
                     free,
-                    neg(simd.mul_f32s(c(half_dydy), dpow)),
+                    simd.neg_f32s(simd.mul_f32s(simd.splat_f32s(half_dydy), dpow)),
                 );
                 add_where(simd, keep, &mut acc.xy[0], v, free, gx);
                 add_where(simd, keep, &mut acc.xy[1], v, free, gy);
