@@ -273,6 +273,7 @@ fn forward_tile<S: Simd>(simd: S, splats: &[Splat<f32>], b: [usize; 4], out: Til
     let lane_bits = S::as_simd_u32s(&LANE_BITS).0;
     let keep = Keep::new(simd);
     let (zero_u, one_u) = (simd.splat_u32s(0), simd.splat_u32s(1));
+    let zero_f = simd.splat_f32s(0.0);
     for (k, s) in splats.iter().enumerate() {
         if live == 0 {
             break;
@@ -306,11 +307,13 @@ fn forward_tile<S: Simd>(simd: S, splats: &[Splat<f32>], b: [usize; 4], out: Til
                     simd.less_than_f32s(test_t, simd.splat_f32s(T_MIN as f32)),
                 );
                 let hit = simd.and_m32s(px.ok, simd.not_m32s(end));
-                let wgt = simd.mul_f32s(px.alpha, t);
+                // The weight is 0 off the hit lanes, so their features gain `f * 0 = ±0`: the
+                // same bits, as a blend only ever adds to a feature it has already made
+                // nonzero or +0 (never -0), and one select instead of one per channel.
+                let wgt = simd.select_f32s(hit, simd.mul_f32s(px.alpha, t), zero_f);
                 for (ch, f) in sf.iter().enumerate() {
                     let a = &mut row_mut::<S>(&mut acc[ch][ly])[v];
-                    let blended = simd.add_f32s(*a, simd.mul_f32s(*f, wgt));
-                    *a = simd.select_f32s(hit, blended, keep.f32s(simd, *a));
+                    *a = simd.add_f32s(*a, simd.mul_f32s(*f, wgt));
                 }
                 let hit_above = simd.and_m32s(hit, simd.greater_than_f32s(t, simd.splat_f32s(0.5)));
                 seen = simd.add_u32s(seen, simd.select_u32s(hit_above, one_u, zero_u));
@@ -395,18 +398,11 @@ impl LaneGrad {
     }
 }
 
-/// `acc[v] += x` in the lanes of `on` (a select: the other lanes stay exact).
+/// `acc[v] += x`.
 #[inline(always)]
-fn add_where<S: Simd>(
-    simd: S,
-    keep: Keep<S>,
-    acc: &mut [f32; TILE],
-    v: usize,
-    on: S::m32s,
-    x: S::f32s,
-) {
+fn add_to<S: Simd>(simd: S, acc: &mut [f32; TILE], v: usize, x: S::f32s) {
     let a = &mut row_mut::<S>(acc)[v];
-    *a = simd.select_f32s(on, simd.add_f32s(*a, x), keep.f32s(simd, *a));
+    *a = simd.add_f32s(*a, x);
 }
 
 /// The backward of one tile; the same gradients as `composite::backward_tile` up to the order
@@ -427,6 +423,7 @@ fn backward_tile<S: Simd>(
     let xs = row::<S>(&xs_row);
     let lane_bits = S::as_simd_u32s(&LANE_BITS).0;
     let keep = Keep::new(simd);
+    let zero_f = simd.splat_f32s(0.0);
     for k in (0..px.max_last() as usize).rev() {
         let s = &splats[k];
         px.join(k as u32, &mut joined, &mut active_bits);
@@ -466,16 +463,22 @@ fn backward_tile<S: Simd>(
                 let t = &mut row_mut::<S>(&mut tcur[ly])[v];
                 let t_before = simd.div_f32s(*t, one_m);
                 *t = simd.select_f32s(on, t_before, keep.f32s(simd, *t));
-                let w = simd.mul_f32s(alpha, t_before);
-                let mut dots = [simd.splat_f32s(0.0); FEAT];
+                // Off the lanes in play alpha and the weight are 0, so the sums and the colour
+                // behind gain `x * 0 = ±0` there (only a zero's sign can change, within the
+                // rounding the sums have anyway): no select per channel.
+                let alpha_on = simd.select_f32s(on, alpha, zero_f);
+                let one_m_on = simd.sub_f32s(simd.splat_f32s(1.0), alpha_on);
+                let w = simd.mul_f32s(alpha_on, t_before);
+                let mut dots = [zero_f; FEAT];
                 for ch in 0..FEAT {
                     let df = row::<S>(&px.dfeat[ch][ly])[v];
                     let rc = &mut row_mut::<S>(&mut rec[ch][ly])[v];
-                    add_where(simd, keep, &mut acc.feat[ch], v, on, simd.mul_f32s(w, df));
+                    add_to(simd, &mut acc.feat[ch], v, simd.mul_f32s(w, df));
                     dots[ch] = simd.mul_f32s(simd.sub_f32s(sf[ch], *rc), df);
-                    let blended =
-                        simd.add_f32s(simd.mul_f32s(alpha, sf[ch]), simd.mul_f32s(one_m, *rc));
-                    *rc = simd.select_f32s(on, blended, keep.f32s(simd, *rc));
+                    *rc = simd.add_f32s(
+                        simd.mul_f32s(alpha_on, sf[ch]),
+                        simd.mul_f32s(one_m_on, *rc),
+                    );
                 }
                 // The reference's pairwise order; its padding channel adds 0.
                 let mut d_alpha = simd.add_f32s(
@@ -494,6 +497,8 @@ fn backward_tile<S: Simd>(
                     simd.mul_f32s(d_alpha, t_before),
                     simd.mul_f32s(simd.div_f32s(tfin, one_m), dextra),
                 );
+                // Likewise 0 off the lanes whose alpha is below the clamp.
+                let d_alpha = simd.select_f32s(free, d_alpha, zero_f);
                 let dpow = simd.mul_f32s(alpha, d_alpha);
                 let neg_dpow = simd.neg_f32s(dpow);
                 let gx = simd.mul_f32s(
@@ -506,42 +511,29 @@ fn backward_tile<S: Simd>(
                 );
                 let half_dxdx = simd.mul_f32s(simd.mul_f32s(simd.splat_f32s(0.5), dx), dx);
                 let dxdy = simd.mul_f32s(dx, simd.splat_f32s(dy));
-                add_where(
+                add_to(simd, &mut acc.opacity, v, simd.mul_f32s(pa.gauss, d_alpha));
+                add_to(
                     simd,
-                    keep,
-                    &mut acc.opacity,
-                    v,
-                    free,
-                    simd.mul_f32s(pa.gauss, d_alpha),
-                );
-                add_where(
-                    simd,
-                    keep,
                     &mut acc.conic[0],
                     v,
-                    free,
                     simd.neg_f32s(simd.mul_f32s(half_dxdx, dpow)),
                 );
-                add_where(
+                add_to(
                     simd,
-                    keep,
                     &mut acc.conic[1],
                     v,
-                    free,
                     simd.neg_f32s(simd.mul_f32s(dxdy, dpow)),
                 );
-                add_where(
+                add_to(
                     simd,
-                    keep,
                     &mut acc.conic[2],
                     v,
-                    free,
                     simd.neg_f32s(simd.mul_f32s(simd.splat_f32s(half_dydy), dpow)),
                 );
-                add_where(simd, keep, &mut acc.xy[0], v, free, gx);
-                add_where(simd, keep, &mut acc.xy[1], v, free, gy);
-                add_where(simd, keep, &mut acc.xy_abs[0], v, free, simd.abs_f32s(gx));
-                add_where(simd, keep, &mut acc.xy_abs[1], v, free, simd.abs_f32s(gy));
+                add_to(simd, &mut acc.xy[0], v, gx);
+                add_to(simd, &mut acc.xy[1], v, gy);
+                add_to(simd, &mut acc.xy_abs[0], v, simd.abs_f32s(gx));
+                add_to(simd, &mut acc.xy_abs[1], v, simd.abs_f32s(gy));
             }
         }
         out[k] = if touched {
