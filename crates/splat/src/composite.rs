@@ -531,7 +531,9 @@ fn backward_tile<F: Real>(
                     continue;
                 };
                 let one_m = one - alpha;
-                let t_before = tcur[ly][lx] / one_m;
+                // One division for both quotients by 1 - alpha (divisions bound the lanes).
+                let inv_one_m = one / one_m;
+                let t_before = tcur[ly][lx] * inv_one_m;
                 tcur[ly][lx] = t_before;
                 let w = alpha * t_before;
                 let mut dots = [zero; FEAT_PAD];
@@ -545,7 +547,7 @@ fn backward_tile<F: Real>(
                 // Pairwise sum of the channel terms (the padding channel adds 0).
                 let mut d_alpha = ((dots[0] + dots[4]) + (dots[2] + dots[6]))
                     + ((dots[1] + dots[5]) + (dots[3] + dots[7]));
-                d_alpha = d_alpha * t_before + px.tfin[ly][lx] / one_m * px.dextra[ly][lx];
+                d_alpha = d_alpha * t_before + px.tfin[ly][lx] * inv_one_m * px.dextra[ly][lx];
                 if free {
                     acc.opacity = acc.opacity + gauss * d_alpha;
                     let dpow = alpha * d_alpha;

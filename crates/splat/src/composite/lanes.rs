@@ -461,7 +461,8 @@ fn backward_tile<S: Simd>(
                 );
                 let one_m = simd.sub_f32s(simd.splat_f32s(1.0), alpha);
                 let t = &mut row_mut::<S>(&mut tcur[ly])[v];
-                let t_before = simd.div_f32s(*t, one_m);
+                let inv_one_m = simd.div_f32s(simd.splat_f32s(1.0), one_m);
+                let t_before = simd.mul_f32s(*t, inv_one_m);
                 *t = simd.select_f32s(on, t_before, keep.f32s(simd, *t));
                 // Off the lanes in play alpha and the weight are 0, so the sums and the colour
                 // behind gain `x * 0 = ±0` there (only a zero's sign can change, within the
@@ -495,7 +496,7 @@ fn backward_tile<S: Simd>(
                 let dextra = row::<S>(&px.dextra[ly])[v];
                 d_alpha = simd.add_f32s(
                     simd.mul_f32s(d_alpha, t_before),
-                    simd.mul_f32s(simd.div_f32s(tfin, one_m), dextra),
+                    simd.mul_f32s(simd.mul_f32s(tfin, inv_one_m), dextra),
                 );
                 // Likewise 0 off the lanes whose alpha is below the clamp.
                 let d_alpha = simd.select_f32s(free, d_alpha, zero_f);
