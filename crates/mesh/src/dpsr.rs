@@ -34,7 +34,7 @@ use rayon::prelude::*;
 use realfft::num_complex::Complex;
 use realfft::FftNum;
 pub use reconstruct::{poisson_mesh, PoissonOptions};
-use trilinear::{mark_sampled_rows, sample_grad, scatter, PlaneBuckets};
+use trilinear::{mark_sampled_rows, sample, sample_grad, scatter, PlaneBuckets};
 
 /// The Laplacian regulariser of the spectral solve.
 const LAPLACIAN_EPS: f64 = 1e-6;
@@ -373,13 +373,15 @@ impl<T: FftNum + Float> DpsrSolver<T> {
 
     /// Step 3 (and 4) of the module docs, in place on `self.phi` (raw solve on entry).
     fn normalise(&mut self, points: &[[T; 3]]) -> Result<(), DpsrError> {
-        let r = self.op.r;
         let phi = &self.phi;
-        let partial: Vec<T> = points
+        // Summed in bucket order (the cells of the forward's points), in fixed chunks.
+        let partial: Vec<T> = self
+            .buckets
+            .cells
             .par_chunks(SUM_CHUNK)
             .map(|c| {
                 c.iter()
-                    .fold(T::zero(), |acc, &p| acc + sample_grad(phi, p, r).0)
+                    .fold(T::zero(), |acc, cell| acc + sample(phi, cell))
             })
             .collect();
         let shift =
@@ -458,7 +460,7 @@ impl<T: FftNum + Float> DpsrSolver<T> {
         // dL/dV_d = adjoint solve: forward FFT of dL/dr, conj(m_d), inverse; only sampled at
         // the points, so the inverse computes only the grid rows their corners lie on.
         tracing::trace_span!("dpsr_fft_forward").in_scope(|| self.real_to_spec())?;
-        mark_sampled_rows(&self.buckets.points, r, &mut self.sampled_rows);
+        mark_sampled_rows(&self.buckets.cells, r, &mut self.sampled_rows);
         let phi = &self.phi;
         // Position gradient of the shift: grad r(p) = 2 c grad phi(p). The gradients are
         // gathered in bucket order (points sorted by grid plane, so the 8 corner reads of
@@ -467,10 +469,10 @@ impl<T: FftNum + Float> DpsrSolver<T> {
         let two_c = cast::<T>(2.0) * corner;
         let bucketed = &self.buckets;
         let mut point_grads: Vec<[T; 3]> = bucketed
-            .points
+            .cells
             .par_iter()
-            .map(|&p| {
-                let g = sample_grad(phi, p, r).1;
+            .map(|cell| {
+                let g = sample_grad(phi, cell, r).1;
                 g.map(|x| gs_per_point * two_c * x)
             })
             .collect();
@@ -497,9 +499,9 @@ impl<T: FftNum + Float> DpsrSolver<T> {
             point_grads
                 .par_iter_mut()
                 .zip(vector_grads.par_iter_mut())
-                .zip(bucketed.points.par_iter().zip(&bucketed.vectors))
-                .for_each(|((gp, gvec), (&p, v))| {
-                    let (val, g) = sample_grad(gv, p, r);
+                .zip(bucketed.cells.par_iter().zip(&bucketed.vectors))
+                .for_each(|((gp, gvec), (cell, v))| {
+                    let (val, g) = sample_grad(gv, cell, r);
                     gvec[d] = val;
                     for a in 0..3 {
                         gp[a] = gp[a] + v[d] * g[a];

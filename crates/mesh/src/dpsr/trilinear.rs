@@ -38,55 +38,92 @@ fn wrap(i: i64, r: usize) -> usize {
     }
 }
 
-/// The 8 corner indices and weights of `p`, with the weights' gradients w.r.t. `p`.
-#[inline]
-pub(crate) fn corners<T: Float>(p: [T; 3], r: usize) -> ([usize; 8], [T; 8], [[T; 3]; 8]) {
-    let rf = T::from(r).unwrap_or_else(T::one);
-    let mut lo = [0usize; 3];
-    let mut hi = [0usize; 3];
-    let mut f = [T::zero(); 3];
-    for a in 0..3 {
-        let x = p[a] * rf;
-        let fl = floor_i64(x);
-        f[a] = x - T::from(fl).unwrap_or_else(T::zero);
-        lo[a] = wrap(fl, r);
-        hi[a] = if lo[a] + 1 == r { 0 } else { lo[a] + 1 };
-    }
-    let mut idx = [0usize; 8];
-    let mut w = [T::zero(); 8];
-    let mut dw = [[T::zero(); 3]; 8];
-    for c in 0..8 {
-        let b = [c & 1, (c >> 1) & 1, (c >> 2) & 1];
-        let n = [0, 1, 2].map(|a| if b[a] == 1 { hi[a] } else { lo[a] });
-        let wa = [0, 1, 2].map(|a| if b[a] == 1 { f[a] } else { T::one() - f[a] });
-        let da = [0, 1, 2].map(|a| if b[a] == 1 { rf } else { -rf });
-        idx[c] = (n[0] * r + n[1]) * r + n[2];
-        w[c] = wa[0] * wa[1] * wa[2];
-        dw[c] = [
-            da[0] * wa[1] * wa[2],
-            wa[0] * da[1] * wa[2],
-            wa[0] * wa[1] * da[2],
-        ];
-    }
-    (idx, w, dw)
+/// A point's trilinear cell: its 8 corner indices and weights (corner `c` takes the upper node
+/// on axis `a` where bit `a` of `c` is set), and the fractional position the weights' gradients
+/// come from. Computed once per point when the points are bucketed, then read by every scatter
+/// and sample of the iteration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Cell<T> {
+    pub(crate) idx: [u32; 8],
+    pub(crate) w: [T; 8],
+    f: [T; 3],
 }
 
-/// Points bucketed by their cell's axis-0 plane (counting sort), with the points and their
-/// vectors copied in bucket order so that scatters read memory sequentially.
+impl<T: Float> Cell<T> {
+    /// The cell of `p` on the `r^3` grid.
+    #[inline(always)]
+    pub(crate) fn of(p: [T; 3], r: usize) -> Self {
+        let rf = T::from(r).unwrap_or_else(T::one);
+        let mut lo = [0usize; 3];
+        let mut hi = [0usize; 3];
+        let mut f = [T::zero(); 3];
+        for a in 0..3 {
+            let x = p[a] * rf;
+            let fl = floor_i64(x);
+            f[a] = x - T::from(fl).unwrap_or_else(T::zero);
+            lo[a] = wrap(fl, r);
+            hi[a] = if lo[a] + 1 == r { 0 } else { lo[a] + 1 };
+        }
+        let mut idx = [0u32; 8];
+        let mut w = [T::zero(); 8];
+        for c in 0..8 {
+            let mut n = [0usize; 3];
+            let mut wa = [T::zero(); 3];
+            for a in 0..3 {
+                let upper = (c >> a) & 1 == 1;
+                n[a] = if upper { hi[a] } else { lo[a] };
+                wa[a] = if upper { f[a] } else { T::one() - f[a] };
+            }
+            idx[c] = ((n[0] * r + n[1]) * r + n[2]) as u32;
+            w[c] = wa[0] * wa[1] * wa[2];
+        }
+        Cell { idx, w, f }
+    }
+
+    /// The weights' gradients with respect to the point, `dw_c/dp`.
+    #[inline(always)]
+    fn weight_grads(&self, r: usize) -> [[T; 3]; 8] {
+        let rf = T::from(r).unwrap_or_else(T::one);
+        let mut dw = [[T::zero(); 3]; 8];
+        for (c, d) in dw.iter_mut().enumerate() {
+            let mut wa = [T::zero(); 3];
+            let mut da = [T::zero(); 3];
+            for a in 0..3 {
+                let upper = (c >> a) & 1 == 1;
+                wa[a] = if upper {
+                    self.f[a]
+                } else {
+                    T::one() - self.f[a]
+                };
+                da[a] = if upper { rf } else { -rf };
+            }
+            *d = [
+                da[0] * wa[1] * wa[2],
+                wa[0] * da[1] * wa[2],
+                wa[0] * wa[1] * da[2],
+            ];
+        }
+        dw
+    }
+}
+
+/// Points bucketed by their cell's axis-0 plane (counting sort), with their cells and vectors
+/// in bucket order so that scatters and samples read memory nearly sequentially.
 pub(crate) struct PlaneBuckets<T> {
     start: Vec<usize>,
-    pub(crate) points: Vec<[T; 3]>,
     pub(crate) vectors: Vec<[T; 3]>,
+    /// The trilinear cell of each bucketed point.
+    pub(crate) cells: Vec<Cell<T>>,
     /// The input index of each bucketed point.
     pub(crate) order: Vec<usize>,
 }
 
-impl<T: Float> PlaneBuckets<T> {
+impl<T: Float + Send + Sync> PlaneBuckets<T> {
     pub(crate) fn new() -> Self {
         Self {
             start: Vec::new(),
-            points: Vec::new(),
             vectors: Vec::new(),
+            cells: Vec::new(),
             order: Vec::new(),
         }
     }
@@ -103,8 +140,6 @@ impl<T: Float> PlaneBuckets<T> {
             self.start[i + 1] += self.start[i];
         }
         let zero = [T::zero(); 3];
-        self.points.clear();
-        self.points.resize(points.len(), zero);
         self.vectors.clear();
         self.vectors.resize(points.len(), zero);
         self.order.clear();
@@ -112,11 +147,22 @@ impl<T: Float> PlaneBuckets<T> {
         let mut fill = self.start.clone();
         for (n, (p, v)) in points.iter().zip(vectors).enumerate() {
             let i = plane(p);
-            self.points[fill[i]] = *p;
             self.vectors[fill[i]] = *v;
             self.order[fill[i]] = n;
             fill[i] += 1;
         }
+        self.cells.clear();
+        let empty = Cell {
+            idx: [0; 8],
+            w: [T::zero(); 8],
+            f: [T::zero(); 3],
+        };
+        self.cells.resize(points.len(), empty);
+        self.cells
+            .par_iter_mut()
+            .zip(&self.order)
+            .with_min_len(1024)
+            .for_each(|(c, &n)| *c = Cell::of(points[n], r));
     }
 }
 
@@ -142,12 +188,13 @@ pub(crate) fn scatter<T: Float + Send + Sync>(
                 let range = buckets.start[cell_plane]..buckets.start[cell_plane + 1];
                 for m in range {
                     let value = constant.unwrap_or(buckets.vectors[m][channel]);
-                    let (idx, w, _) = corners(buckets.points[m], r);
+                    let cell = &buckets.cells[m];
                     for c in 0..8 {
-                        let plane = idx[c] / plane_len;
+                        let n = cell.idx[c] as usize;
+                        let plane = n / plane_len;
                         if plane >= a && plane < b {
-                            let local = idx[c] - a * plane_len;
-                            g[local] = g[local] + w[c] * value;
+                            let local = n - a * plane_len;
+                            g[local] = g[local] + cell.w[c] * value;
                         }
                     }
                 }
@@ -156,27 +203,36 @@ pub(crate) fn scatter<T: Float + Send + Sync>(
 }
 
 /// Sets `rows` (one flag per grid row `(i, j)`, layout `i R + j`) to whether a trilinear
-/// corner of some point lies on the row: the rows [`sample_grad`] reads.
-pub(crate) fn mark_sampled_rows<T: Float>(points: &[[T; 3]], r: usize, rows: &mut Vec<bool>) {
+/// corner of some cell lies on the row: the rows [`sample_grad`] reads.
+pub(crate) fn mark_sampled_rows<T: Float>(cells: &[Cell<T>], r: usize, rows: &mut Vec<bool>) {
     rows.clear();
     rows.resize(r * r, false);
-    for &p in points {
-        let (idx, _, _) = corners(p, r);
-        for n in idx {
-            rows[n / r] = true;
+    for cell in cells {
+        for &n in &cell.idx {
+            rows[n as usize / r] = true;
         }
     }
 }
 
-/// Trilinear sample of `grid` at `p` and its gradient w.r.t. `p`.
-#[inline]
-pub(crate) fn sample_grad<T: Float>(grid: &[T], p: [T; 3], r: usize) -> (T, [T; 3]) {
-    let (idx, w, dw) = corners(p, r);
+/// Trilinear sample of `grid` in `cell`.
+#[inline(always)]
+pub(crate) fn sample<T: Float>(grid: &[T], cell: &Cell<T>) -> T {
+    let mut v = T::zero();
+    for c in 0..8 {
+        v = v + cell.w[c] * grid[cell.idx[c] as usize];
+    }
+    v
+}
+
+/// Trilinear sample of `grid` in `cell` and its gradient w.r.t. the point.
+#[inline(always)]
+pub(crate) fn sample_grad<T: Float>(grid: &[T], cell: &Cell<T>, r: usize) -> (T, [T; 3]) {
+    let dw = cell.weight_grads(r);
     let mut v = T::zero();
     let mut g = [T::zero(); 3];
     for c in 0..8 {
-        let x = grid[idx[c]];
-        v = v + w[c] * x;
+        let x = grid[cell.idx[c] as usize];
+        v = v + cell.w[c] * x;
         for a in 0..3 {
             g[a] = g[a] + dw[c][a] * x;
         }
