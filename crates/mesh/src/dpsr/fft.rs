@@ -126,12 +126,8 @@ impl<T: FftNum> Fft3<T> {
         out.par_chunks_mut(r * nzc).enumerate().for_each_init(
             || self.scratch(),
             |s, (j, out_j)| {
-                for i in 0..r {
-                    let row = &half[(i * r + j) * nzc..(i * r + j + 1) * nzc];
-                    for (kz, &v) in row.iter().enumerate() {
-                        s.lines[kz * r + i] = v;
-                    }
-                }
+                let row = |i: usize| &half[(i * r + j) * nzc..(i * r + j + 1) * nzc];
+                gather_transposed(row, &mut s.lines, r, nzc);
                 self.fwd.process_with_scratch(&mut s.lines, &mut s.fft);
                 sink(j, &s.lines, out_j);
             },
@@ -181,12 +177,8 @@ impl<T: FftNum> Fft3<T> {
                     rplane.fill(nan);
                     return Ok(());
                 }
-                for j in 0..r {
-                    let row = &half[(j * r + i) * nzc..(j * r + i + 1) * nzc];
-                    for (kz, &v) in row.iter().enumerate() {
-                        s.lines[kz * r + j] = v;
-                    }
-                }
+                let row = |j: usize| &half[(j * r + i) * nzc..(j * r + i + 1) * nzc];
+                gather_transposed(row, &mut s.lines, r, nzc);
                 self.inv.process_with_scratch(&mut s.lines, &mut s.fft);
                 // Back to rows [j][kz], one j at a time, for the complex-to-real transform.
                 let row = &mut s.row;
@@ -226,11 +218,33 @@ impl<T: FftNum> Fft3<T> {
     }
 }
 
+/// Side of the square blocks the transposes copy at a time: 16 complex f32 are two cache
+/// lines, so a block's reads and writes both stay in a few dozen lines.
+const BLOCK: usize = 16;
+
 /// `dst[c * rows + r] = src[r * cols + c]` for a `rows x cols` matrix.
 fn transpose<T: Copy>(src: &[T], dst: &mut [T], rows: usize, cols: usize) {
-    for (r, line) in src.chunks(cols).take(rows).enumerate() {
-        for (c, &v) in line.iter().enumerate() {
-            dst[c * rows + r] = v;
+    gather_transposed(|r| &src[r * cols..(r + 1) * cols], dst, rows, cols);
+}
+
+/// `dst[c * rows + r] = row(r)[c]` for `r < rows`, `c < cols` (each `row(r)` at least `cols`
+/// long), copied in [`BLOCK`]-square blocks: the strided writes of a plain row-by-row copy
+/// touch a new cache line per element.
+fn gather_transposed<'a, T: Copy + 'a>(
+    row: impl Fn(usize) -> &'a [T],
+    dst: &mut [T],
+    rows: usize,
+    cols: usize,
+) {
+    for r0 in (0..rows).step_by(BLOCK) {
+        let r1 = (r0 + BLOCK).min(rows);
+        for c0 in (0..cols).step_by(BLOCK) {
+            let c1 = (c0 + BLOCK).min(cols);
+            for r in r0..r1 {
+                for (c, &v) in row(r)[c0..c1].iter().enumerate() {
+                    dst[(c0 + c) * rows + r] = v;
+                }
+            }
         }
     }
 }
