@@ -1,12 +1,14 @@
 //! Which instruction set the lane kernels run on, chosen once per process at run time.
 //!
-//! The lane kernels (rows of pixels in `splat`, block rows of voxels in `mesh::tsdf`) are plain
-//! Rust loops over fixed-size rows; [`run`] compiles and calls them inside a function built for
-//! the widest instruction set the CPU has (AVX-512 or AVX2+FMA on x86-64, NEON on aarch64,
-//! through `pulp`), so one binary uses what every machine offers without a `target-cpu` flag
-//! and without `unsafe` here. Rust never fuses a multiply and an add
-//! on its own, so a lane kernel gives the same bits on every instruction set; only the order of
-//! its sums over pixels differs from the scalar reference loops.
+//! The lane kernels (rows of pixels in `splat`, written with `pulp`'s vector types; block rows
+//! of voxels in `mesh::tsdf`, plain Rust loops over fixed-size rows) run inside [`run`], which
+//! compiles and calls them inside a function built for the widest instruction set the CPU has
+//! (AVX-512 or AVX2+FMA on x86-64, NEON on aarch64, through `pulp`), so one binary uses what
+//! every machine offers without a `target-cpu` flag and without `unsafe` here. Rust never fuses
+//! a multiply and an add on its own, so a lane kernel gives the same bits on every instruction
+//! set; only the order of its sums over pixels differs from the scalar reference loops.
+//! Everything a kernel calls must be inlined into it: a closure is a separate function that does
+//! not inherit the instruction set, so vector code inside one becomes calls.
 //!
 //! `TOPOSURFEL_SIMD` (read once) overrides the choice: `reference` runs the scalar reference
 //! loops, `baseline` the lane kernels without wide instructions, `avx2` / `avx512` a narrower set
