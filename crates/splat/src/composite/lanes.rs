@@ -79,7 +79,13 @@ impl<S: Simd> Keep<S> {
 fn or_lanes<S: Simd>(v: S::u32s) -> u32 {
     let mut lanes = [0u32; TILE];
     row_u32_mut::<S>(&mut lanes)[0] = v;
-    lanes.iter().fold(0, |a, &b| a | b)
+    or_stored::<S>(&lanes)
+}
+
+/// The bitwise or of the lanes of the vector stored at the start of `row`.
+#[inline(always)]
+fn or_stored<S: Simd>(row: &[u32; TILE]) -> u32 {
+    row[..S::F32_LANES].iter().fold(0, |a, &b| a | b)
 }
 
 /// The sum of a vector's lanes (counts: exact).
@@ -338,7 +344,7 @@ fn forward_tile<S: Simd>(simd: S, splats: &[Splat<f32>], b: [usize; 4], out: Til
                 if live_bits[ly] & span == 0 {
                     continue;
                 }
-                let bits = ended[ly][..S::F32_LANES].iter().fold(0, |a, &b| a | b);
+                let bits = or_stored::<S>(&ended[ly]);
                 live_bits[ly] &= !bits;
                 live -= bits.count_ones();
             }
