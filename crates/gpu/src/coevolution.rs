@@ -1,5 +1,6 @@
 //! Stage 2's per-iteration co-evolution terms on the device, the twin of
-//! `train::stage2::coevolution::CoEvolution` as a `StepHook`: after the view's image losses,
+//! `train::stage2::coevolution::CoEvolution`, run by the wgpu executor as a plan's `MeshTerms`
+//! say: after the view's image losses,
 //! accumulate the orientation statistics, build the proxy of the current surfels
 //! ([`GpuProxyChain`]), rasterise it in the view, add the mesh depth and normal losses with their
 //! surfel-side gradient masked by the render's alpha (unless detached); after the render
@@ -20,7 +21,7 @@ use crate::raster::{rasterize_backward_device, rasterize_device, GpuRaster};
 use crate::render::GpuFrame;
 use crate::stage2_terms::{encode_masked_add, encode_zero_rotations};
 use splat::CameraF;
-use train::device::{MeshLoopSetup, MeshTerms};
+use train::backend::{MeshLoopSetup, MeshTerms};
 use train::stage2::coevolution::{MESH_NEAR, MIN_ALPHA};
 use train::stage2::mesh_loss::MeshLossValues;
 use train::stage2::MeshDepthLoss;
@@ -87,6 +88,11 @@ impl GpuCoEvolution {
         self.orientation = None;
         self.orientation = Some(GpuOrientation::upload(ctx, signs, view_acc)?);
         Ok(())
+    }
+
+    /// Faces of the last successful build (0 before one).
+    pub fn face_count(&self) -> usize {
+        self.chain.face_count()
     }
 
     /// The view accumulators.

@@ -796,8 +796,8 @@ mod tests {
             &m.gt,
             &cam,
             &cpu_weight,
-            &config(SCALE),
-            true,
+            config(SCALE).lambda_dssim as f32,
+            SCALE,
             None,
             &mut grads,
         )
@@ -1006,8 +1006,8 @@ mod tests {
                 &gt_out.rgb,
                 &cam,
                 &cpu_weight,
-                &config,
-                true,
+                config.lambda_dssim as f32,
+                config.single_view_weight as f32,
                 None,
                 &mut grads,
             )

@@ -96,7 +96,7 @@
 //!   coevolution::CoEvolution`): orientation statistics, proxy, raster, mesh losses and the
 //!   mesh-side backward into the surfels, rotation freeze.
 //!
-//! - The trainer's device backend, [`warmup::GpuWarmup`] (`train::DeviceBackend`): `train
+//! - The trainer's wgpu executor, [`backend::WgpuBackend`] (`train::Backend`): `train
 //!   --backend wgpu` runs every iteration of both stages here (render, L1 + SSIM with exposure,
 //!   single-view, multi-view, scale and mesh losses, backwards, density accumulators, Adam) with
 //!   the model resident; density control, the orientation refresh and the mesh-guided density
@@ -104,6 +104,7 @@
 //!   mesh and the evaluation (the device TSDF integration is not wired into them yet).
 
 pub mod adam;
+pub mod backend;
 pub mod backward;
 pub mod bins;
 pub mod buffers;
@@ -135,7 +136,6 @@ pub mod surfel_terms;
 #[cfg(test)]
 mod test_scenes;
 pub mod tsdf;
-pub mod warmup;
 
 pub use backward::{render_backward, render_backward_device, GpuSurfelGrads};
 pub use context::{testing, GpuContext};

@@ -5,7 +5,7 @@
 //! [`GpuMultiViewLoss::sample`], [`GpuMultiViewLoss::encode_ncc`], [`GpuGreyImage`]) and
 //! `train::step::add_parameter_grads` ([`encode_add_parameter_grads`]).
 //!
-//! One step, as the CPU trainer's `step_with`:
+//! One step, as the CPU backend's (`train::cpu_backend::CpuBackend`):
 //! 1. Geometric term (`shaders/multiview_geometric.wgsl`), one submission: per reference pixel
 //!    the forward-backward reprojection through the neighbour's plane depth, the mask and its
 //!    weights ([`GpuMultiViewLoss::geo`], [`GpuMultiViewLoss::mask`]); the value by fixed-order
@@ -327,34 +327,8 @@ impl GpuGreyImage {
     }
 }
 
-/// The settings of the multi-view losses, in the f32 the CPU trainer converts them to.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct MultiViewSettings {
-    /// Weight of the geometric term (its gradients are scaled by it).
-    pub geo_weight: f32,
-    /// Weight of the NCC term; at or below 0 the term, its sampling and its read-back are off.
-    pub ncc_weight: f32,
-    /// Forward-backward error threshold in pixels.
-    pub max_error: f32,
-    /// Most NCC samples per step.
-    pub max_samples: usize,
-    /// Grey image scale (`grey_size`).
-    pub ncc_scale: f64,
-}
-
-impl MultiViewSettings {
-    /// The trainer's settings (`multi_view_geo_weight`, `multi_view_ncc_weight`,
-    /// `multi_view_max_error`, `multi_view_samples`, `ncc_scale`).
-    pub fn of_config(config: &TrainConfig) -> Self {
-        Self {
-            geo_weight: config.multi_view_geo_weight as f32,
-            ncc_weight: config.multi_view_ncc_weight as f32,
-            max_error: config.multi_view_max_error as f32,
-            max_samples: config.multi_view_samples,
-            ncc_scale: config.ncc_scale,
-        }
-    }
-}
+/// The settings of the multi-view losses: the trainer's plan type, stated once.
+pub use train::backend::MultiViewSettings;
 
 /// The two device renders of a step, their scene cameras (the renders' cameras) and the grey
 /// images of both views at [`MultiViewSettings::ncc_scale`].
@@ -891,6 +865,7 @@ mod tests {
     use train::step::{
         multi_view_losses, LossValues, MultiViewGrads, MultiViewInputs, OutputGrads,
     };
+    use train::TrainConfig;
 
     /// A `width x height` camera at `centre` looking at `target` (OpenCV axes), focal 1.1 w,
     /// principal point a little off centre.
@@ -1082,7 +1057,7 @@ mod tests {
         multi_view_losses(
             &r.out,
             &inputs,
-            config,
+            &config.multi_view_settings(),
             &mut rng,
             &mut grads,
             &mut mv,
@@ -1122,7 +1097,7 @@ mod tests {
             ),
         ];
         for (ref_size, nb_size, nb_centre, config, seed) in cases {
-            let settings = MultiViewSettings::of_config(&config);
+            let settings = config.multi_view_settings();
             let ref_cam = look_at(
                 "reference",
                 DVec3::new(0.3, 0.2, 3.4),
@@ -1343,7 +1318,7 @@ mod tests {
         );
         let n = 64 * 48;
         let config = config(0.5, 0.5, 1.0, 10, 1.0);
-        let settings = MultiViewSettings::of_config(&config);
+        let settings = config.multi_view_settings();
         let mut init_rng = SplitMix64::new(3);
         let initial: Vec<f32> = (0..upstream_len(n))
             .map(|_| init_rng.range_f32(-1.0, 1.0))
@@ -1466,7 +1441,7 @@ mod tests {
             1.0,
         );
         let n = (w * h) as usize;
-        let settings = MultiViewSettings::of_config(&config(0.5, 0.5, 1.0, 10, 1.0));
+        let settings = config(0.5, 0.5, 1.0, 10, 1.0).multi_view_settings();
         let upstream = storage_zeroed::<f32>(&ctx, "upstream", upstream_len(n)).expect("alloc");
         let mut rng = Rng::new(1);
         let mut loss = GpuMultiViewLoss::new(&ctx, (w as usize, h as usize), (w as usize, 31))

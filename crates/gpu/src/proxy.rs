@@ -136,6 +136,11 @@ impl GpuProxyChain {
         Ok(true)
     }
 
+    /// Faces of the last build (0 before a successful one).
+    pub fn face_count(&self) -> usize {
+        self.built.as_ref().map_or(0, |b| b.mesh.triangle_count)
+    }
+
     /// The last build's world mesh for the rasteriser (`None` before a successful build).
     pub fn mesh_buffers(&self) -> Option<MeshBuffers<'_>> {
         self.built.as_ref().map(|b| world_mesh(&b.mesh, &b.world))

@@ -1,4 +1,4 @@
-//! Three small per-iteration terms of the CPU trainer (`train::trainer::Trainer::step_with`) on
+//! Three small per-iteration terms of the CPU backend (`train::cpu_backend::CpuBackend::step`) on
 //! the device, so a GPU step can keep them there without reading gradients back:
 //!
 //! - [`GpuDensityStats`]: the densification accumulators, twin of

@@ -6,8 +6,8 @@
 //! and, step by step over short runs with `--exposure` and with the multi-view losses, of the
 //! losses and learnt exposures; and a whole run with stage 2 on the device.
 
+use gpu::backend::WgpuBackend;
 use gpu::testing::test_context;
-use gpu::warmup::GpuWarmup;
 use train::stage2::Stage2Config;
 use train::synthetic::{sphere_chamfer, sphere_scene};
 use train::{warmup, RunOptions, RunSummary, TrainConfig, Trainer};
@@ -51,7 +51,7 @@ fn run(
 ) -> (RunSummary, f64, f64, tempfile::TempDir) {
     let dir = tempfile::tempdir().expect("tmp");
     let options = RunOptions {
-        device: device.then_some(GpuWarmup::open as train::DeviceFactory),
+        backend: device.then_some(WgpuBackend::open as train::BackendFactory),
         ..RunOptions::default()
     };
     let mut quiet = |_: &train::StepReport, _: usize| {};
@@ -116,10 +116,10 @@ fn device_steps_with_the_multi_view_losses_follow_the_cpu_steps() {
         ..config()
     };
     let mut cpu = Trainer::new(&scene, config.clone()).expect("cpu trainer");
-    let device = GpuWarmup::open().expect("device");
+    let device = WgpuBackend::open().expect("device");
     let mut gpu = Trainer::new(&scene, config)
         .expect("trainer")
-        .with_device(device)
+        .with_backend(device)
         .expect("device trainer");
     let (mut geo, mut ncc, mut total) = (Vec::new(), Vec::new(), 0.0f64);
     while !cpu.finished() {
@@ -176,10 +176,10 @@ fn device_steps_with_exposure_follow_the_cpu_steps() {
         ..config()
     };
     let mut cpu = Trainer::new(&scene, config.clone()).expect("cpu trainer");
-    let device = GpuWarmup::open().expect("device");
+    let device = WgpuBackend::open().expect("device");
     let mut gpu = Trainer::new(&scene, config)
         .expect("trainer")
-        .with_device(device)
+        .with_backend(device)
         .expect("device trainer");
     let mut worst = 0.0f64;
     while !cpu.finished() {
@@ -226,7 +226,7 @@ fn a_resumed_wgpu_warmup_equals_the_uninterrupted_one() {
     };
     let options = RunOptions {
         no_mesh: true,
-        device: Some(GpuWarmup::open),
+        backend: Some(WgpuBackend::open),
         ..RunOptions::default()
     };
     let mut quiet = |_: &train::StepReport, _: usize| {};
@@ -330,7 +330,7 @@ fn a_wgpu_run_stopped_inside_stage_two_resumes_to_the_uninterrupted_result() {
         ..config()
     };
     let options = RunOptions {
-        device: Some(GpuWarmup::open),
+        backend: Some(WgpuBackend::open),
         ..RunOptions::default()
     };
     let mut quiet = |_: &train::StepReport, _: usize| {};

@@ -497,6 +497,17 @@ impl Preset {
 }
 
 impl TrainConfig {
+    /// The multi-view losses' weights and sampling.
+    pub fn multi_view_settings(&self) -> crate::backend::MultiViewSettings {
+        crate::backend::MultiViewSettings {
+            geo_weight: self.multi_view_geo_weight as f32,
+            ncc_weight: self.multi_view_ncc_weight as f32,
+            max_error: self.multi_view_max_error as f32,
+            max_samples: self.multi_view_samples,
+            ncc_scale: self.ncc_scale,
+        }
+    }
+
     /// The neighbour selection of the multi-view losses.
     pub fn neighbour_params(&self) -> scene::NeighbourParams {
         scene::NeighbourParams {

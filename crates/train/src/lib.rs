@@ -7,10 +7,11 @@ pub mod rng;
 
 pub use losses::{psnr, ssim};
 pub mod adam;
+pub mod backend;
 pub mod checkpoint;
 pub mod config;
+pub mod cpu_backend;
 pub mod density;
-pub mod device;
 pub mod error;
 pub mod exposure;
 pub mod extract;
@@ -23,9 +24,10 @@ pub mod synthetic;
 pub mod trainer;
 pub mod warmup;
 
+pub use backend::{Backend, BackendFactory, StepOutcome, StepPlan};
 pub use config::{Clusters, MeshConfig, Preset, TrainConfig, TsdfDepth};
-pub use device::{DeviceBackend, DeviceFactory, DeviceJob, DeviceOutcome};
+pub use cpu_backend::CpuBackend;
 pub use error::TrainError;
 pub use model::Model;
-pub use trainer::{StepHook, StepReport, Trainer, TrainerState};
+pub use trainer::{StepReport, Trainer, TrainerState};
 pub use warmup::{from_warmup, resume, warmup, RunOptions, RunSummary};

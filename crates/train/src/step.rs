@@ -4,6 +4,7 @@
 //! Adam update of every parameter group.
 
 use crate::adam::{adam_step, log_linear_lr, AdamSettings};
+use crate::backend::MultiViewSettings;
 use crate::config::TrainConfig;
 use crate::losses::multiview::{
     geometric_loss, grey_size, ncc_loss, sample_pixels, MultiViewError, MultiViewScratch,
@@ -46,11 +47,11 @@ pub struct OutputGrads {
 
 /// Pixels with less accumulated opacity than this get no plane-depth gradient: the plane depth
 /// `D / -(N . r)` has a near-singular derivative where `N` is almost zero.
-const DEPTH_GRADIENT_MIN_ALPHA: f32 = 0.1;
+pub const DEPTH_GRADIENT_MIN_ALPHA: f32 = 0.1;
 
 /// Photometric and single-view losses of `out` against the ground truth `gt` (HWC RGB), with
 /// `edge_weight` the single-view weight map of the view (see `losses::edge_weight`).
-/// `single_view` switches the depth-normal term on. With `exposure` (the view's `[a, b]`) the L1
+/// `single_view_weight` (0: off) weights the depth-normal term. With `exposure` (the view's `[a, b]`) the L1
 /// term compares `exp(a) rgb + b` with `gt` (SSIM keeps the raw render, PGSR) and
 /// `grads.d_exposure` receives its gradient; `LossValues::l1` is then the compensated L1.
 #[allow(clippy::too_many_arguments)]
@@ -59,8 +60,8 @@ pub fn image_losses(
     gt: &[f32],
     camera: &CameraF<f32>,
     edge_weight: &[f32],
-    config: &TrainConfig,
-    single_view: bool,
+    lambda_dssim: f32,
+    single_view_weight: f32,
     exposure: Option<[f32; 2]>,
     grads: &mut OutputGrads,
 ) -> Result<LossValues, splat::RenderError> {
@@ -69,7 +70,7 @@ pub fn image_losses(
     grads.d_rgb.resize(3 * n, 0.0);
     grads.scratch.resize(3 * n, 0.0);
     grads.d_exposure = [0.0; 2];
-    let lambda = config.lambda_dssim as f32;
+    let lambda = lambda_dssim;
     let rgb = match exposure {
         None => {
             grads.compensated.clear();
@@ -111,7 +112,7 @@ pub fn image_losses(
     grads.d_normal.clear();
     grads.d_depth.clear();
     grads.d_distance.clear();
-    if single_view && config.single_view_weight > 0.0 {
+    if single_view_weight > 0.0 {
         let raw = splat::depth_normal(&out.depth, camera)?;
         // depth_normal * detached alpha, as PGSR.
         let dn: Vec<f32> = raw
@@ -123,7 +124,7 @@ pub fn image_losses(
         grads.d_normal.fill(0.0);
         grads.d_depth_normal.resize(3 * n, 0.0);
         grads.d_depth_normal.fill(0.0);
-        let weight = config.single_view_weight as f32;
+        let weight = single_view_weight;
         let sv = depth_normal_loss(
             &out.normal,
             &dn,
@@ -165,7 +166,7 @@ pub struct MultiViewInputs<'a> {
     pub neighbour: &'a scene::Camera,
     /// The neighbour's render (same settings as the reference's).
     pub neighbour_out: &'a RenderOutput,
-    /// Grey images of both views at `losses::multiview::grey_size(.., config.ncc_scale)`.
+    /// Grey images of both views at `losses::multiview::grey_size(.., settings.ncc_scale)`.
     pub reference_grey: &'a [f32],
     pub neighbour_grey: &'a [f32],
 }
@@ -188,7 +189,7 @@ fn add_where_covered(dst: &mut Vec<f32>, src: &[f32], alpha: &[f32], channels: u
 pub fn multi_view_losses(
     out: &RenderOutput,
     inputs: &MultiViewInputs<'_>,
-    config: &TrainConfig,
+    settings: &MultiViewSettings,
     rng: &mut Rng,
     grads: &mut OutputGrads,
     mv: &mut MultiViewGrads,
@@ -204,12 +205,12 @@ pub fn multi_view_losses(
     };
     reset(&mut mv.reference_d_depth, n);
     reset(&mut mv.d_depth, nn);
-    let geo_weight = config.multi_view_geo_weight as f32;
+    let geo_weight = settings.geo_weight;
     let geo = geometric_loss(
         &pair,
         &out.depth,
         &nout.depth,
-        config.multi_view_max_error as f32,
+        settings.max_error,
         geo_weight,
         &mut mv.reference_d_depth,
         &mut mv.d_depth,
@@ -224,10 +225,10 @@ pub fn multi_view_losses(
     }
     add_where_covered(&mut grads.d_depth, &mv.reference_d_depth, &out.alpha, 1);
 
-    let ncc_weight = config.multi_view_ncc_weight as f32;
+    let ncc_weight = settings.ncc_weight;
     if ncc_weight > 0.0 && geo.count > 0 {
-        let ref_size = grey_size(out.width, out.height, config.ncc_scale);
-        let nbr_size = grey_size(nout.width, nout.height, config.ncc_scale);
+        let ref_size = grey_size(out.width, out.height, settings.ncc_scale);
+        let nbr_size = grey_size(nout.width, nout.height, settings.ncc_scale);
         let grey_pair = pair.resized(ref_size, nbr_size);
         let ncc_in = NccInputs {
             grey_pair: &grey_pair,
@@ -239,7 +240,7 @@ pub fn multi_view_losses(
             distance: &out.distance,
         };
         let s = &mut mv.scratch;
-        sample_pixels(&s.geo, config.multi_view_samples, rng, &mut s.samples);
+        sample_pixels(&s.geo, settings.max_samples, rng, &mut s.samples);
         reset(&mut mv.reference_d_normal, 3 * n);
         reset(&mut mv.reference_d_distance, n);
         let ncc = ncc_loss(

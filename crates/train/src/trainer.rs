@@ -1,52 +1,24 @@
-//! `Trainer`: the warm-up's state machine behind a narrow interface (`new`, `step`, `model`,
-//! checkpoint state), so a GPU backend or the stage-2 co-evolution can drive the same loop.
-//! One `step` = pick the next view (shuffled, without replacement), render, losses, backward,
-//! Adam, then the density control that is due at this iteration. With the multi-view losses on,
-//! a neighbour view (drawn with the trainer's generator from PGSR's neighbour list) is rendered
-//! too, and its backward adds into the surfel gradients. With `--exposure` the view's learnt
-//! exposure (see [`crate::exposure`]) enters the L1 term and is stepped by its own Adam group.
+//! `Trainer`: the training loop's state machine behind a narrow interface (`new`, `step`,
+//! `model`, checkpoint state), for both stages and any [`Backend`]. One step = pick the next view
+//! (shuffled, without replacement), draw the multi-view neighbour (with the trainer's generator,
+//! from PGSR's neighbour list), decide the step's losses, weights and rates as a
+//! [`StepPlan`], let the backend execute it, then step the view's learnt exposure (see
+//! [`crate::exposure`]) and run the density control that is due, on the host.
 
+use crate::backend::{Backend, MeshLoopSetup, MeshTerms, MultiViewPlan, StepPlan};
 use crate::config::TrainConfig;
+use crate::cpu_backend::CpuBackend;
 use crate::density::{densify_and_prune, reset_opacity, trim_by_views, DensifyStats};
-use crate::device::{DeviceBackend, DeviceJob, MeshTerms, MultiViewJob};
 use crate::error::TrainError;
 use crate::exposure::Exposure;
 use crate::init;
-use crate::losses::multiview::{grey_image, grey_size};
-use crate::losses::{edge_weight, psnr};
 use crate::model::Model;
 use crate::rng::Rng;
-use crate::step::{
-    accumulate_density_stats, add_parameter_grads, add_scale_loss, image_losses, multi_view_losses,
-    optimiser_step, LearningRates, LossValues, MultiViewGrads, MultiViewInputs, OutputGrads,
-};
+use crate::stage2::coevolution::CoTimes;
+use crate::step::{LearningRates, LossValues};
 use scene::Scene;
-use splat::{CameraF, RenderGrads, RenderSettings, RenderState, SurfelGrads};
+use splat::RenderSettings;
 use std::time::Instant;
-
-/// Extra terms a later stage adds to the warm-up's step (stage 2's mesh losses): called once the
-/// image (and multi-view) losses of the view are known, and once the render's backward is done.
-pub trait StepHook {
-    /// Adds loss values and upstream gradients of the render outputs (`grads`, resized by the
-    /// hook where empty) for the view `camera` rendered as `out` at 1-based `iteration`.
-    fn after_losses(
-        &mut self,
-        iteration: usize,
-        camera: &scene::Camera,
-        out: &splat::RenderOutput,
-        model: &Model,
-        grads: &mut OutputGrads,
-        losses: &mut LossValues,
-    ) -> Result<(), TrainError>;
-
-    /// Adds parameter gradients (or masks them) before the optimiser step.
-    fn add_surfel_grads(
-        &mut self,
-        iteration: usize,
-        model: &Model,
-        grads: &mut splat::SurfelGrads,
-    ) -> Result<(), TrainError>;
-}
 
 /// Seconds spent in each phase of one step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -71,8 +43,16 @@ pub struct StepReport {
     pub densify: Option<DensifyStats>,
     pub trimmed: usize,
     pub times: PhaseTimes,
-    /// Stage 2's mesh losses when a device ran them (the CPU's are in its hook).
+    /// Stage 2's mesh losses (zero count when inactive or without a proxy).
     pub mesh: crate::stage2::mesh_loss::MeshLossValues,
+    /// Seconds per part of stage 2's mesh terms (zero where the backend does not measure them).
+    pub mesh_times: CoTimes,
+    /// Faces of the proxy built in this step (0: none built).
+    pub proxy_faces: usize,
+    /// The means just before this step's density control changed the surfels (`None`: it did
+    /// not): the rows of per-surfel state kept beside the model (stage 2's orientation) are
+    /// remapped from these.
+    pub pre_density_means: Option<Vec<[f32; 3]>>,
 }
 
 /// The resumable part of a trainer (everything but the scene and buffers).
@@ -89,50 +69,17 @@ pub struct TrainerState {
     pub exposure: Exposure,
 }
 
-/// The warm-up trainer over a loaded scene.
+/// The trainer over a loaded scene.
 pub struct Trainer<'a> {
     scene: &'a Scene,
     config: TrainConfig,
     pub state: TrainerState,
-    render_state: RenderState,
-    grads: OutputGrads,
-    /// Per training view, the single-view edge weight (computed on first use).
-    weights: Vec<Option<Vec<f32>>>,
     /// Per training view, its PGSR neighbour views (indices into `scene.train`).
     neighbours: Vec<Vec<usize>>,
-    /// Per training view, the NCC grey image at `ncc_scale` (computed on first use).
-    greys: Vec<Option<Vec<f32>>>,
-    neighbour_state: RenderState,
-    /// The parameter gradients of the step and of the neighbour's depth (reused every step).
-    surfel_grads: SurfelGrads,
-    neighbour_grads: SurfelGrads,
-    multi_view: MultiViewGrads,
-    /// The device running the iterations (`None`: this host, [`Self::step_with`]'s CPU path).
-    device: Option<Box<dyn DeviceBackend>>,
-    /// Whether the device's model has moved on since `state.model` was last downloaded.
+    /// The executor of the steps ([`CpuBackend`] unless [`Self::with_backend`]).
+    backend: Box<dyn Backend>,
+    /// Whether the backend's model has moved on since `state.model` was last downloaded.
     host_stale: bool,
-    /// On a device, the means before the last step's density control changed the surfels (for
-    /// stage 2's orientation remap).
-    pre_density_means: Option<Vec<[f32; 3]>>,
-}
-
-/// Makes sure `greys[i]` holds view `i`'s grey image at `ncc_scale`.
-fn ensure_grey(
-    greys: &mut [Option<Vec<f32>>],
-    view: &scene::View,
-    i: usize,
-    ncc_scale: f64,
-) -> Result<(), TrainError> {
-    if greys[i].is_some() {
-        return Ok(());
-    }
-    let (w, h) = (view.image.width as usize, view.image.height as usize);
-    let (gw, gh) = grey_size(w, h, ncc_scale);
-    let mut grey = Vec::new();
-    grey_image(&view.image.data, w, h, gw, gh, &mut grey)
-        .map_err(|e| TrainError::Scene(format!("view '{}': {e}", view.camera.name)))?;
-    greys[i] = Some(grey);
-    Ok(())
 }
 
 /// The density-control operations due after an iteration.
@@ -217,80 +164,85 @@ impl<'a> Trainer<'a> {
         let cameras = scene.train.iter().map(|v| &v.camera);
         Self {
             neighbours: scene::neighbours(cameras, &config.neighbour_params()),
-            greys: vec![None; scene.train.len()],
-            neighbour_state: RenderState::default(),
-            surfel_grads: SurfelGrads::default(),
-            neighbour_grads: SurfelGrads::default(),
-            multi_view: MultiViewGrads::default(),
-            weights: vec![None; scene.train.len()],
             scene,
             config,
             state,
-            render_state: RenderState::default(),
-            grads: OutputGrads::default(),
-            device: None,
+            backend: Box::new(CpuBackend::new()),
             host_stale: false,
-            pre_density_means: None,
         }
     }
 
-    /// Runs the iterations on `device` from now on (the model is uploaded to it).
-    pub fn with_device(mut self, mut device: Box<dyn DeviceBackend>) -> Result<Self, TrainError> {
+    /// Runs the iterations on `backend` from now on (the model is uploaded to it).
+    pub fn with_backend(mut self, mut backend: Box<dyn Backend>) -> Result<Self, TrainError> {
         self.sync()?;
-        device.upload(&self.state.model)?;
-        self.device = Some(device);
+        backend.upload(&self.state.model)?;
+        self.backend = backend;
         Ok(self)
     }
 
     /// The backend running the iterations, for logs.
     pub fn backend(&self) -> String {
-        match &self.device {
-            Some(d) => d.describe(),
-            None => "cpu".into(),
-        }
+        self.backend.describe()
     }
 
-    /// Brings `state` up to date with the device's model (nothing to do on the CPU). Call before
-    /// reading [`Self::model`] or `state` after device steps.
+    /// Brings `state` up to date with the backend's model. Call before reading
+    /// [`Self::model`] or `state` after steps on a resident backend.
     pub fn sync(&mut self) -> Result<(), TrainError> {
-        if let (Some(device), true) = (self.device.as_mut(), self.host_stale) {
-            device.download(&mut self.state.model)?;
+        if self.host_stale {
+            self.backend.download(&mut self.state.model)?;
             self.host_stale = false;
             self.state.model.check_finite(self.state.iteration)?;
         }
         Ok(())
     }
 
-    /// The device running the iterations, if any.
-    pub fn device_mut(&mut self) -> Option<&mut (dyn DeviceBackend + 'static)> {
-        self.device.as_deref_mut()
-    }
-
-    /// Uploads `state.model` to the device after the host changed it (nothing on the CPU).
+    /// Uploads `state.model` to the backend after the host changed it.
     pub fn upload_model(&mut self) -> Result<(), TrainError> {
-        if let Some(d) = self.device.as_mut() {
-            d.upload(&self.state.model)?;
-            self.host_stale = false;
-        }
+        self.backend.upload(&self.state.model)?;
+        self.host_stale = false;
         Ok(())
     }
 
-    /// The means before the density control of the last device step that changed the surfels.
-    pub fn take_pre_density_means(&mut self) -> Option<Vec<[f32; 3]>> {
-        self.pre_density_means.take()
+    /// Moves the backend off this trainer (its final state synced to the host first), so that
+    /// a later stage can run with it; this trainer goes on with a fresh [`CpuBackend`].
+    pub fn take_backend(&mut self) -> Result<Box<dyn Backend>, TrainError> {
+        self.sync()?;
+        Ok(std::mem::replace(
+            &mut self.backend,
+            Box::new(CpuBackend::new()),
+        ))
     }
 
-    /// One stage-2 iteration on the device with the mesh `terms` (the device twin of
-    /// [`Self::step_with`] and the `CoEvolution` hook).
-    pub fn step_mesh(&mut self, terms: MeshTerms) -> Result<StepReport, TrainError> {
-        if self.device.is_none() {
-            return Err(TrainError::Config(
-                "step_mesh needs a device backend (the CPU runs the CoEvolution hook)".into(),
-            ));
-        }
-        let iteration = self.state.iteration + 1;
-        self.advance_sh_degree(iteration);
-        self.device_step(iteration, Some(terms))
+    /// Sets up stage 2's proxy chain on the backend with the orientation rows `signs` and
+    /// `view_acc` (one per surfel).
+    pub fn start_mesh_loop(
+        &mut self,
+        setup: &MeshLoopSetup<'_>,
+        signs: &[f32],
+        view_acc: &[[f32; 3]],
+    ) -> Result<(), TrainError> {
+        self.backend.start_mesh_loop(setup)?;
+        self.backend.upload_orientation(signs, view_acc)
+    }
+
+    /// Makes `signs` and `view_acc` the backend's orientation state.
+    pub fn upload_orientation(
+        &mut self,
+        signs: &[f32],
+        view_acc: &[[f32; 3]],
+    ) -> Result<(), TrainError> {
+        self.backend.upload_orientation(signs, view_acc)
+    }
+
+    /// The backend's orientation view accumulators.
+    pub fn download_view_acc(&mut self) -> Result<Vec<[f32; 3]>, TrainError> {
+        self.backend.download_view_acc()
+    }
+
+    /// The proxy mesh of the current surfels (`None` when empty); needs
+    /// [`Self::start_mesh_loop`].
+    pub fn proxy_mesh(&mut self) -> Result<Option<mesh::Mesh>, TrainError> {
+        self.backend.proxy_mesh(&self.state.model)
     }
 
     fn advance_sh_degree(&mut self, iteration: usize) {
@@ -303,19 +255,12 @@ impl<'a> Trainer<'a> {
         }
     }
 
-    /// Moves the device off this trainer (its final state synced to the host first), so that a
-    /// later stage can run with it.
-    pub fn take_device(&mut self) -> Result<Option<Box<dyn DeviceBackend>>, TrainError> {
-        self.sync()?;
-        Ok(self.device.take())
-    }
-
     /// The configuration.
     pub fn config(&self) -> &TrainConfig {
         &self.config
     }
 
-    /// The current model (on a device backend: as of the last [`Self::sync`]).
+    /// The current model (on a resident backend: as of the last [`Self::sync`]).
     pub fn model(&self) -> &Model {
         &self.state.model
     }
@@ -345,267 +290,19 @@ impl<'a> Trainer<'a> {
 
     /// Runs one iteration.
     pub fn step(&mut self) -> Result<StepReport, TrainError> {
-        self.step_with(None)
+        self.step_mesh(None)
     }
 
-    /// Runs one iteration with `hook`'s extra loss terms (stage 2's mesh losses).
-    pub fn step_with(
-        &mut self,
-        mut hook: Option<&mut dyn StepHook>,
-    ) -> Result<StepReport, TrainError> {
+    /// Runs one iteration with stage 2's `mesh` terms (`None`: the warm-up's step).
+    pub fn step_mesh(&mut self, mesh: Option<MeshTerms>) -> Result<StepReport, TrainError> {
         let iteration = self.state.iteration + 1;
-        let extent = self.scene.extent;
         let _span = tracing::trace_span!("train_step", iteration).entered();
         self.advance_sh_degree(iteration);
-        if self.device.is_some() {
-            if hook.is_some() {
-                return Err(TrainError::Config(
-                    "a step hook runs on the CPU: on a device, stage 2 calls step_mesh".into(),
-                ));
-            }
-            return self.device_step(iteration, None);
-        }
-        let v = self.next_view();
-        let view = &self.scene.train[v];
-        let camera = &view.camera;
-        let settings = render_settings_of(&self.config, self.state.model.sh_degree);
-        let mut times = PhaseTimes::default();
-
-        let t = Instant::now();
-        let out = splat::render(
-            &self.state.model.surfels,
-            camera,
-            &settings,
-            &mut self.render_state,
-        )?;
-        times.render = t.elapsed().as_secs_f64();
-
-        let t = Instant::now();
-        let (w, h) = (out.width, out.height);
-        let single_view = iteration >= self.config.single_view_from;
-        if single_view && self.weights[v].is_none() {
-            let mut wt = vec![0.0; w * h];
-            edge_weight(&view.image.data, w, h, 3, &mut wt);
-            self.weights[v] = Some(wt);
-        }
-        let weight = self.weights[v].as_deref().unwrap_or(&[]);
-        let camf = CameraF::new(camera);
-        let exposure = if self.config.exposure {
-            let e = &self.state.exposure;
-            if e.len() != self.scene.train.len() || !e.is_consistent() {
-                return Err(TrainError::Scene(format!(
-                    "the exposure state has {} images, the scene {} training views",
-                    e.len(),
-                    self.scene.train.len()
-                )));
-            }
-            Some(e.get(v))
-        } else {
-            None
-        };
-        let mut losses = image_losses(
-            &out,
-            &view.image.data,
-            &camf,
-            weight,
-            &self.config,
-            single_view,
-            exposure,
-            &mut self.grads,
-        )?;
-        let psnr = psnr(&out.rgb, &view.image.data);
-        times.losses = t.elapsed().as_secs_f64();
-
-        let c = &self.config;
-        let multi_view = iteration >= c.multi_view_from
-            && (c.multi_view_geo_weight > 0.0 || c.multi_view_ncc_weight > 0.0)
-            && !self.neighbours[v].is_empty();
-        let neighbour = if multi_view {
-            let list = &self.neighbours[v];
-            Some(list[self.state.rng.below(list.len())])
-        } else {
-            None
-        };
-        if let Some(j) = neighbour {
-            let nview = &self.scene.train[j];
-            let t = Instant::now();
-            let nout = splat::render(
-                &self.state.model.surfels,
-                &nview.camera,
-                &settings,
-                &mut self.neighbour_state,
-            )?;
-            times.render += t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            ensure_grey(&mut self.greys, view, v, c.ncc_scale)?;
-            ensure_grey(&mut self.greys, nview, j, c.ncc_scale)?;
-            let inputs = MultiViewInputs {
-                reference: camera,
-                neighbour: &nview.camera,
-                neighbour_out: &nout,
-                reference_grey: self.greys[v].as_deref().unwrap_or(&[]),
-                neighbour_grey: self.greys[j].as_deref().unwrap_or(&[]),
-            };
-            multi_view_losses(
-                &out,
-                &inputs,
-                c,
-                &mut self.state.rng,
-                &mut self.grads,
-                &mut self.multi_view,
-                &mut losses,
-            )
-            .map_err(|e| TrainError::Scene(format!("view '{}': {e}", camera.name)))?;
-            times.losses += t.elapsed().as_secs_f64();
-        }
-
-        if let Some(h) = hook.as_deref_mut() {
-            let t = Instant::now();
-            h.after_losses(
-                iteration,
-                camera,
-                &out,
-                &self.state.model,
-                &mut self.grads,
-                &mut losses,
-            )?;
-            times.losses += t.elapsed().as_secs_f64();
-        }
-
-        let t = Instant::now();
-        let grads_in = RenderGrads {
-            d_rgb: &self.grads.d_rgb,
-            d_normal: &self.grads.d_normal,
-            d_depth: &self.grads.d_depth,
-            d_distance: &self.grads.d_distance,
-            ..RenderGrads::default()
-        };
-        let grads = &mut self.surfel_grads;
-        splat::render_backward_into(
-            &self.state.model.surfels,
-            camera,
-            &settings,
-            &mut self.render_state,
-            &grads_in,
-            grads,
-        )?;
-        if let Some(j) = neighbour.filter(|_| self.config.multi_view_geo_weight > 0.0) {
-            splat::render_backward_into(
-                &self.state.model.surfels,
-                &self.scene.train[j].camera,
-                &settings,
-                &mut self.neighbour_state,
-                &RenderGrads {
-                    d_depth: &self.multi_view.d_depth,
-                    ..RenderGrads::default()
-                },
-                &mut self.neighbour_grads,
-            )?;
-            add_parameter_grads(grads, &self.neighbour_grads);
-        }
-        let visible = out.visibility();
-        losses.scale = add_scale_loss(
-            &self.state.model,
-            &visible,
-            self.config.scale_loss_weight,
-            grads,
-        );
-        losses.total += self.config.scale_loss_weight * losses.scale;
-        if let Some(h) = hook {
-            h.add_surfel_grads(iteration, &self.state.model, grads)?;
-        }
-        times.backward = t.elapsed().as_secs_f64();
-        if !losses.total.is_finite() {
-            return Err(non_finite(iteration, "loss", losses.total, &camera.name));
-        }
-        for (name, values) in [
-            ("gradient of means", grads.means.as_flattened()),
-            ("gradient of rotations", grads.rotations.as_flattened()),
-            ("gradient of log_scales", grads.log_scales.as_flattened()),
-            ("gradient of opacity_logits", &grads.opacity_logits[..]),
-            ("gradient of sh", grads.sh.as_flattened()),
-        ] {
-            if let Some(x) = values.iter().find(|x| !x.is_finite()) {
-                return Err(non_finite(iteration, name, f64::from(*x), &camera.name));
-            }
-        }
-        if let Some(x) = self.grads.d_exposure.iter().find(|x| !x.is_finite()) {
-            let name = "gradient of exposure";
-            return Err(non_finite(iteration, name, f64::from(*x), &camera.name));
-        }
-
-        let t = Instant::now();
-        let lr = LearningRates::at(&self.config, iteration, extent);
-        optimiser_step(&mut self.state.model, grads, &lr);
-        if exposure.is_some() {
-            let e = &mut self.state.exposure;
-            e.optimiser_step(v, self.grads.d_exposure, lr.exposure);
-            if let Some((i, x)) = e.first_non_finite() {
-                let name = &self.scene.train[i].camera.name;
-                return Err(non_finite(iteration, "exposure", f64::from(x), name));
-            }
-        }
-        times.optimiser = t.elapsed().as_secs_f64();
-
-        let t = Instant::now();
-        let c = &self.config;
-        let model = &mut self.state.model;
-        let mut densify = None;
-        let mut trimmed = 0;
-        let due = DensityDue::at(c, iteration);
-        if iteration < c.densify_until {
-            accumulate_density_stats(model, &out, grads);
-        }
-        if due.densify {
-            densify = Some(densify_and_prune(model, c, extent, &mut self.state.rng));
-        }
-        if due.reset {
-            reset_opacity(model);
-        }
-        if due.trim {
-            let trim_settings = render_settings_of(c, model.sh_degree);
-            let mut observe = Vec::with_capacity(self.scene.train.len());
-            for view in &self.scene.train {
-                let o = splat::render(
-                    &model.surfels,
-                    &view.camera,
-                    &trim_settings,
-                    &mut self.render_state,
-                )?;
-                observe.push(o.observe);
-            }
-            trimmed = trim_by_views(model, &observe, c.trim_min_views);
-        }
-        times.density = t.elapsed().as_secs_f64();
-        model.check_finite(iteration)?;
-        self.state.iteration = iteration;
-        Ok(StepReport {
-            iteration,
-            view: v,
-            losses,
-            psnr,
-            surfels: model.count(),
-            densify,
-            trimmed,
-            times,
-            mesh: Default::default(),
-        })
-    }
-
-    /// [`Self::step_with`] on the device: the numerics of the iteration in one
-    /// [`DeviceBackend::step`], density control on the host around a download and an upload.
-    /// Non-finite gradients are not scanned on the device: they surface as a non-finite loss
-    /// (checked every step) or parameter (checked at every sync).
-    fn device_step(
-        &mut self,
-        iteration: usize,
-        mesh: Option<MeshTerms>,
-    ) -> Result<StepReport, TrainError> {
         let v = self.next_view();
         let c = &self.config;
         let extent = self.scene.extent;
         let view = &self.scene.train[v];
-        let single_view = iteration >= c.single_view_from && c.single_view_weight > 0.0;
+        let single_view = iteration >= c.single_view_from;
         let exposure = if c.exposure {
             let e = &self.state.exposure;
             if e.len() != self.scene.train.len() || !e.is_consistent() {
@@ -620,7 +317,7 @@ impl<'a> Trainer<'a> {
             None
         };
         let rates = LearningRates::at(c, iteration, extent);
-        // The neighbour is drawn where the CPU draws it: after the view, before the NCC samples.
+        // The neighbour is drawn after the view, before the backend draws the NCC samples.
         let multi_view_on = iteration >= c.multi_view_from
             && (c.multi_view_geo_weight > 0.0 || c.multi_view_ncc_weight > 0.0)
             && !self.neighbours[v].is_empty();
@@ -628,20 +325,16 @@ impl<'a> Trainer<'a> {
             let list = &self.neighbours[v];
             let j = list[self.state.rng.below(list.len())];
             let nview = &self.scene.train[j];
-            Some(MultiViewJob {
+            Some(MultiViewPlan {
                 view: j,
                 camera: &nview.camera,
                 image: &nview.image.data,
-                geo_weight: c.multi_view_geo_weight as f32,
-                ncc_weight: c.multi_view_ncc_weight as f32,
-                max_error: c.multi_view_max_error as f32,
-                max_samples: c.multi_view_samples,
-                ncc_scale: c.ncc_scale,
+                settings: c.multi_view_settings(),
             })
         } else {
             None
         };
-        let job = DeviceJob {
+        let plan = StepPlan {
             iteration,
             view: v,
             camera: &view.camera,
@@ -660,16 +353,11 @@ impl<'a> Trainer<'a> {
             mesh,
             multi_view,
         };
-        let device = self
-            .device
-            .as_mut()
-            .ok_or_else(|| TrainError::Config("no device".into()))?;
-        let mut times = PhaseTimes::default();
-        let t = Instant::now();
-        let outcome = device.step(&job, &mut self.state.rng)?;
-        // The device does not split its phases: the whole step is counted as the render.
-        times.render = t.elapsed().as_secs_f64();
+        let outcome = self
+            .backend
+            .step(&plan, &mut self.state.model, &mut self.state.rng)?;
         self.host_stale = true;
+        let mut times = outcome.times;
         let name = &view.camera.name;
         if !outcome.losses.total.is_finite() {
             let m = outcome.mesh;
@@ -683,13 +371,10 @@ impl<'a> Trainer<'a> {
             return Err(non_finite(iteration, tensor, outcome.losses.total, name));
         }
         if exposure.is_some() {
+            let t = Instant::now();
             if let Some(x) = outcome.d_exposure.iter().find(|x| !x.is_finite()) {
-                return Err(non_finite(
-                    iteration,
-                    "gradient of exposure",
-                    f64::from(*x),
-                    name,
-                ));
+                let value = f64::from(*x);
+                return Err(non_finite(iteration, "gradient of exposure", value, name));
             }
             let e = &mut self.state.exposure;
             e.optimiser_step(v, outcome.d_exposure, rates.exposure);
@@ -697,44 +382,11 @@ impl<'a> Trainer<'a> {
                 let name = &self.scene.train[i].camera.name;
                 return Err(non_finite(iteration, "exposure", f64::from(x), name));
             }
+            times.optimiser += t.elapsed().as_secs_f64();
         }
 
         let t = Instant::now();
-        let mut densify = None;
-        let mut trimmed = 0;
-        let DensityDue {
-            densify: densify_due,
-            reset: reset_due,
-            trim: trim_due,
-        } = DensityDue::at(c, iteration);
-        if densify_due || reset_due || trim_due {
-            device.download(&mut self.state.model)?;
-            self.host_stale = false;
-            self.state.model.check_finite(iteration)?;
-        }
-        // The CPU's order: densify, reset, then trim by renders of the densified model.
-        if densify_due || trim_due {
-            self.pre_density_means = Some(self.state.model.surfels.means.clone());
-        }
-        let model = &mut self.state.model;
-        if densify_due || reset_due {
-            if densify_due {
-                densify = Some(densify_and_prune(model, c, extent, &mut self.state.rng));
-            }
-            if reset_due {
-                reset_opacity(model);
-            }
-            device.upload(model)?;
-        }
-        if trim_due {
-            let settings = render_settings_of(c, model.sh_degree);
-            let mut observe = Vec::with_capacity(self.scene.train.len());
-            for view in &self.scene.train {
-                observe.push(device.observe(&view.camera, &settings)?);
-            }
-            trimmed = trim_by_views(model, &observe, c.trim_min_views);
-            device.upload(model)?;
-        }
+        let (densify, trimmed, pre_density_means) = self.density_control(iteration)?;
         times.density = t.elapsed().as_secs_f64();
         self.state.iteration = iteration;
         Ok(StepReport {
@@ -747,6 +399,52 @@ impl<'a> Trainer<'a> {
             trimmed,
             times,
             mesh: outcome.mesh,
+            mesh_times: outcome.mesh_times,
+            proxy_faces: outcome.proxy_faces,
+            pre_density_means,
         })
+    }
+
+    /// The density control due after `iteration`, on the host's model (downloaded from the
+    /// backend first and uploaded after): densify, reset, then trim by the backend's renders of
+    /// the densified model. Returns what it did and the means before it changed the surfels.
+    #[allow(clippy::type_complexity)]
+    fn density_control(
+        &mut self,
+        iteration: usize,
+    ) -> Result<(Option<DensifyStats>, usize, Option<Vec<[f32; 3]>>), TrainError> {
+        let c = &self.config;
+        let due = DensityDue::at(c, iteration);
+        if !(due.densify || due.reset || due.trim) {
+            return Ok((None, 0, None));
+        }
+        self.backend.download(&mut self.state.model)?;
+        self.host_stale = false;
+        self.state.model.check_finite(iteration)?;
+        let pre = (due.densify || due.trim).then(|| self.state.model.surfels.means.clone());
+        let extent = self.scene.extent;
+        let model = &mut self.state.model;
+        let mut densify = None;
+        if due.densify {
+            densify = Some(densify_and_prune(model, c, extent, &mut self.state.rng));
+        }
+        if due.reset {
+            reset_opacity(model);
+        }
+        let mut trimmed = 0;
+        if due.trim {
+            if due.densify || due.reset {
+                self.backend.upload(model)?;
+            }
+            let settings = render_settings_of(c, model.sh_degree);
+            let mut observe = Vec::with_capacity(self.scene.train.len());
+            for view in &self.scene.train {
+                observe.push(self.backend.observe(model, &view.camera, &settings)?);
+            }
+            trimmed = trim_by_views(model, &observe, c.trim_min_views);
+        }
+        self.backend.upload(model)?;
+        model.check_finite(iteration)?;
+        Ok((densify, trimmed, pre))
     }
 }

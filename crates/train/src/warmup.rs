@@ -37,9 +37,9 @@ pub struct RunOptions {
     pub stop_after: Option<usize>,
     /// Skip the final TSDF mesh.
     pub no_mesh: bool,
-    /// Run the warm-up's iterations on this device (`None`: the CPU). Stage 2, the final mesh
+    /// Run the iterations of both stages on this backend (`None`: the CPU's). The final mesh
     /// and the evaluation run on the CPU from the synced model.
-    pub device: Option<crate::device::DeviceFactory>,
+    pub backend: Option<crate::backend::BackendFactory>,
 }
 
 /// Final numbers of a run.
@@ -238,16 +238,16 @@ fn run<'a>(
     let total = trainer.config().iterations;
     let warmup_left = !trainer.finished() && !trainer.config().stage2.no_warmup;
     let stage2_left = !trainer.config().stage2.no_mesh_loop;
-    let mut device = match options.device {
+    let mut backend = match options.backend {
         Some(make) if warmup_left || stage2_left => Some(make()?),
         _ => None,
     };
-    let backend = device
+    let backend_name = backend
         .as_ref()
-        .map_or_else(|| "cpu".into(), |d| d.describe());
+        .map_or_else(|| trainer.backend(), |b| b.describe());
     if warmup_left {
-        if let Some(d) = device.take() {
-            trainer = trainer.with_device(d)?;
+        if let Some(b) = backend.take() {
+            trainer = trainer.with_backend(b)?;
         }
     }
     let save = |trainer: &mut Trainer| -> Result<(), TrainError> {
@@ -263,7 +263,7 @@ fn run<'a>(
         if options.stop_after.is_some_and(|s| trainer.iteration() >= s) {
             save(&mut trainer)?;
             let mut s = summary(&trainer, None, false, 0.0);
-            s.backend = backend;
+            s.backend = backend_name.clone();
             return Ok(s);
         }
         let r = trainer.step()?;
@@ -285,10 +285,11 @@ fn run<'a>(
         }
     }
     save(&mut trainer)?;
-    // Stage 2 takes the device over; the final mesh and the evaluation run on the CPU.
-    if let Some(d) = trainer.take_device()? {
-        device = Some(d);
-    }
+    // Stage 2 takes the backend over; the final mesh and the evaluation run on the CPU.
+    let backend = match backend {
+        Some(b) => b,
+        None => trainer.take_backend()?,
+    };
     let (mut final_proxy, mut stage2) = (None, None);
     let warmup_iterations = trainer.iteration();
     if !trainer.config().stage2.no_mesh_loop {
@@ -296,11 +297,11 @@ fn run<'a>(
             .stop_after
             .map(|s| s.saturating_sub(warmup_iterations));
         let done = crate::stage2::run(
-            &trainer, scene, out, progress, &mut log, &log_path, stop, device,
+            &trainer, scene, out, progress, &mut log, &log_path, stop, backend,
         )?;
         if done.stopped {
             let mut s = summary(&done.trainer, None, false, 0.0);
-            s.backend = backend;
+            s.backend = backend_name.clone();
             s.iterations = warmup_iterations + done.trainer.iteration();
             return Ok(s);
         }
@@ -332,7 +333,7 @@ fn run<'a>(
     let mut s = summary(&trainer, mesh_path, true, train_seconds);
     s.mesh_vertices = nv;
     s.mesh_faces = nf;
-    s.backend = backend;
+    s.backend = backend_name.clone();
     s.iterations = warmup_iterations + stage2.as_ref().map_or(0, |x| x.iterations);
     s.stage2 = stage2;
     if let Some((p, q)) = evaluate(&trainer, &scene.test)? {

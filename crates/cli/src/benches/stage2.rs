@@ -1,16 +1,14 @@
 //! Stage-2 benchmarks: one co-evolution iteration (render, image losses, the proxy chain points
 //! -> DPSR -> marching cubes, the mesh raster and losses, the render and mesh-side backwards,
-//! Adam) on the synthetic surfel sphere, on the CPU (the `CoEvolution` hook) and on the wgpu
-//! trainer (`Trainer::step_mesh`) side by side. The mesh-guided rounds every `geo_interval`
+//! Adam) on the synthetic surfel sphere, the same `Trainer::step_mesh` on the CPU backend and on
+//! the wgpu one side by side. The mesh-guided rounds every `geo_interval`
 //! iterations are not part of it. `_256_r64` runs here; `_800x600_300k_r512` is the H100
 //! size (49 training views).
 
 use eval::bench::Benchmark;
 use mesh::points::{SampleMode, UnitCube};
-use train::device::{MeshLoopSetup, MeshTerms};
-use train::stage2::coevolution::CoEvolution;
+use train::backend::{MeshLoopSetup, MeshTerms};
 use train::stage2::orientation::Orientation;
-use train::stage2::proxy::ProxyChain;
 use train::stage2::Stage2Config;
 use train::{TrainConfig, TrainError, Trainer};
 
@@ -45,46 +43,33 @@ fn setup(
     } else {
         SampleMode::Paper
     };
-    let trainer = Trainer::new(scene, config)?;
-    let n = trainer.model().count();
-    let orientation = Orientation::new(n);
+    let mut trainer = Trainer::new(scene, config)?;
     if device {
-        let dev = gpu::warmup::GpuWarmup::open()?;
+        let dev = gpu::backend::WgpuBackend::open()?;
         eprintln!("{}", dev.describe());
-        let mut trainer = trainer.with_device(dev)?;
-        let d = trainer
-            .device_mut()
-            .ok_or_else(|| TrainError::Device("no device".into()))?;
-        d.start_mesh_loop(&MeshLoopSetup {
-            res,
-            sigma: s2.dpsr_sigma,
-            cube,
-            mode,
-            min_opacity: s2.point_min_opacity,
-            prior: None,
-        })?;
-        d.upload_orientation(&orientation.signs, &orientation.view_acc)?;
-        let terms = MeshTerms {
-            active: true,
-            depth_weight: s2.mesh_depth_weight as f32,
-            normal_weight: s2.mesh_normal_weight as f32,
-            form: s2.mesh_depth_loss,
-            detach_surfel_side: s2.detach_surfel_side,
-            extent: scene.extent as f32,
-            freeze_rotation: false,
-        };
-        return Ok(Box::new(move || {
-            if let Err(e) = trainer.step_mesh(terms) {
-                eprintln!("stage-2 step failed: {e}");
-            }
-        }));
+        trainer = trainer.with_backend(dev)?;
     }
-    let chain = ProxyChain::<f32>::new(res, s2.dpsr_sigma, cube, mode, s2.point_min_opacity, None)
-        .map_err(|e| TrainError::Mesh(e.to_string()))?;
-    let mut co = CoEvolution::new(s2, scene.extent, chain, orientation);
-    let mut trainer = trainer;
+    let orientation = Orientation::new(trainer.model().count());
+    let setup = MeshLoopSetup {
+        res,
+        sigma: s2.dpsr_sigma,
+        cube,
+        mode,
+        min_opacity: s2.point_min_opacity,
+        prior: None,
+    };
+    trainer.start_mesh_loop(&setup, &orientation.signs, &orientation.view_acc)?;
+    let terms = MeshTerms {
+        active: true,
+        depth_weight: s2.mesh_depth_weight as f32,
+        normal_weight: s2.mesh_normal_weight as f32,
+        form: s2.mesh_depth_loss,
+        detach_surfel_side: s2.detach_surfel_side,
+        extent: scene.extent as f32,
+        freeze_rotation: false,
+    };
     Ok(Box::new(move || {
-        if let Err(e) = trainer.step_with(Some(&mut co)) {
+        if let Err(e) = trainer.step_mesh(Some(terms)) {
             eprintln!("stage-2 step failed: {e}");
         }
     }))

@@ -43,9 +43,9 @@ fn warmup_step_sized(
     }
     let trainer = Trainer::new(scene, config).and_then(|t| match backend {
         Backend::Wgpu => {
-            let device = gpu::warmup::GpuWarmup::open()?;
+            let device = gpu::backend::WgpuBackend::open()?;
             eprintln!("{}", device.describe());
-            t.with_device(device)
+            t.with_backend(device)
         }
         _ => Ok(t),
     });

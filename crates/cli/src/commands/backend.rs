@@ -2,7 +2,7 @@
 //! only on a hardware adapter, otherwise the CPU, with the reason printed, so the choice is never
 //! silent. An explicit `wgpu` runs on whatever adapter exists (lavapipe included).
 
-use train::device::DeviceFactory;
+use train::BackendFactory;
 
 /// Where the warm-up runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -15,9 +15,9 @@ pub enum Backend {
     Wgpu,
 }
 
-/// The device factory for `backend` (`None`: the CPU), after printing the choice on stderr.
-pub fn choose(backend: Backend) -> anyhow::Result<Option<DeviceFactory>> {
-    let factory: DeviceFactory = gpu::warmup::GpuWarmup::open;
+/// The backend factory for `backend` (`None`: the CPU), after printing the choice on stderr.
+pub fn choose(backend: Backend) -> anyhow::Result<Option<BackendFactory>> {
+    let factory: BackendFactory = gpu::backend::WgpuBackend::open;
     let rest = "; the final mesh and the evaluation run on the cpu";
     match backend {
         Backend::Cpu => {

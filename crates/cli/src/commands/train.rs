@@ -113,7 +113,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let config = train::warmup::checkpoint_config(out)?;
         let source = super::run_source::resolve(out, args.source.as_deref())?;
         let scene = load(&source, &config)?;
-        options.device = super::backend::choose(args.backend)?;
+        options.backend = super::backend::choose(args.backend)?;
         train::resume(&scene, out, &options, &mut progress)?
     } else {
         let out = args.output.as_deref().context("--output is required")?;
@@ -125,7 +125,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Some(w) = neighbours.warning(&config) {
             eprintln!("warning: {w}");
         }
-        options.device = super::backend::choose(args.backend)?;
+        options.backend = super::backend::choose(args.backend)?;
         super::run_source::record(out, source)?;
         match &args.warmup_from {
             Some(warm) => train::from_warmup(&scene, config, warm, out, &options, &mut progress)?,

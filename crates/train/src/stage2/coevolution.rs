@@ -1,19 +1,19 @@
-//! The per-iteration co-evolution terms of stage 2 (ALGORITHM.md section 5) as a
-//! [`StepHook`] of the warm-up's trainer: after the view's image losses, build the proxy mesh of
-//! the current surfels (points -> DPSR -> marching cubes), rasterise it in the same view, add the
-//! mesh depth and normal losses, send their surfel-side gradient into the render's upstream
-//! gradients (unless detached) and their mesh-side gradient back through the rasteriser,
-//! marching cubes, the Poisson solve and the point sampling into the surfel parameters. It also
-//! accumulates the orientation statistics and freezes the rotations for the first iterations.
+//! The per-iteration co-evolution terms of stage 2 (ALGORITHM.md section 5) on the CPU, run by
+//! [`crate::cpu_backend::CpuBackend`] as a plan's [`MeshTerms`] say: after the view's image
+//! losses, build the proxy mesh of the current surfels (points -> DPSR -> marching cubes),
+//! rasterise it in the same view, add the mesh depth and normal losses, send their surfel-side
+//! gradient into the render's upstream gradients (unless detached) and their mesh-side gradient
+//! back through the rasteriser, marching cubes, the Poisson solve and the point sampling into
+//! the surfel parameters. It also accumulates the orientation statistics and freezes the
+//! rotations for the first iterations. The wgpu twin is the `gpu` crate's `GpuCoEvolution`.
 
-use super::config::Stage2Config;
 use super::mesh_loss::{mesh_losses, MeshLossGrads, MeshLossInputs, MeshLossValues};
 use super::orientation::Orientation;
 use super::proxy::{ProxyChain, ProxyGrads, ProxyInputs};
+use crate::backend::MeshTerms;
 use crate::error::TrainError;
 use crate::model::Model;
 use crate::step::{LossValues, OutputGrads};
-use crate::trainer::StepHook;
 use mesh::raster::{rasterize, rasterize_backward, RasterOutput};
 use splat::RenderOutput;
 use std::time::Instant;
@@ -22,7 +22,7 @@ use std::time::Instant;
 pub const MESH_NEAR: f64 = 0.01;
 /// Surfel-side depth gradients are dropped where the render's alpha is below this (as for the
 /// other depth losses: the plane depth is near-singular there).
-pub const MIN_ALPHA: f32 = 0.1;
+pub const MIN_ALPHA: f32 = crate::step::DEPTH_GRADIENT_MIN_ALPHA;
 
 /// Seconds spent in each part of the co-evolution terms of one iteration.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
@@ -47,17 +47,15 @@ impl CoTimes {
 
 /// The co-evolution state: the proxy chain, the orientation cache and this iteration's results.
 pub struct CoEvolution {
-    pub config: Stage2Config,
-    pub extent: f64,
     pub chain: ProxyChain<f32>,
     pub orientation: Orientation,
     /// Mesh losses of the last iteration.
     pub values: MeshLossValues,
     pub times: CoTimes,
-    /// Raster of the proxy in the last view (face visibility for mesh-guided densification).
+    /// Raster of the proxy in the last view.
     pub raster: Option<RasterOutput>,
-    /// Iteration whose surfels the chain was last built from (0 = none).
-    pub built_at: usize,
+    /// Faces of the proxy built in the last iteration (0: none built).
+    pub built_faces: usize,
     grads: MeshLossGrads<f32>,
     pending: Option<ProxyGrads<f32>>,
 }
@@ -66,36 +64,30 @@ fn proxy_error(iteration: usize, e: impl std::fmt::Display) -> TrainError {
     TrainError::Mesh(format!("stage-2 iteration {iteration}: proxy mesh: {e}"))
 }
 
+/// The proxy chain's inputs: `model`'s surfels with the orientation's `signs`.
+pub fn proxy_inputs<'a>(model: &'a Model, signs: &'a [f32]) -> ProxyInputs<'a, f32> {
+    let s = &model.surfels;
+    ProxyInputs {
+        means: &s.means,
+        rotations: &s.rotations,
+        log_scales: &s.log_scales,
+        opacity_logits: &s.opacity_logits,
+        normal_signs: signs,
+    }
+}
+
 impl CoEvolution {
     /// The co-evolution over `chain` with `orientation` rows for the current surfels.
-    pub fn new(
-        config: Stage2Config,
-        extent: f64,
-        chain: ProxyChain<f32>,
-        orientation: Orientation,
-    ) -> Self {
+    pub fn new(chain: ProxyChain<f32>, orientation: Orientation) -> Self {
         Self {
-            config,
-            extent,
             chain,
             orientation,
             values: MeshLossValues::default(),
             times: CoTimes::default(),
             raster: None,
-            built_at: 0,
+            built_faces: 0,
             grads: MeshLossGrads::default(),
             pending: None,
-        }
-    }
-
-    fn inputs<'a>(model: &'a Model, signs: &'a [f32]) -> ProxyInputs<'a, f32> {
-        let s = &model.surfels;
-        ProxyInputs {
-            means: &s.means,
-            rotations: &s.rotations,
-            log_scales: &s.log_scales,
-            opacity_logits: &s.opacity_logits,
-            normal_signs: signs,
         }
     }
 
@@ -108,7 +100,7 @@ impl CoEvolution {
                 model.count()
             )));
         }
-        let inputs = Self::inputs(model, &self.orientation.signs);
+        let inputs = proxy_inputs(model, &self.orientation.signs);
         let built = self
             .chain
             .build(&inputs)
@@ -116,7 +108,6 @@ impl CoEvolution {
         let t = self.chain.last_times;
         self.times.points_and_dpsr = t[0];
         self.times.marching_cubes = t[1];
-        self.built_at = iteration;
         Ok(built && !self.chain.triangles().is_empty())
     }
 
@@ -149,10 +140,15 @@ fn add_masked(dst: &mut Vec<f32>, src: &[f32], alpha: &[f32], channels: usize) {
     }
 }
 
-impl StepHook for CoEvolution {
-    fn after_losses(
+impl CoEvolution {
+    /// The terms after the image losses of the view `camera` rendered as `out` at 1-based
+    /// `iteration`: the orientation statistics always; with `terms.active` the proxy, its raster
+    /// and the mesh losses (values into `losses`, the masked surfel-side gradient into `grads`).
+    #[allow(clippy::too_many_arguments)] // the step's inputs, each used
+    pub fn after_losses(
         &mut self,
         iteration: usize,
+        terms: &MeshTerms,
         camera: &scene::Camera,
         out: &RenderOutput,
         model: &Model,
@@ -165,30 +161,28 @@ impl StepHook for CoEvolution {
         self.values = MeshLossValues::default();
         self.times = CoTimes::default();
         self.raster = None;
-        let c = &self.config;
-        if iteration <= c.mesh_loss_from
-            || (c.mesh_depth_weight <= 0.0 && c.mesh_normal_weight <= 0.0)
-        {
+        self.built_faces = 0;
+        if !terms.active {
             return Ok(());
         }
         if !self.build(iteration, model)? {
             return Ok(());
         }
+        self.built_faces = self.chain.triangles().len();
         self.rasterize(iteration, camera)?;
         let Some(raster) = self.raster.as_ref() else {
             return Ok(());
         };
         let t = Instant::now();
-        let c = &self.config;
         let inputs = MeshLossInputs {
             surfel_depth: &out.depth,
             surfel_normal: &out.normal,
             mesh_depth: &raster.depth,
             mesh_normal: &raster.normal,
-            extent: self.extent as f32,
-            form: c.mesh_depth_loss,
+            extent: terms.extent,
+            form: terms.form,
         };
-        let (wd, wn) = (c.mesh_depth_weight as f32, c.mesh_normal_weight as f32);
+        let (wd, wn) = (terms.depth_weight, terms.normal_weight);
         let v = mesh_losses(&inputs, wd, wn, &mut self.grads);
         let total = f64::from(wd) * v.depth + f64::from(wn) * v.normal;
         if !total.is_finite() {
@@ -206,7 +200,7 @@ impl StepHook for CoEvolution {
         }
         losses.total += total;
         self.values = v;
-        if !c.detach_surfel_side {
+        if !terms.detach_surfel_side {
             add_masked(&mut grads.d_depth, &self.grads.surfel_depth, &out.alpha, 1);
             add_masked(
                 &mut grads.d_normal,
@@ -226,7 +220,7 @@ impl StepHook for CoEvolution {
             &self.grads.mesh_normal,
         )
         .map_err(|e| proxy_error(iteration, e))?;
-        let inputs = Self::inputs(model, &self.orientation.signs);
+        let inputs = proxy_inputs(model, &self.orientation.signs);
         self.pending = Some(
             self.chain
                 .backward(&inputs, &gv)
@@ -236,12 +230,9 @@ impl StepHook for CoEvolution {
         Ok(())
     }
 
-    fn add_surfel_grads(
-        &mut self,
-        iteration: usize,
-        _model: &Model,
-        grads: &mut splat::SurfelGrads,
-    ) -> Result<(), TrainError> {
+    /// After the render backward: the mesh-side gradient of the last active
+    /// [`Self::after_losses`] into `grads`, then the rotation freeze.
+    pub fn add_surfel_grads(&mut self, terms: &MeshTerms, grads: &mut splat::SurfelGrads) {
         if let Some(p) = self.pending.take() {
             let pairs = [
                 (grads.means.as_flattened_mut(), p.means.as_flattened()),
@@ -261,9 +252,8 @@ impl StepHook for CoEvolution {
                 }
             }
         }
-        if iteration <= self.config.freeze_rotation_for {
+        if terms.freeze_rotation {
             grads.rotations.iter_mut().for_each(|g| *g = [0.0; 4]);
         }
-        Ok(())
     }
 }

@@ -8,8 +8,8 @@
 //!    so (the decision is logged);
 //! 2. trains a fresh [`Trainer`] over the new surfels with the stage's schedule (iterations,
 //!    position decay and densification counted from the stage start, no opacity reset), whose
-//!    step carries the [`coevolution::CoEvolution`] hook: proxy mesh, mesh losses and their
-//!    gradients through the whole chain, rotation freeze;
+//!    steps carry the stage's [`MeshTerms`] (on the CPU, [`coevolution::CoEvolution`]): proxy
+//!    mesh, mesh losses and their gradients through the whole chain, rotation freeze;
 //! 3. every `geo_interval` iterations rebuilds the proxy of the current surfels, finds the
 //!    nearest faces, prunes and densifies guided by the mesh ([`geo_density`]), and refreshes
 //!    the DPSR normal orientation ([`orientation`]);
@@ -32,15 +32,15 @@ pub mod reinit;
 
 pub use config::{FinalMesh, Hybrid, MeshDepthLoss, NormalFlip, Stage2Config};
 
+use crate::backend::{Backend, MeshLoopSetup, MeshTerms};
 use crate::config::TrainConfig;
-use crate::device::{DeviceBackend, MeshLoopSetup, MeshTerms};
 use crate::error::TrainError;
 use crate::extract::tsdf_mesh;
 use crate::model::Model;
 use crate::rng::Rng;
 use crate::trainer::{Trainer, TrainerState};
 use crate::warmup::Progress;
-use coevolution::{CoEvolution, CoTimes};
+use coevolution::{proxy_inputs, CoTimes};
 use mesh::points::{SampleMode, UnitCube, CUBE_PADDING};
 use mesh::Mesh;
 use orientation::{Orientation, Reference, RefreshParams};
@@ -326,10 +326,9 @@ fn start(
     })
 }
 
-/// Runs the transition and stage 2 after the finished warm-up `warm` (see the module docs),
-/// appending log lines to `log` (`log_path` names it in errors); stops after `stop_after`
-/// stage-2 iterations when given, leaving its checkpoint. With `device` the iterations run there
-/// (the warm-up's backend handed over).
+/// Runs the transition and stage 2 after the finished warm-up `warm` (see the module docs) on
+/// `backend` (the warm-up's, handed over), appending log lines to `log` (`log_path` names it
+/// in errors); stops after `stop_after` stage-2 iterations when given, leaving its checkpoint.
 #[allow(clippy::too_many_arguments)] // the run's context, each used
 pub fn run<'a>(
     warm: &Trainer<'a>,
@@ -339,7 +338,7 @@ pub fn run<'a>(
     log: &mut dyn Write,
     log_path: &Path,
     stop_after: Option<usize>,
-    device: Option<Box<dyn DeviceBackend>>,
+    backend: Box<dyn Backend>,
 ) -> Result<Stage2Outcome<'a>, TrainError> {
     let begin = Instant::now();
     let config = warm.config().clone();
@@ -357,19 +356,17 @@ pub fn run<'a>(
         .as_ref()
         .filter(|_| !s2.no_surface_prior)
         .map(|m| m.positions.as_slice());
-    let make_chain = |res: usize| {
-        ProxyChain::<f32>::new(
-            res,
-            s2.dpsr_sigma,
-            cube,
-            sample_mode(&s2),
-            s2.point_min_opacity,
-            prior,
-        )
-        .map_err(|err| TrainError::Mesh(format!("proxy mesh at R = {res}: {err}")))
+    let setup = |res: usize| MeshLoopSetup {
+        res,
+        sigma: s2.dpsr_sigma,
+        cube,
+        mode: sample_mode(&s2),
+        min_opacity: s2.point_min_opacity,
+        prior,
     };
     let reference = initial.as_ref().and_then(Reference::new);
-    let orientation = match orientation {
+    // The host's orientation rows; the backend keeps its own copy for the steps.
+    let mut orientation = match orientation {
         Some(o) => o,
         None => {
             let mut o = Orientation::new(state.model.count());
@@ -384,30 +381,24 @@ pub fn run<'a>(
             o
         }
     };
-    let mut trainer = Trainer::from_state(scene, stage_config(&config), state);
-    let mut co = CoEvolution::new(s2.clone(), e, make_chain(s2.dpsr_res)?, orientation);
-    let on_device = device.is_some();
-    if let Some(d) = device {
-        trainer = trainer.with_device(d)?;
-        let dev = device_of(&mut trainer)?;
-        dev.start_mesh_loop(&MeshLoopSetup {
-            res: s2.dpsr_res,
-            sigma: s2.dpsr_sigma,
-            cube,
-            mode: sample_mode(&s2),
-            min_opacity: s2.point_min_opacity,
-            prior,
-        })?;
-        dev.upload_orientation(&co.orientation.signs, &co.orientation.view_acc)?;
-    }
+    let mut trainer =
+        Trainer::from_state(scene, stage_config(&config), state).with_backend(backend)?;
+    trainer.start_mesh_loop(
+        &setup(s2.dpsr_res),
+        &orientation.signs,
+        &orientation.view_acc,
+    )?;
     let mut proxy_faces = 0;
     let total = trainer.config().iterations;
-    let mut old_means: Vec<[f32; 3]> = Vec::new();
     let mut sums = IterationTimes::default();
     let mut co_sums = CoTimes::default();
     let mut timed = 0usize;
     let seconds_before = summary.seconds;
-    let save = |trainer: &Trainer, co: &CoEvolution, rng: &Rng, summary: &Stage2Summary| {
+    let save = |trainer: &mut Trainer,
+                orientation: &mut Orientation,
+                rng: &Rng,
+                summary: &Stage2Summary| {
+        pull(trainer, orientation)?;
         let mut summary = summary.clone();
         summary.seconds = seconds_before + begin.elapsed().as_secs_f64();
         checkpoint::save(
@@ -422,17 +413,14 @@ pub fn run<'a>(
                 }),
                 cube,
                 rng: rng.clone(),
-                orientation: co.orientation.clone(),
+                orientation: orientation.clone(),
                 summary,
             },
         )
     };
     while !trainer.finished() {
         if stop_after.is_some_and(|s| trainer.iteration() >= s) {
-            if on_device {
-                pull(&mut trainer, &mut co)?;
-            }
-            save(&trainer, &co, &rng, &summary)?;
+            save(&mut trainer, &mut orientation, &rng, &summary)?;
             return Ok(Stage2Outcome {
                 trainer,
                 final_proxy: None,
@@ -441,84 +429,54 @@ pub fn run<'a>(
             });
         }
         let t = Instant::now();
-        let r = if on_device {
-            let r = trainer.step_mesh(mesh_terms(&s2, e, trainer.iteration() + 1))?;
-            co.values = r.mesh;
-            if let Some(old) = trainer.take_pre_density_means() {
-                // The device accumulated this step's view directions over the old rows.
-                co.orientation.view_acc = device_of(&mut trainer)?.download_view_acc()?;
-                co.orientation.remap(&old, &trainer.model().surfels.means);
-                let o = &co.orientation;
-                device_of(&mut trainer)?.upload_orientation(&o.signs, &o.view_acc)?;
-            }
-            r
-        } else {
-            old_means.clear();
-            old_means.extend_from_slice(&trainer.model().surfels.means);
-            let r = trainer.step_with(Some(&mut co))?;
-            if r.densify.is_some() || r.trimmed > 0 || old_means.len() != trainer.model().count() {
-                co.orientation
-                    .remap(&old_means, &trainer.model().surfels.means);
-            }
-            r
-        };
+        let r = trainer.step_mesh(Some(mesh_terms(&s2, e, trainer.iteration() + 1)))?;
+        if let Some(old) = &r.pre_density_means {
+            // The backend accumulated this step's view directions over the old rows.
+            orientation.view_acc = trainer.download_view_acc()?;
+            orientation.remap(old, &trainer.model().surfels.means);
+            trainer.upload_orientation(&orientation.signs, &orientation.view_acc)?;
+        }
         let step_seconds = t.elapsed().as_secs_f64();
         let k = r.iteration;
-        if co.values.count > 0 {
+        if r.proxy_faces > 0 {
+            proxy_faces = r.proxy_faces;
+        }
+        if r.mesh.count > 0 {
             summary.mesh_iterations += 1;
             timed += 1;
             sums.render += r.times.render;
             sums.render_backward += r.times.backward;
             sums.optimiser += r.times.optimiser;
             sums.total += step_seconds;
-            co_sums.add(&co.times);
+            co_sums.add(&r.mesh_times);
         }
-        let (mesh_depth, mesh_normal, mesh_pixels) =
-            (co.values.depth, co.values.normal, co.values.count);
         if k % s2.geo_interval == 0 {
+            pull(&mut trainer, &mut orientation)?;
             let camera = &scene.train[r.view].camera;
-            let proxy = if on_device {
-                pull(&mut trainer, &mut co)?;
-                device_proxy(&mut trainer, camera)?
-            } else if !s2.no_geo_density && co.build(k, trainer.model())? {
-                co.rasterize(k, camera)?;
-                let visible = co.raster.as_ref().map(|r| r.face_visible.clone());
-                Some((co.chain.mesh(), visible.unwrap_or_default()))
-            } else {
+            let proxy = if s2.no_geo_density {
                 None
+            } else {
+                proxy_with_visibility(&mut trainer, camera)?
             };
             if let Some((m, _)) = &proxy {
                 proxy_faces = m.face_count();
             }
             geo_step(
                 &mut trainer,
-                &mut co,
+                &mut orientation,
                 &reference,
                 scene,
                 proxy,
                 &mut rng,
                 &mut summary,
             )?;
-            if on_device {
-                trainer.upload_model()?;
-                let o = &co.orientation;
-                device_of(&mut trainer)?.upload_orientation(&o.signs, &o.view_acc)?;
-            }
+            trainer.upload_model()?;
+            trainer.upload_orientation(&orientation.signs, &orientation.view_acc)?;
         }
         if s2.proxy_snapshot_interval > 0 && k % s2.proxy_snapshot_interval == 0 {
-            let snapshot = if on_device {
-                device_of(&mut trainer)?.proxy_mesh()?.unwrap_or_default()
-            } else {
-                if co.built_at != k {
-                    co.build(k, trainer.model())?;
-                }
-                co.chain.mesh()
-            };
+            let snapshot = trainer.proxy_mesh()?.unwrap_or_default();
             let path = out.join("mesh").join(format!("proxy_iteration_{k}.ply"));
             write_mesh(&path, &snapshot)?;
-        }
-        if !on_device {
-            proxy_faces = co.chain.triangles().len();
         }
         summary.max_surfels_seen = summary.max_surfels_seen.max(trainer.model().count());
         progress.step(&r, total);
@@ -527,26 +485,21 @@ pub fn run<'a>(
                 "stage": 2, "iteration": k, "view": r.view, "loss": r.losses.total,
                 "l1": r.losses.l1, "ssim": r.losses.ssim, "scale": r.losses.scale,
                 "single_view": r.losses.single_view, "multi_view_geo": r.losses.geometric,
-                "multi_view_ncc": r.losses.ncc, "mesh_depth": mesh_depth,
-                "mesh_normal": mesh_normal, "mesh_pixels": mesh_pixels, "psnr": r.psnr,
-                "surfels": trainer.model().count(), "proxy_faces": proxy_faces,
+                "multi_view_ncc": r.losses.ncc, "mesh_depth": r.mesh.depth,
+                "mesh_normal": r.mesh.normal, "mesh_pixels": r.mesh.count, "psnr": r.psnr,
+                "surfels": r.surfels, "proxy_faces": proxy_faces,
                 "densify": r.densify.map(|d| json!({"cloned": d.cloned, "split": d.split, "pruned": d.pruned})),
-                "trimmed": r.trimmed, "seconds": r.times, "proxy_seconds": co.times,
+                "trimmed": r.trimmed, "seconds": r.times, "proxy_seconds": r.mesh_times,
             });
             writeln!(log, "{line}").map_err(|err| TrainError::io(log_path, err))?;
         }
         if (config.checkpoint_interval > 0 && k % config.checkpoint_interval == 0) || k == total {
-            if on_device {
-                pull(&mut trainer, &mut co)?;
-            }
-            save(&trainer, &co, &rng, &summary)?;
+            save(&mut trainer, &mut orientation, &rng, &summary)?;
         }
     }
-    if on_device {
-        pull(&mut trainer, &mut co)?;
-        // The final mesh and the evaluation run on the CPU from the synced state.
-        drop(trainer.take_device()?);
-    }
+    pull(&mut trainer, &mut orientation)?;
+    // The final mesh and the evaluation run on the CPU from the synced state.
+    drop(trainer.take_backend()?);
     let n = timed.max(1) as f64;
     summary.mean_times = IterationTimes {
         render: sums.render / n,
@@ -573,12 +526,24 @@ pub fn run<'a>(
         } else {
             s2.dpsr_res
         };
-        let mut fin = CoEvolution::new(s2.clone(), e, make_chain(res)?, co.orientation.clone());
-        if !fin.build(trainer.iteration(), trainer.model())? {
+        let fin = setup(res);
+        let mut chain = ProxyChain::<f32>::new(
+            fin.res,
+            fin.sigma,
+            fin.cube,
+            fin.mode,
+            fin.min_opacity,
+            fin.prior,
+        )
+        .map_err(|err| TrainError::Mesh(format!("proxy mesh at R = {res}: {err}")))?;
+        let built = chain
+            .build(&proxy_inputs(trainer.model(), &orientation.signs))
+            .map_err(|err| TrainError::Mesh(format!("final proxy mesh: {err}")))?;
+        if !built || chain.triangles().is_empty() {
             return Err(TrainError::Mesh("the final proxy mesh is empty".into()));
         }
         Some(crate::extract::clean_mesh(
-            &fin.chain.mesh(),
+            &chain.mesh(),
             config.mesh.clusters,
             scene,
         )?)
@@ -602,7 +567,7 @@ pub fn run<'a>(
 /// and densify (unless `--no-geo-density`); then the orientation refresh.
 fn geo_step(
     trainer: &mut Trainer,
-    co: &mut CoEvolution,
+    orientation: &mut Orientation,
     reference: &Option<Reference>,
     scene: &Scene,
     proxy: Option<(Mesh, Vec<bool>)>,
@@ -610,7 +575,7 @@ fn geo_step(
     summary: &mut Stage2Summary,
 ) -> Result<(), TrainError> {
     let _span = tracing::trace_span!("stage2_geo_step").entered();
-    let s2 = co.config.clone();
+    let s2 = trainer.config().stage2.clone();
     let e = scene.extent;
     let max_surfels = trainer.config().max_surfels;
     if let (false, Some((proxy, visible))) = (s2.no_geo_density, proxy) {
@@ -625,7 +590,7 @@ fn geo_step(
             let pruned = keep.iter().filter(|&&k| !k).count();
             if pruned > 0 && pruned < model.count() {
                 model.retain(&keep);
-                co.orientation.retain(&keep);
+                orientation.retain(&keep);
                 summary.geo_pruned += pruned;
             }
             let kept: Vec<_> = if pruned > 0 && pruned < keep.len() {
@@ -647,11 +612,11 @@ fn geo_step(
                 max_surfels.saturating_sub(model.count()),
             );
             model.append(&new);
-            co.orientation.extend(new.count());
+            orientation.extend(new.count());
             summary.geo_densified += new.count();
         }
     }
-    co.orientation.refresh(
+    orientation.refresh(
         &trainer.model().surfels,
         reference.as_ref(),
         &refresh_params(&s2, VIEW_DECAY),
@@ -660,7 +625,7 @@ fn geo_step(
     Ok(())
 }
 
-/// Stage 2's device terms at stage-2 iteration `k` (the CPU hook's conditions).
+/// Stage 2's terms at stage-2 iteration `k`.
 fn mesh_terms(s2: &Stage2Config, extent: f64, k: usize) -> MeshTerms {
     let weighted = s2.mesh_depth_weight > 0.0 || s2.mesh_normal_weight > 0.0;
     MeshTerms {
@@ -674,28 +639,20 @@ fn mesh_terms(s2: &Stage2Config, extent: f64, k: usize) -> MeshTerms {
     }
 }
 
-fn device_of<'t>(
-    trainer: &'t mut Trainer<'_>,
-) -> Result<&'t mut (dyn DeviceBackend + 'static), TrainError> {
-    trainer
-        .device_mut()
-        .ok_or_else(|| TrainError::Device("stage 2 lost its device".into()))
-}
-
-/// Brings the host's model and orientation statistics up to date with the device.
-fn pull(trainer: &mut Trainer, co: &mut CoEvolution) -> Result<(), TrainError> {
+/// Brings the host's model and orientation statistics up to date with the backend.
+fn pull(trainer: &mut Trainer, orientation: &mut Orientation) -> Result<(), TrainError> {
     trainer.sync()?;
-    co.orientation.view_acc = device_of(trainer)?.download_view_acc()?;
+    orientation.view_acc = trainer.download_view_acc()?;
     Ok(())
 }
 
-/// The device's proxy of the current surfels and its faces' visibility in `camera` (rasterised
-/// on the host), `None` when the proxy is empty.
-fn device_proxy(
+/// The backend's proxy of the current surfels and its faces' visibility in `camera`
+/// (rasterised on the host), `None` when the proxy is empty.
+fn proxy_with_visibility(
     trainer: &mut Trainer,
     camera: &scene::Camera,
 ) -> Result<Option<(Mesh, Vec<bool>)>, TrainError> {
-    let Some(m) = device_of(trainer)?.proxy_mesh()? else {
+    let Some(m) = trainer.proxy_mesh()? else {
         return Ok(None);
     };
     if m.face_count() == 0 {

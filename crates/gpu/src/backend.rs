@@ -1,7 +1,7 @@
-//! The trainer's device backend, [`GpuWarmup`]: `train::DeviceBackend` over this crate's
-//! kernels, so `train --backend wgpu` runs every iteration of both stages on the GPU with the
-//! model, its Adam moments and the density accumulators resident there. One step is the CPU
-//! step's numerics in the same order: render; L1 (with the view's exposure) + SSIM, PGSR's
+//! The trainer's wgpu executor, [`WgpuBackend`]: `train::Backend` over this crate's kernels, so
+//! `train --backend wgpu` runs every iteration of both stages on the GPU with the model, its
+//! Adam moments and the density accumulators resident there. It executes the trainer's
+//! `StepPlan` as `train::CpuBackend` does, in the same order: render; L1 (with the view's exposure) + SSIM, PGSR's
 //! single-view term; the multi-view losses against a neighbour render; stage 2's co-evolution
 //! terms ([`crate::coevolution`]); the render backward(s), the mesh-side chain, the scale loss,
 //! the density accumulators, Adam per group. Per step one small read-back of the loss values and
@@ -18,20 +18,19 @@ use crate::depth_normal::{GpuEdgeWeight, GpuImageLosses};
 use crate::error::GpuError;
 use crate::losses::RESULT_LEN;
 use crate::model::{GpuModel, GroupMoments, ModelMoments};
-use crate::multiview::{
-    add_parameter_grads, GpuGreyImage, GpuMultiViewLoss, MultiViewFrames, MultiViewSettings,
-};
+use crate::multiview::{add_parameter_grads, GpuGreyImage, GpuMultiViewLoss, MultiViewFrames};
 use crate::render::render;
 use crate::step::{encode_adam_groups, GpuImage, GroupRates};
 use crate::surfel_terms::{
     psnr_of, DensityStatsHost, GpuDensityStats, GpuImageError, GpuScaleLoss,
 };
 use splat::{CameraF, RenderSettings};
+use std::time::Instant;
 use train::adam::Moments;
-use train::device::MeshLoopSetup;
+use train::backend::MeshLoopSetup;
 use train::rng::Rng;
 use train::step::LossValues;
-use train::{DeviceBackend, DeviceJob, DeviceOutcome, Model, TrainError};
+use train::{Backend, Model, StepOutcome, StepPlan, TrainError};
 
 /// Offsets in the per-step report buffer: the RGB loss record, then the single-view loss, the
 /// scale loss and the image's summed squared error.
@@ -69,7 +68,7 @@ struct Resident {
 }
 
 /// The wgpu backend of the warm-up trainer.
-pub struct GpuWarmup {
+pub struct WgpuBackend {
     ctx: GpuContext,
     resident: Option<Resident>,
     views: Vec<Option<DeviceView>>,
@@ -79,7 +78,7 @@ pub struct GpuWarmup {
     coevolution: Option<GpuCoEvolution>,
 }
 
-impl GpuWarmup {
+impl WgpuBackend {
     /// A backend on `ctx`'s adapter (no model until the trainer uploads one).
     pub fn new(ctx: GpuContext) -> Result<Self, GpuError> {
         let report = storage_zeroed::<f32>(&ctx, "step report", REPORT_LEN)?;
@@ -95,7 +94,7 @@ impl GpuWarmup {
     }
 
     /// A backend on the default adapter, boxed for `train::RunOptions::device`.
-    pub fn open() -> Result<Box<dyn DeviceBackend>, TrainError> {
+    pub fn open() -> Result<Box<dyn Backend>, TrainError> {
         let ctx = GpuContext::new().map_err(device_error)?;
         Ok(Box::new(Self::new(ctx).map_err(device_error)?))
     }
@@ -181,9 +180,9 @@ impl GpuWarmup {
 
     fn step_on_device(
         &mut self,
-        job: &DeviceJob<'_>,
+        job: &StepPlan<'_>,
         rng: &mut Rng,
-    ) -> Result<DeviceOutcome, GpuError> {
+    ) -> Result<StepOutcome, GpuError> {
         let camera = CameraF::<f32>::new(job.camera);
         let (w, h) = (camera.width, camera.height);
         self.ensure_view(job.view, job.image, w, h)?;
@@ -191,8 +190,8 @@ impl GpuWarmup {
         let neighbour_camera = job.multi_view.map(|mv| CameraF::<f32>::new(mv.camera));
         if let (Some(mv), Some(nc)) = (&job.multi_view, &neighbour_camera) {
             let (nw, nh) = (nc.width, nc.height);
-            self.ensure_grey(job.view, job.image, w, h, mv.ncc_scale)?;
-            self.ensure_grey(mv.view, mv.image, nw, nh, mv.ncc_scale)?;
+            self.ensure_grey(job.view, job.image, w, h, mv.settings.ncc_scale)?;
+            self.ensure_grey(mv.view, mv.image, nw, nh, mv.settings.ncc_scale)?;
             self.ensure_multi_view((w, h), (nw, nh))?;
         }
         let missing = |what: &str| GpuError::Invalid {
@@ -248,14 +247,7 @@ impl GpuWarmup {
                 reference_grey: grey(job.view)?,
                 neighbour_grey: grey(mv.view)?,
             };
-            let settings = MultiViewSettings {
-                geo_weight: mv.geo_weight,
-                ncc_weight: mv.ncc_weight,
-                max_error: mv.max_error,
-                max_samples: mv.max_samples,
-                ncc_scale: mv.ncc_scale,
-            };
-            let v = loss.run(ctx, &frames, &settings, rng, upstream)?;
+            let v = loss.run(ctx, &frames, &mv.settings, rng, upstream)?;
             (geometric, ncc) = (v.geometric, v.ncc);
             has_depth = true;
             neighbour = Some(nframe);
@@ -263,6 +255,7 @@ impl GpuWarmup {
 
         // Stage 2's terms after the image losses, as the CPU's hook.
         let mut mesh = train::stage2::mesh_loss::MeshLossValues::default();
+        let mut proxy_faces = 0;
         if let Some(terms) = &job.mesh {
             let co = self
                 .coevolution
@@ -270,11 +263,14 @@ impl GpuWarmup {
                 .ok_or_else(|| missing("mesh loop"))?;
             mesh = co.forward(ctx, &frame, job.camera, &res.model.surfels, terms, upstream)?;
             has_depth |= mesh.count > 0 && !terms.detach_surfel_side;
+            if terms.active {
+                proxy_faces = co.face_count();
+            }
         }
 
         let grads = render_backward_device(ctx, &res.model.surfels, &frame, upstream, has_depth)?;
         if let (Some(mv), Some(nframe)) = (&job.multi_view, &neighbour) {
-            if mv.geo_weight > 0.0 {
+            if mv.settings.geo_weight > 0.0 {
                 let loss = self
                     .multi_view
                     .as_ref()
@@ -343,13 +339,14 @@ impl GpuWarmup {
             + f64::from(job.single_view_weight * r[REPORT_SV])
             + f64::from(job.scale_loss_weight) * scale;
         if let Some(mv) = &job.multi_view {
-            total += f64::from(mv.geo_weight) * geometric + f64::from(mv.ncc_weight) * ncc;
+            total += f64::from(mv.settings.geo_weight) * geometric
+                + f64::from(mv.settings.ncc_weight) * ncc;
         }
         if let Some(t) = &job.mesh {
             total +=
                 f64::from(t.depth_weight) * mesh.depth + f64::from(t.normal_weight) * mesh.normal;
         }
-        Ok(DeviceOutcome {
+        Ok(StepOutcome {
             losses: LossValues {
                 total,
                 l1: f64::from(r[1]),
@@ -366,6 +363,8 @@ impl GpuWarmup {
                 [0.0; 2]
             },
             mesh,
+            proxy_faces,
+            ..StepOutcome::default()
         })
     }
 }
@@ -381,7 +380,7 @@ fn to_host_moments(m: GroupMoments) -> Moments {
     Moments { m: m.m, v: m.v }
 }
 
-impl DeviceBackend for GpuWarmup {
+impl Backend for WgpuBackend {
     fn describe(&self) -> String {
         format!("wgpu on {}", self.ctx.describe())
     }
@@ -443,19 +442,29 @@ impl DeviceBackend for GpuWarmup {
         Ok(())
     }
 
-    fn step(&mut self, job: &DeviceJob<'_>, rng: &mut Rng) -> Result<DeviceOutcome, TrainError> {
+    fn step(
+        &mut self,
+        plan: &StepPlan<'_>,
+        _model: &mut Model,
+        rng: &mut Rng,
+    ) -> Result<StepOutcome, TrainError> {
         self.resident()?;
-        let _span = tracing::trace_span!("gpu_warmup_step", iteration = job.iteration).entered();
-        self.step_on_device(job, rng).map_err(|e| {
+        let _span = tracing::trace_span!("gpu_warmup_step", iteration = plan.iteration).entered();
+        let t = Instant::now();
+        let mut outcome = self.step_on_device(plan, rng).map_err(|e| {
             TrainError::Device(format!(
                 "iteration {}, view '{}': {e}",
-                job.iteration, job.camera.name
+                plan.iteration, plan.camera.name
             ))
-        })
+        })?;
+        // The device does not split its phases: the whole step is counted as the render.
+        outcome.times.render = t.elapsed().as_secs_f64();
+        Ok(outcome)
     }
 
     fn observe(
         &mut self,
+        _model: &Model,
         camera: &scene::Camera,
         settings: &RenderSettings,
     ) -> Result<Vec<u32>, TrainError> {
@@ -497,7 +506,7 @@ impl DeviceBackend for GpuWarmup {
         co.view_acc(&self.ctx).map_err(device_error)
     }
 
-    fn proxy_mesh(&mut self) -> Result<Option<mesh::Mesh>, TrainError> {
+    fn proxy_mesh(&mut self, _model: &Model) -> Result<Option<mesh::Mesh>, TrainError> {
         let res = self
             .resident
             .as_ref()
