@@ -6,11 +6,13 @@ use crate::buffers::uniform_from;
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::shader_constants::ShaderConst;
 
 const WORKGROUP: u32 = 256;
 
-static ADAM: KernelSpec = KernelSpec {
+pub(crate) static ADAM: KernelSpec = KernelSpec {
     label: "adam",
+    constants: &[&[ShaderConst::u32("WG", WORKGROUP)]],
     source: include_str!("shaders/adam.wgsl"),
     entry_points: &["adam_step"],
     bindings: &[

@@ -23,26 +23,38 @@
 //! GPU's `exp`/`sqrt`/division rounding; see the test for the measured differences.
 
 use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
+use crate::composite::{ALPHA_PLANE, DEPTH_PLANE, DISTANCE_PLANE, NORMAL_PLANE};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::project::{camera_params, image_dims, GpuSurfels};
 use crate::render::GpuFrame;
+use crate::shader_constants::{
+    ShaderConst, COMPOSITING, GRAD_LAYOUT, IMAGE_PLANES, SH_BASIS, TILING,
+};
 use splat::{RenderGrads, SurfelGrads, SH_COEFFS};
 
 const WORKGROUP: u32 = 256;
 /// Floats per intersection record and per summed surfel record.
 const REC: usize = 16;
-/// Floats per surfel of [`GpuSurfelGrads::grads`].
-const OUT: usize = 64;
 /// Floats per surfel record of [`GpuSurfelGrads::grads`].
-pub const GRAD_STRIDE: usize = OUT;
+pub const GRAD_STRIDE: usize = 64;
 /// Offset of each parameter group in a record of [`GpuSurfelGrads::grads`]: means, rotations,
 /// log-scales, opacity logit, SH (the order of [`crate::model::GROUPS`]).
 pub const GRAD_OFFSETS: [usize; 5] = [0, 3, 7, 10, 16];
+/// Offset of the mean2D gradient (x, y) in a record of [`GpuSurfelGrads::grads`].
+pub const MEAN2D_AT: usize = 11;
+/// Offset of the AbsGS accumulator (x, y) in a record of [`GpuSurfelGrads::grads`].
+pub const MEAN2D_ABS_AT: usize = 13;
 
-static COMPOSITE_BACKWARD: KernelSpec = KernelSpec {
+pub(crate) static COMPOSITE_BACKWARD: KernelSpec = KernelSpec {
     label: "composite_backward",
+    constants: &[
+        &TILING,
+        &COMPOSITING,
+        &IMAGE_PLANES,
+        &[ShaderConst::count("REC", REC)],
+    ],
     source: concat!(
         include_str!("shaders/common.wgsl"),
         include_str!("shaders/composite_backward.wgsl")
@@ -60,8 +72,12 @@ static COMPOSITE_BACKWARD: KernelSpec = KernelSpec {
     ],
 };
 
-static SURFEL_REDUCE: KernelSpec = KernelSpec {
+pub(crate) static SURFEL_REDUCE: KernelSpec = KernelSpec {
     label: "surfel_reduce",
+    constants: &[&[
+        ShaderConst::count("REC", REC),
+        ShaderConst::u32("WG", WORKGROUP),
+    ]],
     source: include_str!("shaders/surfel_reduce.wgsl"),
     entry_points: &["reduce"],
     bindings: &[
@@ -74,8 +90,17 @@ static SURFEL_REDUCE: KernelSpec = KernelSpec {
     ],
 };
 
-static PROJECT_BACKWARD: KernelSpec = KernelSpec {
+pub(crate) static PROJECT_BACKWARD: KernelSpec = KernelSpec {
     label: "project_backward",
+    constants: &[
+        &TILING,
+        &SH_BASIS,
+        &GRAD_LAYOUT,
+        &[
+            ShaderConst::count("REC", REC),
+            ShaderConst::u32("WG", WORKGROUP),
+        ],
+    ],
     source: concat!(
         include_str!("shaders/common.wgsl"),
         include_str!("shaders/sh_eval.wgsl"),
@@ -136,17 +161,18 @@ pub struct GpuSurfelGrads {
 impl GpuSurfelGrads {
     /// Reads the gradients back in `splat`'s type.
     pub fn read(&self, ctx: &GpuContext) -> Result<SurfelGrads<f32>, GpuError> {
-        let raw: Vec<f32> = read_back(ctx, "surfel grads", &self.grads, OUT * self.count)?;
+        let raw: Vec<f32> = read_back(ctx, "surfel grads", &self.grads, GRAD_STRIDE * self.count)?;
         let mut g = SurfelGrads::zeros(self.count);
-        for (i, r) in raw.chunks_exact(OUT).enumerate() {
-            g.means[i] = [r[0], r[1], r[2]];
-            g.rotations[i] = [r[3], r[4], r[5], r[6]];
-            g.log_scales[i] = [r[7], r[8], r[9]];
-            g.opacity_logits[i] = r[10];
-            g.mean2d[i] = [r[11], r[12]];
-            g.mean2d_abs[i] = [r[13], r[14]];
+        let [means, rotations, log_scales, opacity, sh] = GRAD_OFFSETS;
+        for (i, r) in raw.chunks_exact(GRAD_STRIDE).enumerate() {
+            g.means[i] = std::array::from_fn(|k| r[means + k]);
+            g.rotations[i] = std::array::from_fn(|k| r[rotations + k]);
+            g.log_scales[i] = std::array::from_fn(|k| r[log_scales + k]);
+            g.opacity_logits[i] = r[opacity];
+            g.mean2d[i] = [r[MEAN2D_AT], r[MEAN2D_AT + 1]];
+            g.mean2d_abs[i] = [r[MEAN2D_ABS_AT], r[MEAN2D_ABS_AT + 1]];
             for k in 0..SH_COEFFS {
-                let c = 16 + 3 * k;
+                let c = sh + 3 * k;
                 g.sh[i * SH_COEFFS + k] = [r[c], r[c + 1], r[c + 2]];
             }
         }
@@ -160,10 +186,10 @@ fn upstream_planes(grads: &RenderGrads<'_, f32>, n: usize) -> Result<Vec<f32>, G
     let mut planes = vec![0.0f32; UPSTREAM_PLANES * n];
     for (name, src, at, len) in [
         ("d_rgb", grads.d_rgb, 0, 3 * n),
-        ("d_alpha", grads.d_alpha, 3 * n, n),
-        ("d_normal", grads.d_normal, 4 * n, 3 * n),
-        ("d_distance", grads.d_distance, 7 * n, n),
-        ("d_depth", grads.d_depth, 8 * n, n),
+        ("d_alpha", grads.d_alpha, ALPHA_PLANE * n, n),
+        ("d_normal", grads.d_normal, NORMAL_PLANE * n, 3 * n),
+        ("d_distance", grads.d_distance, DISTANCE_PLANE * n, n),
+        ("d_depth", grads.d_depth, DEPTH_PLANE * n, n),
     ] {
         if src.is_empty() {
             continue;
@@ -199,8 +225,8 @@ pub fn upstream_len(pixels: usize) -> usize {
     UPSTREAM_PLANES * pixels
 }
 
-/// Planes of the upstream gradient buffer.
-const UPSTREAM_PLANES: usize = 9;
+/// Planes of the upstream gradient buffer: the render's, up to depth.
+const UPSTREAM_PLANES: usize = DEPTH_PLANE + 1;
 
 /// [`render_backward`] with the upstream gradients already on the device: `upstream` holds at
 /// least [`upstream_len`] f32, the row-major planes `[d_rgb 3n | d_alpha n | d_normal 3n |
@@ -296,7 +322,7 @@ pub(crate) fn render_backward_chunked(
     let n_tiles = tiles_x * tiles_y;
     let surfel_groups = count.div_ceil(WORKGROUP);
     let out = GpuSurfelGrads {
-        grads: storage_zeroed::<f32>(ctx, "surfel grads", OUT * surfels.count)?,
+        grads: storage_zeroed::<f32>(ctx, "surfel grads", GRAD_STRIDE * surfels.count)?,
         count: surfels.count,
     };
     if count == 0 {

@@ -16,6 +16,7 @@ use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::project::GpuSplats;
 use crate::scan::Scan;
+use crate::shader_constants::{ShaderConst, TILING};
 use crate::sort::{sort_pairs, tile_depth_key};
 use splat::project::Splat;
 use splat::tiles::TileBins;
@@ -23,8 +24,9 @@ use splat::TILE;
 
 const WORKGROUP: u32 = 256;
 
-static BINS: KernelSpec = KernelSpec {
+pub(crate) static BINS: KernelSpec = KernelSpec {
     label: "bins",
+    constants: &[&TILING, &[ShaderConst::u32("WG", WORKGROUP)]],
     source: concat!(
         include_str!("shaders/common.wgsl"),
         include_str!("shaders/bins.wgsl")

@@ -10,10 +10,17 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::project::{image_dims, GpuSplats};
+use crate::shader_constants::{ShaderConst, COMPOSITING, IMAGE_PLANES, TILING};
 use splat::{CameraF, RenderOutput, RenderSettings};
 
-static COMPOSITE: KernelSpec = KernelSpec {
+pub(crate) static COMPOSITE: KernelSpec = KernelSpec {
     label: "composite",
+    constants: &[
+        &TILING,
+        &COMPOSITING,
+        &IMAGE_PLANES,
+        &[ShaderConst::f32("T_MIN", splat::T_MIN as f32)],
+    ],
     source: concat!(
         include_str!("shaders/common.wgsl"),
         include_str!("shaders/composite.wgsl")
@@ -30,8 +37,16 @@ static COMPOSITE: KernelSpec = KernelSpec {
     ],
 };
 
+/// Where each image starts in [`GpuImages::pixels`], in units of the pixel count `n` (rgb at 0,
+/// three values per pixel, and so the normal); the backward's upstream buffer has the same planes
+/// up to depth ([`crate::backward::upstream_len`]).
+pub const ALPHA_PLANE: usize = 3;
+pub const NORMAL_PLANE: usize = 4;
+pub const DISTANCE_PLANE: usize = 7;
+pub const DEPTH_PLANE: usize = 8;
+pub const T_FINAL_PLANE: usize = 9;
 /// Planes of [`GpuImages::pixels`], each `width * height` values (rgb and normal three each).
-const PLANES: usize = 10;
+const PLANES: usize = T_FINAL_PLANE + 1;
 
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
@@ -75,11 +90,11 @@ impl GpuImages {
         Ok(RenderOutput {
             width: self.width,
             height: self.height,
-            rgb: px[..3 * n].to_vec(),
-            alpha: px[3 * n..4 * n].to_vec(),
-            normal: px[4 * n..7 * n].to_vec(),
-            distance: px[7 * n..8 * n].to_vec(),
-            depth: px[8 * n..9 * n].to_vec(),
+            rgb: px[..ALPHA_PLANE * n].to_vec(),
+            alpha: px[ALPHA_PLANE * n..NORMAL_PLANE * n].to_vec(),
+            normal: px[NORMAL_PLANE * n..DISTANCE_PLANE * n].to_vec(),
+            distance: px[DISTANCE_PLANE * n..DEPTH_PLANE * n].to_vec(),
+            depth: px[DEPTH_PLANE * n..T_FINAL_PLANE * n].to_vec(),
             // The device compositor does not track the median contributor (the TSDF renders
             // on the CPU).
             radii,
@@ -91,7 +106,7 @@ impl GpuImages {
     pub fn read_t_final(&self, ctx: &GpuContext) -> Result<Vec<f32>, GpuError> {
         let n = self.width * self.height;
         let px: Vec<f32> = read_back(ctx, "composite pixels", &self.pixels, PLANES * n)?;
-        Ok(px[9 * n..].to_vec())
+        Ok(px[T_FINAL_PLANE * n..].to_vec())
     }
 
     /// Reads the last contributor per pixel (row-major).

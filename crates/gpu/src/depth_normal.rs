@@ -17,21 +17,21 @@
 
 use crate::backward::upstream_len;
 use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
+use crate::composite::{ALPHA_PLANE, DEPTH_PLANE, NORMAL_PLANE};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::losses::GpuRgbLoss;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::project::image_dims;
 use crate::render::GpuFrame;
+use crate::shader_constants::{ShaderConst, TILING};
 use crate::step::GpuImage;
 use splat::CameraF;
+use train::step::DEPTH_GRADIENT_MIN_ALPHA;
 
 const WORKGROUP: u32 = 256;
 /// f32 values of [`GpuDepthNormalLoss::result`]: `[L_sv, scale * L_sv, 0, 0]`.
 pub const RESULT_LEN: usize = 4;
-/// Pixels with less alpha get no depth gradient from this loss, as `train::step`'s
-/// `DEPTH_GRADIENT_MIN_ALPHA`.
-pub const DEPTH_GRADIENT_MIN_ALPHA: f32 = 0.1;
 
 /// Entry points of `shaders/depth_normal.wgsl`, in [`DEPTH_NORMAL`] order.
 const FORWARD_MAP: usize = 0;
@@ -42,8 +42,15 @@ const EDGE_GRADIENT: usize = 4;
 const EDGE_MINMAX: usize = 5;
 const EDGE_WEIGHT: usize = 6;
 
-static DEPTH_NORMAL: KernelSpec = KernelSpec {
+pub(crate) static DEPTH_NORMAL: KernelSpec = KernelSpec {
     label: "depth_normal",
+    constants: &[
+        &TILING,
+        &[
+            ShaderConst::u32("WG", WORKGROUP),
+            ShaderConst::f32("EPS", splat::depth_normal::EPS as f32),
+        ],
+    ],
     source: concat!(
         include_str!("shaders/common.wgsl"),
         include_str!("shaders/workgroup_sum.wgsl"),
@@ -153,9 +160,9 @@ impl<'a> RenderMaps<'a> {
     pub fn render_layout(buffer: &'a wgpu::Buffer, pixels: usize) -> Self {
         Self {
             buffer,
-            normal_at: 4 * pixels,
-            depth_at: 8 * pixels,
-            alpha_at: 3 * pixels,
+            normal_at: NORMAL_PLANE * pixels,
+            depth_at: DEPTH_PLANE * pixels,
+            alpha_at: ALPHA_PLANE * pixels,
         }
     }
 }
@@ -389,8 +396,8 @@ impl GpuDepthNormalLoss {
             normal_at: at(maps.normal_at)?,
             depth_at: at(maps.depth_at)?,
             alpha_at: at(maps.alpha_at)?,
-            grad_normal_at: at(4 * n)?,
-            grad_depth_at: at(8 * n)?,
+            grad_normal_at: at(NORMAL_PLANE * n)?,
+            grad_depth_at: at(DEPTH_PLANE * n)?,
             k: scale * inv_n,
             inv_n,
             scale,

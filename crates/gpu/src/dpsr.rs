@@ -18,13 +18,14 @@
 //! - Backward (`dpsr/backward.rs`): `mesh::dpsr::DpsrSolver::backward`, per-point gradients left
 //!   on the device ([`GpuDpsr::backward_device`]) or read back ([`GpuDpsr::backward`]).
 
-mod backward;
-mod fft;
+pub(crate) mod backward;
+pub(crate) mod fft;
 
 use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::shader_constants::ShaderConst;
 use bytemuck::Zeroable;
 use fft::{radices, Fft3, FftBindings, SUPPORTED_FACTORS};
 use mesh::dpsr::DpsrError;
@@ -38,8 +39,12 @@ const FIXED_POINT_RANGE: f64 = (1u64 << 30) as f64;
 /// Most points the fixed-point scatter accepts without possible overflow.
 const MAX_POINTS: usize = 1 << 30;
 
-static SCATTER: KernelSpec = KernelSpec {
+/// The header of every DPSR shader but the spectral multiply's.
+static WG_HEADER: [ShaderConst; 1] = [ShaderConst::u32("WG", WORKGROUP)];
+
+pub(crate) static SCATTER: KernelSpec = KernelSpec {
     label: "dpsr_scatter",
+    constants: &[&WG_HEADER],
     source: include_str!("shaders/dpsr_scatter.wgsl"),
     entry_points: &["scatter", "to_complex"],
     bindings: &[
@@ -51,8 +56,15 @@ static SCATTER: KernelSpec = KernelSpec {
     ],
 };
 
-static SPECTRAL: KernelSpec = KernelSpec {
+pub(crate) static SPECTRAL: KernelSpec = KernelSpec {
     label: "dpsr_spectral",
+    constants: &[
+        &WG_HEADER,
+        &[
+            ShaderConst::f32("TAU", std::f64::consts::TAU as f32),
+            ShaderConst::f32("LAPLACIAN_EPS", mesh::dpsr::LAPLACIAN_EPS as f32),
+        ],
+    ],
     source: include_str!("shaders/dpsr_spectral.wgsl"),
     entry_points: &["multiply"],
     bindings: &[
@@ -63,8 +75,9 @@ static SPECTRAL: KernelSpec = KernelSpec {
     ],
 };
 
-static NORMALISE: KernelSpec = KernelSpec {
+pub(crate) static NORMALISE: KernelSpec = KernelSpec {
     label: "dpsr_normalise",
+    constants: &[&WG_HEADER],
     source: include_str!("shaders/dpsr_normalise.wgsl"),
     entry_points: &["sample_partials", "reduce_stats", "normalise"],
     bindings: &[

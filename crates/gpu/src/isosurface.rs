@@ -18,16 +18,30 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::scan::Scan;
-use mesh::isosurface::{case_table_triangles, EdgeCrossing, IsoMesh, CUBE_EDGE_CORNERS, NO_NODE};
+use crate::shader_constants::ShaderConst;
+use mesh::isosurface::{
+    case_table_triangles, EdgeCrossing, IsoMesh, CASE_MAX_TRIANGLES, CUBE_EDGE_CORNERS, NO_NODE,
+};
 
 const WORKGROUP: u32 = 256;
-/// u32 per case in the uploaded table: the count, then 12 triangles of 3 edge codes.
-const TABLE_STRIDE: usize = 37;
-/// The most triangles of one cell (the table's `MAX_TRIS`), which bounds the triangle total.
-const MAX_CELL_TRIS: u64 = 12;
+/// Cases of the table (one bit per cube corner).
+const CASES: usize = 256;
+/// u32 per case in the uploaded table: the count, then the most triangles of 3 edge codes.
+const TABLE_STRIDE: usize = 1 + 3 * CASE_MAX_TRIANGLES;
+/// The most triangles of one cell, which bounds the triangle total.
+const MAX_CELL_TRIS: u64 = CASE_MAX_TRIANGLES as u64;
 
-static COUNT: KernelSpec = KernelSpec {
+/// The header of the three shaders (`marching_cubes_lattice.wgsl`): the workgroup size, the code
+/// of an invalid cell (above every case index) and the table's row length.
+static CONSTANTS: &[&[ShaderConst]] = &[&[
+    ShaderConst::u32("WG", WORKGROUP),
+    ShaderConst::count("INVALID", CASES),
+    ShaderConst::count("TABLE_STRIDE", TABLE_STRIDE),
+]];
+
+pub(crate) static COUNT: KernelSpec = KernelSpec {
     label: "marching_cubes_count",
+    constants: CONSTANTS,
     source: concat!(
         include_str!("shaders/marching_cubes_lattice.wgsl"),
         include_str!("shaders/marching_cubes_values.wgsl"),
@@ -45,8 +59,9 @@ static COUNT: KernelSpec = KernelSpec {
     ],
 };
 
-static VERTICES: KernelSpec = KernelSpec {
+pub(crate) static VERTICES: KernelSpec = KernelSpec {
     label: "marching_cubes_vertices",
+    constants: CONSTANTS,
     source: concat!(
         include_str!("shaders/marching_cubes_lattice.wgsl"),
         include_str!("shaders/marching_cubes_values.wgsl"),
@@ -63,8 +78,9 @@ static VERTICES: KernelSpec = KernelSpec {
     ],
 };
 
-static TRIANGLES: KernelSpec = KernelSpec {
+pub(crate) static TRIANGLES: KernelSpec = KernelSpec {
     label: "marching_cubes_triangles",
+    constants: CONSTANTS,
     source: concat!(
         include_str!("shaders/marching_cubes_lattice.wgsl"),
         include_str!("shaders/marching_cubes_triangles.wgsl")
@@ -135,7 +151,7 @@ impl Lattice {
                 ),
             });
         }
-        // Fits: nodes * 12 <= u32::MAX.
+        // Fits: nodes * MAX_CELL_TRIS <= u32::MAX.
         Ok(nodes as u32)
     }
 
@@ -239,7 +255,7 @@ impl GpuIsoMesh {
 /// The case table as the shaders read it: per case the triangle count, then each triangle's
 /// edges as `lower corner | axis << 3`.
 fn table_rows() -> Vec<u32> {
-    let mut rows = vec![0u32; 256 * TABLE_STRIDE];
+    let mut rows = vec![0u32; CASES * TABLE_STRIDE];
     for case in 0..=255u8 {
         let row = &mut rows[usize::from(case) * TABLE_STRIDE..][..TABLE_STRIDE];
         let tris = case_table_triangles(case);

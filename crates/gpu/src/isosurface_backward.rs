@@ -26,12 +26,14 @@ use crate::error::GpuError;
 use crate::isosurface::GpuIsoMesh;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::raster::MeshBuffers;
+use crate::shader_constants::ShaderConst;
 use mesh::points::UnitCube;
 
 const WORKGROUP: u32 = 256;
 
-static WORLD: KernelSpec = KernelSpec {
+pub(crate) static WORLD: KernelSpec = KernelSpec {
     label: "isosurface_backward_world",
+    constants: &[&[ShaderConst::u32("WG", WORKGROUP)]],
     source: concat!(
         include_str!("shaders/isosurface_backward_common.wgsl"),
         include_str!("shaders/isosurface_backward_world.wgsl")
@@ -44,8 +46,9 @@ static WORLD: KernelSpec = KernelSpec {
     ],
 };
 
-static FIELD: KernelSpec = KernelSpec {
+pub(crate) static FIELD: KernelSpec = KernelSpec {
     label: "isosurface_backward_field",
+    constants: &[&[ShaderConst::u32("WG", WORKGROUP)]],
     source: concat!(
         include_str!("shaders/isosurface_backward_common.wgsl"),
         include_str!("shaders/isosurface_backward_field.wgsl")

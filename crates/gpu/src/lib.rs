@@ -5,7 +5,8 @@
 //!
 //! The modules, each with its CPU twin:
 //! - [`GpuContext`]: adapter, device and queue (adapter limits), kernel cache; buffer upload and
-//!   read-back ([`buffers`]); compute pipelines with explicit layouts ([`pipeline`]).
+//!   read-back ([`buffers`]); compute pipelines with explicit layouts ([`pipeline`]), compiled
+//!   behind a header of the Rust constants they share ([`shader_constants`]).
 //! - [`adam::adam_step`]: `train::adam::adam_step`, with per-value learning-rate groups.
 //! - [`sort::sort_pairs`]: stable LSD radix sort (6-bit digits, O(1) ranking per pair) of (u32
 //!   or u64 key, u32 value) pairs, the (tile, depth) sort of `splat`'s tile binning;
@@ -129,6 +130,7 @@ pub mod raster;
 pub mod render;
 pub mod scan;
 pub mod sh;
+pub mod shader_constants;
 pub mod sort;
 pub mod stage2_terms;
 pub mod step;

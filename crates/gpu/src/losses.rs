@@ -24,18 +24,22 @@ use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::shader_constants::ShaderConst;
+use train::losses::ssim::{taps, C1, C2, RADIUS};
 
 const WORKGROUP: u32 = 256;
-/// Window radius: 11 taps.
-const RADIUS: usize = 5;
-const SIGMA: f64 = 1.5;
-const C1: f64 = 0.01 * 0.01;
-const C2: f64 = 0.03 * 0.03;
 /// Scalars in [`GpuRgbLoss::result`]: total, l1, ssim, dL/da, dL/db (padded to 8).
 pub const RESULT_LEN: usize = 8;
+/// The `2 RADIUS + 1` window taps in the uniform, zero-padded to whole vec4s.
+const TAP_SLOTS: usize = (2 * RADIUS + 1).next_multiple_of(4);
 
-static SSIM_LOSS: KernelSpec = KernelSpec {
+pub(crate) static SSIM_LOSS: KernelSpec = KernelSpec {
     label: "ssim_loss",
+    constants: &[&[
+        ShaderConst::u32("WG", WORKGROUP),
+        ShaderConst::signed_count("RADIUS", RADIUS),
+        ShaderConst::count("TAP_VEC4S", TAP_SLOTS / 4),
+    ]],
     source: include_str!("shaders/ssim_loss.wgsl"),
     entry_points: &[
         "blur_h_moments",
@@ -73,21 +77,13 @@ struct Params {
     c1: f32,
     c2: f32,
     _pad2: f32,
-    taps: [f32; 12],
+    taps: [f32; TAP_SLOTS],
 }
 
-/// The normalised Gaussian taps, computed in f64 and rounded to f32 as the CPU's `taps::<f32>`.
-fn taps() -> [f32; 12] {
-    let mut w = [0.0f64; 2 * RADIUS + 1];
-    for (i, wi) in w.iter_mut().enumerate() {
-        let x = i as f64 - RADIUS as f64;
-        *wi = (-x * x / (2.0 * SIGMA * SIGMA)).exp();
-    }
-    let sum: f64 = w.iter().sum();
-    let mut out = [0.0f32; 12];
-    for (o, v) in out.iter_mut().zip(w) {
-        *o = (v / sum) as f32;
-    }
+/// The CPU's normalised Gaussian taps (`train::losses::ssim::taps::<f32>`), zero-padded.
+fn padded_taps() -> [f32; TAP_SLOTS] {
+    let mut out = [0.0f32; TAP_SLOTS];
+    out[..2 * RADIUS + 1].copy_from_slice(&taps::<f32>());
     out
 }
 
@@ -216,7 +212,7 @@ impl GpuRgbLoss {
             c1: C1 as f32,
             c2: C2 as f32,
             _pad2: 0.0,
-            taps: taps(),
+            taps: padded_taps(),
         };
         let kernel = ctx.kernel(&SSIM_LOSS)?;
         // A fresh uniform per call, so two encodes before one submit keep their own settings.

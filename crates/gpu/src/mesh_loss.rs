@@ -23,13 +23,18 @@
 
 use crate::backward::upstream_len;
 use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
+use crate::composite::{DEPTH_PLANE, NORMAL_PLANE};
 use crate::context::GpuContext;
 use crate::depth_normal::RenderMaps;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::raster::GpuRaster;
+use crate::shader_constants::ShaderConst;
 
 const WORKGROUP: u32 = 256;
+/// The `form` of the uniform.
+const FORM_CODE: u32 = 0;
+const FORM_PAPER: u32 = 1;
 /// f32 values of [`GpuMeshLoss::result`]: `[L_depth, L_normal, count, 0]`.
 pub const RESULT_LEN: usize = 4;
 /// Most pixels of one loss: the count is kept as an f32, exact up to 2^24.
@@ -41,8 +46,12 @@ const COUNT_FINISH: usize = 1;
 const LOSS: usize = 2;
 const LOSS_FINISH: usize = 3;
 
-static MESH_LOSS: KernelSpec = KernelSpec {
+pub(crate) static MESH_LOSS: KernelSpec = KernelSpec {
     label: "mesh_loss",
+    constants: &[&[
+        ShaderConst::u32("WG", WORKGROUP),
+        ShaderConst::u32("FORM_CODE", FORM_CODE),
+    ]],
     source: concat!(
         include_str!("shaders/workgroup_sum.wgsl"),
         include_str!("shaders/mesh_loss.wgsl")
@@ -184,11 +193,11 @@ impl GpuMeshLoss {
             n_partials: self.n_partials,
             normal_at: at(maps.normal_at)?,
             depth_at: at(maps.depth_at)?,
-            grad_normal_at: at(4 * n)?,
-            grad_depth_at: at(8 * n)?,
+            grad_normal_at: at(NORMAL_PLANE * n)?,
+            grad_depth_at: at(DEPTH_PLANE * n)?,
             form: match settings.form {
-                MeshDepthForm::Code => 0,
-                MeshDepthForm::Paper => 1,
+                MeshDepthForm::Code => FORM_CODE,
+                MeshDepthForm::Paper => FORM_PAPER,
             },
             _pad0: 0,
             extent: settings.extent,

@@ -48,45 +48,34 @@
 
 use crate::backward::{upstream_len, GpuSurfelGrads, GRAD_OFFSETS, GRAD_STRIDE};
 use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
+use crate::composite::{ALPHA_PLANE, DEPTH_PLANE, DISTANCE_PLANE, NORMAL_PLANE};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::project::image_dims;
 use crate::render::GpuFrame;
+use crate::shader_constants::{ShaderConst, TILING};
 use train::losses::multiview::{
     grey_image, grey_size, sample_pixels, GeoPixel, Pinhole, PixelSample, ViewPair,
-    MIN_NEIGHBOUR_Z, NCC_KEEP_BELOW,
+    MIN_NEIGHBOUR_Z, MIN_Z, NCC_EPS, NCC_KEEP_BELOW, PATCH_EDGE, PATCH_POINTS, PATCH_RADIUS,
 };
 use train::rng::Rng;
-use train::TrainConfig;
+use train::step::DEPTH_GRADIENT_MIN_ALPHA;
 
 const WORKGROUP: usize = 256;
 /// f32 values of the result at the start of [`GpuMultiViewLoss::scalars`]: `[L_geo, L_ncc,
 /// mask pixels, NCC samples kept]` (counts as f32, exact below 2^24).
 pub const RESULT_LEN: usize = 4;
 /// vec4 slots of [`GpuMultiViewLoss::scalars`] before the per-workgroup partials (result, then
-/// the state the gradient kernels read).
+/// the state the gradient kernels read; the shaders' `PARTIALS`).
 const HEADER: usize = 2;
 /// u32 words per reference pixel of [`GpuMultiViewLoss::geo`] (the shader's `GeoRec`).
 pub const GEO_RECORD_WORDS: usize = 8;
-/// u32 words per sample of the NCC records.
-const NCC_RECORD_WORDS: usize = 8;
-/// Pixels with less alpha get no gradient from these losses, as `train::step`'s
-/// `DEPTH_GRADIENT_MIN_ALPHA`.
-pub const DEPTH_GRADIENT_MIN_ALPHA: f32 = crate::depth_normal::DEPTH_GRADIENT_MIN_ALPHA;
-/// `train::losses::multiview`'s (private) `MIN_Z` and `NCC_EPS`, converted as the CPU does.
-const MIN_Z: f32 = 1e-6f64 as f32;
-const NCC_EPS: f32 = 1e-8f64 as f32;
+/// u32 words per sample of the NCC records (the shader's `NccRec`).
+pub(crate) const NCC_RECORD_WORDS: usize = 8;
 
-/// Planes (in units of the pixel count) of [`crate::composite::GpuImages::pixels`]; the upstream
-/// buffer of [`crate::render_backward_device`] has its normal, distance and depth planes at the
-/// same offsets.
-const ALPHA_PLANE: usize = 3;
-const NORMAL_PLANE: usize = 4;
-const DISTANCE_PLANE: usize = 7;
-const DEPTH_PLANE: usize = 8;
 /// Planes of a render read here (up to the depth plane).
-const PLANES_READ: usize = 9;
+const PLANES_READ: usize = DEPTH_PLANE + 1;
 
 /// Entry points of `shaders/multiview_geometric.wgsl`, in [`GEOMETRIC`] order.
 const GEO_FORWARD: usize = 0;
@@ -98,8 +87,15 @@ const NCC_FORWARD: usize = 0;
 const NCC_FINISH: usize = 1;
 const NCC_GRADS: usize = 2;
 
-static GEOMETRIC: KernelSpec = KernelSpec {
+/// The workgroup size and the scalars layout, for every multi-view shader.
+static LAYOUT: [ShaderConst; 2] = [
+    ShaderConst::count("WG", WORKGROUP),
+    ShaderConst::count("PARTIALS", HEADER),
+];
+
+pub(crate) static GEOMETRIC: KernelSpec = KernelSpec {
     label: "multiview_geometric",
+    constants: &[&TILING, &LAYOUT],
     source: concat!(
         include_str!("shaders/common.wgsl"),
         include_str!("shaders/workgroup_sum.wgsl"),
@@ -120,8 +116,17 @@ static GEOMETRIC: KernelSpec = KernelSpec {
     ],
 };
 
-static NCC: KernelSpec = KernelSpec {
+pub(crate) static NCC: KernelSpec = KernelSpec {
     label: "multiview_ncc",
+    constants: &[
+        &TILING,
+        &LAYOUT,
+        &[
+            ShaderConst::i32("PATCH_RADIUS", PATCH_RADIUS),
+            ShaderConst::count("PATCH_EDGE", PATCH_EDGE),
+            ShaderConst::count("PATCH_POINTS", PATCH_POINTS),
+        ],
+    ],
     source: concat!(
         include_str!("shaders/common.wgsl"),
         include_str!("shaders/workgroup_sum.wgsl"),
@@ -142,8 +147,9 @@ static NCC: KernelSpec = KernelSpec {
     ],
 };
 
-static ADD: KernelSpec = KernelSpec {
+pub(crate) static ADD: KernelSpec = KernelSpec {
     label: "multiview_add_parameter_grads",
+    constants: &[&[ShaderConst::count("WG", WORKGROUP)]],
     source: concat!(
         include_str!("shaders/workgroup_sum.wgsl"),
         include_str!("shaders/multiview_add.wgsl")
@@ -570,7 +576,7 @@ impl GpuMultiViewLoss {
             scale: settings.geo_weight,
             min_alpha: DEPTH_GRADIENT_MIN_ALPHA,
             min_neighbour_z: MIN_NEIGHBOUR_Z as f32,
-            min_z: MIN_Z,
+            min_z: MIN_Z as f32,
             _pad1: [0.0; 3],
         };
         let kernel = ctx.kernel(&GEOMETRIC)?;
@@ -713,8 +719,8 @@ impl GpuMultiViewLoss {
             scale: settings.ncc_weight,
             min_alpha: DEPTH_GRADIENT_MIN_ALPHA,
             keep_below: NCC_KEEP_BELOW as f32,
-            min_z: MIN_Z,
-            eps: NCC_EPS,
+            min_z: MIN_Z as f32,
+            eps: NCC_EPS as f32,
             _pad1: 0.0,
         };
         let kernel = ctx.kernel(&NCC)?;

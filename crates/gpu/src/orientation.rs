@@ -15,11 +15,13 @@ use crate::buffers::{check_len, read_back, storage_from, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::shader_constants::ShaderConst;
 
 const WORKGROUP: u32 = 256;
 
-static ACCUMULATE: KernelSpec = KernelSpec {
+pub(crate) static ACCUMULATE: KernelSpec = KernelSpec {
     label: "orientation_accumulate",
+    constants: &[&[ShaderConst::u32("WG", WORKGROUP)]],
     source: include_str!("shaders/orientation_accumulate.wgsl"),
     entry_points: &["accumulate"],
     bindings: &[

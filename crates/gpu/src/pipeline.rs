@@ -8,6 +8,7 @@
 
 use crate::context::GpuContext;
 use crate::error::GpuError;
+use crate::shader_constants::{header, ShaderConst};
 
 /// How a shader binding is used, in `@binding` order starting at 0.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -22,9 +23,20 @@ pub enum Binding {
 pub struct KernelSpec {
     /// Unique name: the cache key in [`GpuContext::kernel`] and the wgpu label.
     pub label: &'static str,
+    /// The Rust constants the source uses, compiled in front of it as a WGSL header
+    /// ([`crate::shader_constants`]).
+    pub constants: &'static [&'static [ShaderConst]],
+    /// The WGSL, without the constants header.
     pub source: &'static str,
     pub entry_points: &'static [&'static str],
     pub bindings: &'static [Binding],
+}
+
+impl KernelSpec {
+    /// The WGSL that is compiled: the constants header, then the source.
+    pub fn wgsl(&self) -> String {
+        header(self.constants) + self.source
+    }
 }
 
 /// A compiled shader: one pipeline per entry point, all sharing one bind group layout.
@@ -46,7 +58,7 @@ impl ComputeKernel {
             .device
             .create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(spec.label),
-                source: wgpu::ShaderSource::Wgsl(spec.source.into()),
+                source: wgpu::ShaderSource::Wgsl(spec.wgsl().into()),
             });
         let entries: Vec<wgpu::BindGroupLayoutEntry> = spec
             .bindings

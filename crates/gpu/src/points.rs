@@ -10,8 +10,9 @@
 //! - backward ([`GpuPointSampler::backward`]): `UnitCube::backward`, then
 //!   `mesh::points::sample_points_backward`, then the sigmoid chain `g * alpha * (1 - alpha)` of
 //!   `ProxyChain::backward`, added into the packed per-surfel gradients of the render backward
-//!   ([`GRAD_STRIDE`] f32 per surfel, [`GRAD_OFFSETS`]: means, rotations, log-scales, opacity
-//!   logit), so stage 2's proxy gradient and the photometric one meet in one buffer.
+//!   ([`GRAD_STRIDE`] f32 per surfel, [`crate::backward::GRAD_OFFSETS`]: means, rotations,
+//!   log-scales, opacity logit), so stage 2's proxy gradient and the photometric one meet in one
+//!   buffer.
 //!
 //! How, and why:
 //! - Compaction in the CPU's order: every surfel gets a point count (0, 1 or 5) and the
@@ -54,37 +55,57 @@
 //! `EmptyPoints`, the per-channel `sum |v|` for the fixed-point scale, the non-finite count for
 //! `NonFinite`; positions are inside the unit cube by construction).
 
-use crate::backward::{GRAD_OFFSETS, GRAD_STRIDE};
+use crate::backward::GRAD_STRIDE;
 use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::project::GpuSurfels;
 use crate::scan::Scan;
-use mesh::points::{SampleMode, UnitCube};
+use crate::shader_constants::{ShaderConst, GRAD_LAYOUT};
+use mesh::points::{SampleMode, UnitCube, CLAMP};
 
 pub use mesh::points::MIN_OPACITY;
 
 const WORKGROUP: u32 = 256;
-/// u32 words of a surfel's record (`REC` in `shaders/points_common.wgsl`).
+/// u32 words of a surfel's record (`REC` in `shaders/points_common.wgsl`, which lays it out).
 const RECORD: usize = 16;
-/// u32 words of the scratch header (`S_HEADER`); the header's word of the point total.
-const HEADER: usize = 8;
-const TOTAL_AT: u64 = 2;
-/// `mesh::points`' clamp of the unit cube (private there): `[1e-6, 1 - 1e-6]`.
-const CLAMP: f64 = 1e-6;
+/// The words of the scratch header: max opacity of a kept surfel (f32 bits), its surfel
+/// ([`NONE`] when none), the point total, CentreOnly's backward cross term (f32 bits), the
+/// per-channel sums of `|vector|` (3 f32 bits) and the count of non-finite vectors; then
+/// [`S_HEADER`] words in all.
+const S_MAX: usize = 0;
+const S_ARG: usize = 1;
+const S_TOTAL: usize = 2;
+const S_CROSS: usize = 3;
+const S_SUMS: usize = 4;
+const S_NON_FINITE: usize = 7;
+const S_HEADER: usize = 8;
+/// "No surfel": the argmax when nothing is kept.
+const NONE: u32 = u32::MAX;
+/// The `mode` of the uniform.
+const MODE_PAPER: u32 = 0;
+const MODE_CENTRE: u32 = 1;
 
-// The backward shader hard-codes the record layout; a change in `backward` must show up here.
-const _: () = assert!(
-    GRAD_STRIDE == 64
-        && GRAD_OFFSETS[0] == 0
-        && GRAD_OFFSETS[1] == 3
-        && GRAD_OFFSETS[2] == 7
-        && GRAD_OFFSETS[3] == 10
-);
+/// The header of the three shaders (the backward's adds the packed gradient record).
+static LAYOUT: [ShaderConst; 12] = [
+    ShaderConst::u32("WG", WORKGROUP),
+    ShaderConst::count("REC", RECORD),
+    ShaderConst::count("S_MAX", S_MAX),
+    ShaderConst::count("S_ARG", S_ARG),
+    ShaderConst::count("S_TOTAL", S_TOTAL),
+    ShaderConst::count("S_CROSS", S_CROSS),
+    ShaderConst::count("S_SUMS", S_SUMS),
+    ShaderConst::count("S_NON_FINITE", S_NON_FINITE),
+    ShaderConst::count("S_HEADER", S_HEADER),
+    ShaderConst::u32("NONE", NONE),
+    ShaderConst::u32("MODE_PAPER", MODE_PAPER),
+    ShaderConst::u32("MODE_CENTRE", MODE_CENTRE),
+];
 
-static CLASSIFY: KernelSpec = KernelSpec {
+pub(crate) static CLASSIFY: KernelSpec = KernelSpec {
     label: "points_classify",
+    constants: &[&LAYOUT],
     source: concat!(
         include_str!("shaders/workgroup_sum.wgsl"),
         include_str!("shaders/points_common.wgsl"),
@@ -109,8 +130,9 @@ const FINISH_MAX: usize = 0;
 const EMIT_POINTS: usize = 1;
 const FINISH_SUMS: usize = 2;
 
-static EMIT: KernelSpec = KernelSpec {
+pub(crate) static EMIT: KernelSpec = KernelSpec {
     label: "points_emit",
+    constants: &[&LAYOUT],
     source: concat!(
         include_str!("shaders/workgroup_sum.wgsl"),
         include_str!("shaders/points_common.wgsl"),
@@ -134,8 +156,9 @@ const CROSS_PARTIALS: usize = 0;
 const CROSS_FINISH: usize = 1;
 const GATHER: usize = 2;
 
-static BACKWARD: KernelSpec = KernelSpec {
+pub(crate) static BACKWARD: KernelSpec = KernelSpec {
     label: "points_backward",
+    constants: &[&LAYOUT, &GRAD_LAYOUT],
     source: concat!(
         include_str!("shaders/workgroup_sum.wgsl"),
         include_str!("shaders/points_common.wgsl"),
@@ -283,8 +306,8 @@ impl GpuPointSampler {
         let params = Params {
             count: count32,
             mode: match mode {
-                SampleMode::Paper => 0,
-                SampleMode::CentreOnly => 1,
+                SampleMode::Paper => MODE_PAPER,
+                SampleMode::CentreOnly => MODE_CENTRE,
             },
             n_partials,
             _pad0: 0,
@@ -301,7 +324,7 @@ impl GpuPointSampler {
         let first_point = storage_zeroed::<u32>(ctx, "points first point", count)?;
         // Header, then 2 (max), 4 (vector sums) and 1 (cross term) words per partial.
         let scratch =
-            storage_zeroed::<u32>(ctx, "points scratch", HEADER + 7 * n_partials as usize)?;
+            storage_zeroed::<u32>(ctx, "points scratch", S_HEADER + 7 * n_partials as usize)?;
         let scan = Scan::new(ctx, &point_counts, &first_point, count)?;
         let positions = storage_zeroed::<f32>(ctx, "points positions", 3 * capacity)?;
         let vectors = storage_zeroed::<f32>(ctx, "points vectors", 3 * capacity)?;
@@ -416,7 +439,7 @@ impl GpuPointSampler {
             &self.scan.sums,
             self.scan.total_offset(),
             &self.scratch,
-            TOTAL_AT * 4,
+            (S_TOTAL * 4) as u64,
             4,
         );
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -438,8 +461,8 @@ impl GpuPointSampler {
 
     /// Reads the header of the last submitted forward (32 bytes) and keeps it for the backward.
     pub fn read_stats(&mut self, ctx: &GpuContext) -> Result<PointStats, GpuError> {
-        let h: Vec<u32> = read_back(ctx, "points header", &self.scratch, HEADER)?;
-        let point_count = h[TOTAL_AT as usize] as usize;
+        let h: Vec<u32> = read_back(ctx, "points header", &self.scratch, S_HEADER)?;
+        let point_count = h[S_TOTAL] as usize;
         if point_count > self.capacity {
             // Only a forward that was never submitted leaves garbage here.
             return Err(GpuError::Invalid {
@@ -452,10 +475,10 @@ impl GpuPointSampler {
         }
         let stats = PointStats {
             point_count,
-            max_opacity: f32::from_bits(h[0]),
-            argmax: (h[1] != u32::MAX).then_some(h[1]),
-            vector_abs_sums: [h[4], h[5], h[6]].map(f32::from_bits),
-            non_finite_vectors: h[7],
+            max_opacity: f32::from_bits(h[S_MAX]),
+            argmax: (h[S_ARG] != NONE).then_some(h[S_ARG]),
+            vector_abs_sums: [0, 1, 2].map(|c| f32::from_bits(h[S_SUMS + c])),
+            non_finite_vectors: h[S_NON_FINITE],
         };
         self.stats = Some(stats);
         Ok(stats)
@@ -510,8 +533,9 @@ impl GpuPointSampler {
     /// forward (at least [`PointStats::point_count`] points, e.g.
     /// [`crate::dpsr::GpuDpsr::grad_buffers`]); the surfel gradients (means, unnormalised
     /// rotations, log-scales, opacity logits) are added into `grads`, packed records of
-    /// [`GRAD_STRIDE`] f32 per surfel at [`GRAD_OFFSETS`] (e.g. [`crate::GpuSurfelGrads::grads`]).
-    /// Skipped surfels and every other slot are left alone; zero points record nothing.
+    /// [`GRAD_STRIDE`] f32 per surfel at [`crate::backward::GRAD_OFFSETS`] (e.g.
+    /// [`crate::GpuSurfelGrads::grads`]). Skipped surfels and every other slot are left alone;
+    /// zero points record nothing.
     pub fn encode_backward(
         &self,
         ctx: &GpuContext,

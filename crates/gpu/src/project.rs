@@ -12,13 +12,15 @@ use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::shader_constants::{ShaderConst, SH_BASIS, TILING};
 use splat::project::Splat;
 use splat::{CameraF, RenderSettings, SurfelParams, SH_COEFFS, TILE};
 
 const WORKGROUP: u32 = 256;
 
-static PROJECT: KernelSpec = KernelSpec {
+pub(crate) static PROJECT: KernelSpec = KernelSpec {
     label: "project",
+    constants: &[&TILING, &SH_BASIS, &[ShaderConst::u32("WG", WORKGROUP)]],
     source: concat!(
         include_str!("shaders/common.wgsl"),
         include_str!("shaders/sh_eval.wgsl"),
@@ -261,11 +263,11 @@ pub(crate) fn record_project(
         what: "project",
         reason,
     };
-    if settings.sh_degree > crate::sh::MAX_SH_DEGREE as usize {
+    if settings.sh_degree > splat::sh::MAX_SH_DEGREE {
         return Err(invalid(format!(
             "SH degree {} above {}",
             settings.sh_degree,
-            crate::sh::MAX_SH_DEGREE
+            splat::sh::MAX_SH_DEGREE
         )));
     }
     if out.count != surfels.count {

@@ -20,6 +20,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::isosurface::GpuIsoMesh;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::shader_constants::ShaderConst;
 use crate::sort::sort_pairs;
 use mesh::raster::{RasterError, RasterOutput, NO_FACE};
 use splat::CameraF;
@@ -27,10 +28,17 @@ use splat::CameraF;
 const WORKGROUP: u32 = 64;
 
 /// Bytes of one WGSL `Face` record.
-const FACE_BYTES: usize = 64;
+pub(crate) const FACE_BYTES: usize = 64;
 
-static COVER: KernelSpec = KernelSpec {
+/// The header of every raster shader (`raster_common.wgsl`).
+static CONSTANTS: &[&[ShaderConst]] = &[&[
+    ShaderConst::u32("WG", WORKGROUP),
+    ShaderConst::u32("NO_FACE", NO_FACE),
+]];
+
+pub(crate) static COVER: KernelSpec = KernelSpec {
     label: "raster_cover",
+    constants: CONSTANTS,
     source: concat!(
         include_str!("shaders/raster_common.wgsl"),
         include_str!("shaders/raster_cover.wgsl")
@@ -48,8 +56,9 @@ static COVER: KernelSpec = KernelSpec {
     ],
 };
 
-static SHADE: KernelSpec = KernelSpec {
+pub(crate) static SHADE: KernelSpec = KernelSpec {
     label: "raster_shade",
+    constants: CONSTANTS,
     source: concat!(
         include_str!("shaders/raster_common.wgsl"),
         include_str!("shaders/raster_shade.wgsl")
@@ -66,8 +75,9 @@ static SHADE: KernelSpec = KernelSpec {
     ],
 };
 
-static FACE_GRADS: KernelSpec = KernelSpec {
+pub(crate) static FACE_GRADS: KernelSpec = KernelSpec {
     label: "raster_face_grads",
+    constants: CONSTANTS,
     source: concat!(
         include_str!("shaders/raster_common.wgsl"),
         include_str!("shaders/raster_face_grads.wgsl")
@@ -86,8 +96,9 @@ static FACE_GRADS: KernelSpec = KernelSpec {
     ],
 };
 
-static VERTEX_GRADS: KernelSpec = KernelSpec {
+pub(crate) static VERTEX_GRADS: KernelSpec = KernelSpec {
     label: "raster_vertex_grads",
+    constants: CONSTANTS,
     source: concat!(
         include_str!("shaders/raster_common.wgsl"),
         include_str!("shaders/raster_vertex_grads.wgsl")

@@ -7,12 +7,15 @@ use crate::buffers::{storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, ComputeKernel, KernelSpec};
+use crate::shader_constants::ShaderConst;
 use std::sync::Arc;
 
+/// Values per block: one workgroup's share of the scan (its shader's `BLOCK`).
 const BLOCK: u32 = 1024;
 
-static SCAN: KernelSpec = KernelSpec {
+pub(crate) static SCAN: KernelSpec = KernelSpec {
     label: "scan",
+    constants: &[&[ShaderConst::u32("BLOCK", BLOCK)]],
     source: include_str!("shaders/scan.wgsl"),
     entry_points: &["reduce_blocks", "scan_block_sums", "scan_blocks"],
     bindings: &[

@@ -7,15 +7,15 @@ use crate::buffers::uniform_from;
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::shader_constants::{ShaderConst, SH_BASIS};
+use splat::sh::MAX_SH_DEGREE;
+use splat::SH_COEFFS;
 
 const WORKGROUP: u32 = 256;
-/// Highest SH degree (16 coefficients per channel, as `splat::SH_COEFFS`).
-pub const MAX_SH_DEGREE: u32 = 3;
-/// Stored coefficients per surfel and channel.
-pub const SH_COEFFS: usize = 16;
 
-static SH: KernelSpec = KernelSpec {
+pub(crate) static SH: KernelSpec = KernelSpec {
     label: "sh_colors",
+    constants: &[&SH_BASIS, &[ShaderConst::u32("WG", WORKGROUP)]],
     source: concat!(
         include_str!("shaders/sh_eval.wgsl"),
         include_str!("shaders/sh.wgsl")
@@ -50,7 +50,7 @@ pub fn sh_colors(
     centre: [f32; 3],
 ) -> Result<(), GpuError> {
     let _span = tracing::trace_span!("gpu_sh_colors", count).entered();
-    if degree > MAX_SH_DEGREE {
+    if degree as usize > MAX_SH_DEGREE {
         return Err(GpuError::Invalid {
             what: "sh colors",
             reason: format!("SH degree {degree} above {MAX_SH_DEGREE}"),
@@ -100,7 +100,6 @@ mod tests {
     #[test]
     fn sh_colors_match_the_cpu_evaluation_at_every_degree() {
         let Some(ctx) = test_context() else { return };
-        assert_eq!(SH_COEFFS, splat::SH_COEFFS);
         let n = 10_007;
         let mut rng = SplitMix64::new(3);
         let centre = [0.3f32, -1.2, -4.0];
@@ -117,7 +116,7 @@ mod tests {
             // Poison the output so an unwritten value fails the comparison.
             ctx.queue
                 .write_buffer(&cb, 0, bytemuck::cast_slice(&vec![f32::NAN; 3 * n]));
-            sh_colors(&ctx, &mb, &sb, &cb, n, degree, centre).expect("sh colors");
+            sh_colors(&ctx, &mb, &sb, &cb, n, degree as u32, centre).expect("sh colors");
             let got: Vec<[f32; 3]> = read_back(&ctx, "colors", &cb, n).expect("read");
             let mut worst = 0.0f32;
             for i in 0..n {
@@ -126,7 +125,7 @@ mod tests {
                 let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
                 let dir = v.map(|c| c / len);
                 let coeffs = &sh[i * SH_COEFFS..(i + 1) * SH_COEFFS];
-                let raw = splat::sh::eval(degree as usize, dir, coeffs);
+                let raw = splat::sh::eval(degree, dir, coeffs);
                 let want = raw.map(|c| (c + 0.5).max(0.0));
                 for ch in 0..3 {
                     let err = (got[i][ch] - want[ch]).abs();

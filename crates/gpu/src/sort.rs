@@ -16,12 +16,19 @@ use crate::buffers::{storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::shader_constants::ShaderConst;
 
+/// Pairs per block: one workgroup's share of a count or scatter (the shader's `BLOCK`).
 const BLOCK: u32 = 2048;
+/// Bits per LSD digit (the shader's `DIGIT_BITS`).
 const DIGIT_BITS: u32 = 6;
 
-static RADIX: KernelSpec = KernelSpec {
+pub(crate) static RADIX: KernelSpec = KernelSpec {
     label: "radix_sort",
+    constants: &[&[
+        ShaderConst::u32("BLOCK", BLOCK),
+        ShaderConst::u32("DIGIT_BITS", DIGIT_BITS),
+    ]],
     source: include_str!("shaders/radix_sort.wgsl"),
     entry_points: &["count", "scan", "scatter"],
     bindings: &[

@@ -4,19 +4,18 @@
 //! rotation freeze of the first stage-2 iterations (the rotation slots of the packed gradient
 //! records zeroed, `CoEvolution::add_surfel_grads`).
 
-use crate::backward::{upstream_len, GRAD_OFFSETS, GRAD_STRIDE};
+use crate::backward::{upstream_len, GRAD_STRIDE};
 use crate::buffers::{check_len, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::shader_constants::{ShaderConst, GRAD_LAYOUT};
 
 const WORKGROUP: u32 = 256;
 
-// The shader hard-codes the rotation slots.
-const _: () = assert!(GRAD_STRIDE == 64 && GRAD_OFFSETS[1] == 3);
-
-static STAGE2_TERMS: KernelSpec = KernelSpec {
+pub(crate) static STAGE2_TERMS: KernelSpec = KernelSpec {
     label: "stage2_terms",
+    constants: &[&GRAD_LAYOUT, &[ShaderConst::u32("WG", WORKGROUP)]],
     source: concat!(
         include_str!("shaders/workgroup_sum.wgsl"),
         include_str!("shaders/stage2_terms.wgsl")

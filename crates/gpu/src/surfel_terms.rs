@@ -14,17 +14,18 @@
 //!
 //! All three read the per-surfel radii of the forward pass ([`crate::project::GpuSplats::radii`],
 //! one `u32` per surfel, 0 when culled) and the packed gradient records of the backward pass
-//! ([`crate::GpuSurfelGrads::grads`], [`GRAD_STRIDE`] f32 per surfel in the [`GRAD_OFFSETS`]
-//! layout). Sums are fixed-order trees (one per workgroup, then one workgroup over the partials)
-//! and the visible count is an integer, so every result is deterministic without float atomics;
-//! they differ from the CPU's by summation order and the device's `exp` / `sqrt` rounding (see
-//! the tests for the measured differences).
+//! ([`crate::GpuSurfelGrads::grads`], [`GRAD_STRIDE`] f32 per surfel in the
+//! [`crate::backward::GRAD_OFFSETS`] layout). Sums are fixed-order trees (one per workgroup, then
+//! one workgroup over the partials) and the visible count is an integer, so every result is
+//! deterministic without float atomics; they differ from the CPU's by summation order and the
+//! device's `exp` / `sqrt` rounding (see the tests for the measured differences).
 
-use crate::backward::{GRAD_OFFSETS, GRAD_STRIDE};
+use crate::backward::GRAD_STRIDE;
 use crate::buffers::{check_len, read_back, storage_from, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::shader_constants::{ShaderConst, GRAD_LAYOUT};
 
 const WORKGROUP: u32 = 256;
 /// f32 values of [`GpuScaleLoss::result`]: `[L_s, visible count]`.
@@ -32,11 +33,13 @@ pub const SCALE_RESULT_LEN: usize = 2;
 /// f32 values of [`GpuImageError::result`]: `[sum of squared errors]`.
 pub const IMAGE_ERROR_RESULT_LEN: usize = 1;
 
-// The shaders hard-code the record layout; a change in `backward` must show up here.
-const _: () = assert!(GRAD_STRIDE == 64 && GRAD_OFFSETS[2] == 7 && GRAD_OFFSETS[3] == 10);
+static WG_HEADER: [ShaderConst; 1] = [ShaderConst::u32("WG", WORKGROUP)];
+/// The header of the two shaders that read the packed gradient records.
+static GRADS_HEADER: &[&[ShaderConst]] = &[&GRAD_LAYOUT, &WG_HEADER];
 
-static DENSITY_STATS: KernelSpec = KernelSpec {
+pub(crate) static DENSITY_STATS: KernelSpec = KernelSpec {
     label: "density_stats",
+    constants: GRADS_HEADER,
     source: concat!(
         include_str!("shaders/workgroup_sum.wgsl"),
         include_str!("shaders/density_stats.wgsl")
@@ -58,8 +61,9 @@ const SCALE_PARTIALS: usize = 0;
 const SCALE_FINISH: usize = 1;
 const SCALE_GRAD: usize = 2;
 
-static SCALE_LOSS: KernelSpec = KernelSpec {
+pub(crate) static SCALE_LOSS: KernelSpec = KernelSpec {
     label: "scale_loss",
+    constants: GRADS_HEADER,
     source: concat!(
         include_str!("shaders/workgroup_sum.wgsl"),
         include_str!("shaders/scale_loss.wgsl")
@@ -77,8 +81,9 @@ static SCALE_LOSS: KernelSpec = KernelSpec {
     ],
 };
 
-static IMAGE_ERROR: KernelSpec = KernelSpec {
+pub(crate) static IMAGE_ERROR: KernelSpec = KernelSpec {
     label: "image_error",
+    constants: &[&WG_HEADER],
     source: concat!(
         include_str!("shaders/workgroup_sum.wgsl"),
         include_str!("shaders/image_error.wgsl")

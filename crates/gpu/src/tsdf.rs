@@ -14,7 +14,8 @@ use crate::buffers::{storage_from, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
-use mesh::tsdf::{DepthFrame, TsdfError, TsdfParams, TsdfVolume, BLOCK_VOXELS};
+use crate::shader_constants::ShaderConst;
+use mesh::tsdf::{DepthFrame, TsdfError, TsdfParams, TsdfVolume, BLOCK, BLOCK_VOXELS};
 use std::collections::HashMap;
 
 const WORKGROUP: u32 = 256;
@@ -23,8 +24,13 @@ const WORKGROUP: u32 = 256;
 /// many blocks fit one storage binding.
 const COLOR_BYTES_PER_BLOCK: u64 = (BLOCK_VOXELS * 3 * 4) as u64;
 
-static INTEGRATE: KernelSpec = KernelSpec {
+pub(crate) static INTEGRATE: KernelSpec = KernelSpec {
     label: "tsdf_integrate",
+    constants: &[&[
+        ShaderConst::u32("WG", WORKGROUP),
+        ShaderConst::count("BLOCK", BLOCK),
+        ShaderConst::count("BLOCK_VOXELS", BLOCK_VOXELS),
+    ]],
     source: include_str!("shaders/tsdf_integrate.wgsl"),
     entry_points: &["integrate"],
     bindings: &[

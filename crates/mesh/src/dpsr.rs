@@ -37,7 +37,7 @@ pub use reconstruct::{poisson_mesh, PoissonOptions};
 use trilinear::{mark_sampled_rows, sample, sample_grad, scatter, PlaneBuckets};
 
 /// The Laplacian regulariser of the spectral solve.
-const LAPLACIAN_EPS: f64 = 1e-6;
+pub const LAPLACIAN_EPS: f64 = 1e-6;
 /// Points per chunk in deterministic parallel sums.
 const SUM_CHUNK: usize = 4096;
 

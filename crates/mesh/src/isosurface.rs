@@ -32,6 +32,9 @@ use num_traits::Float;
 /// `a`), exposed with [`case_table_triangles`] so other backends (the GPU port) use this table.
 pub const CUBE_EDGE_CORNERS: [[u8; 2]; 12] = table::EDGE_CORNERS;
 
+/// The most triangles [`case_table_triangles`] gives one case.
+pub const CASE_MAX_TRIANGLES: usize = table::MAX_TRIS;
+
 /// The generated table's triangles for `case` (bit `c` set when corner `c` is inside), as
 /// triples of cube edges in emission order.
 pub fn case_table_triangles(case: u8) -> &'static [[u8; 3]] {

@@ -325,7 +325,8 @@ pub struct UnitCube {
 
 /// Padding of the cube around the bounding box (fraction of the largest extent, each side).
 pub const CUBE_PADDING: f64 = 0.10;
-const CLAMP: f64 = 1e-6;
+/// Unit-cube coordinates are clamped to `[CLAMP, 1 - CLAMP]`.
+pub const CLAMP: f64 = 1e-6;
 
 impl UnitCube {
     /// The cube of a bounding box: centre = box centre, `half = 0.5 max_extent (1 + 2 padding)`.

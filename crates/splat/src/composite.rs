@@ -36,9 +36,12 @@ pub const FEAT: usize = 7;
 const TILE_PIXELS: usize = TILE * TILE;
 /// Features padded to 8 inside the tile loops, so per-pixel blending is two or one SIMD vectors.
 const FEAT_PAD: usize = 8;
-const ALPHA_MAX: f64 = 0.99;
-const ALPHA_MIN: f64 = 1.0 / 255.0;
-const T_MIN: f64 = 1e-4;
+/// Largest alpha of one splat at one pixel (3DGS's clamp).
+pub const ALPHA_MAX: f64 = 0.99;
+/// Splats below this alpha at a pixel are skipped there.
+pub const ALPHA_MIN: f64 = 1.0 / 255.0;
+/// Compositing stops before the splat that would bring the transmittance below this.
+pub const T_MIN: f64 = 1e-4;
 
 /// Gradient of the loss with respect to one splat's compositing inputs (summed over pixels).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -13,7 +13,8 @@ use crate::render::RenderError;
 use crate::Real;
 use rayon::prelude::*;
 
-const EPS: f64 = 1e-12;
+/// Floor of the cross product's length in the normalisation.
+pub const EPS: f64 = 1e-12;
 
 fn check(name: &'static str, got: usize, expected: usize) -> Result<(), RenderError> {
     if got == expected {

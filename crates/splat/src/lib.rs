@@ -21,6 +21,7 @@ pub mod surfels;
 pub mod tiles;
 
 pub use camera_f::CameraF;
+pub use composite::{ALPHA_MAX, ALPHA_MIN, T_MIN};
 pub use depth_normal::{depth_normal, depth_normal_backward};
 pub use params::{SurfelBuffers, SurfelParams};
 pub use render::{

@@ -6,7 +6,8 @@
 use crate::camera_f::cast;
 use num_traits::Float;
 
-const EPS: f64 = 1e-8;
+/// Added to `N . r` so a pixel without coverage (N = 0) divides by -1e-8, not 0.
+pub const EPS: f64 = 1e-8;
 
 /// Plane depth from distance `d`, normal `n` and ray `(r[0], r[1], 1)`.
 pub fn depth<F: Float>(d: F, n: [F; 3], r: [F; 2]) -> F {

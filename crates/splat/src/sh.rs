@@ -8,16 +8,17 @@ use num_traits::Float;
 /// Highest supported SH degree.
 pub const MAX_SH_DEGREE: usize = 3;
 
-const C0: f64 = 0.282_094_791_773_878_14;
-const C1: f64 = 0.488_602_511_902_919_9;
-const C2: [f64; 5] = [
+/// Basis constants of degrees 0 to 3 (3DGS's values), also the GPU's (`gpu::shader_constants`).
+pub const C0: f64 = 0.282_094_791_773_878_14;
+pub const C1: f64 = 0.488_602_511_902_919_9;
+pub const C2: [f64; 5] = [
     1.092_548_430_592_079_2,
     -1.092_548_430_592_079_2,
     0.315_391_565_252_520_05,
     -1.092_548_430_592_079_2,
     0.546_274_215_296_039_6,
 ];
-const C3: [f64; 7] = [
+pub const C3: [f64; 7] = [
     -0.590_043_589_926_643_5,
     2.890_611_442_640_554,
     -0.457_045_799_464_465_8,

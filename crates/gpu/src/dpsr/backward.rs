@@ -16,7 +16,9 @@
 //! the same forward, and it leaves the field buffer alone.
 
 use super::fft::FftBindings;
-use super::{dpsr_error, GpuDpsr, SpectralParams, FIXED_POINT_RANGE, SPECTRAL, WORKGROUP};
+use super::{
+    dpsr_error, GpuDpsr, SpectralParams, FIXED_POINT_RANGE, SPECTRAL, WG_HEADER, WORKGROUP,
+};
 use crate::buffers::{read_back, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
@@ -25,8 +27,9 @@ use bytemuck::Zeroable;
 use mesh::dpsr::{DpsrError, DpsrGrads};
 use std::sync::atomic::Ordering;
 
-static GRID: KernelSpec = KernelSpec {
+pub(crate) static GRID: KernelSpec = KernelSpec {
     label: "dpsr_backward_grid",
+    constants: &[&WG_HEADER],
     source: include_str!("../shaders/dpsr_backward_grid.wgsl"),
     entry_points: &[
         "save_field",
@@ -47,8 +50,9 @@ static GRID: KernelSpec = KernelSpec {
     ],
 };
 
-static POINTS: KernelSpec = KernelSpec {
+pub(crate) static POINTS: KernelSpec = KernelSpec {
     label: "dpsr_backward_points",
+    constants: &[&WG_HEADER],
     source: include_str!("../shaders/dpsr_backward_points.wgsl"),
     entry_points: &["scatter_ones", "shift_grad", "sample_channel"],
     bindings: &[

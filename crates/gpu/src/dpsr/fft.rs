@@ -7,9 +7,11 @@ use crate::buffers::{storage_from, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
+use crate::shader_constants::ShaderConst;
 
 pub(crate) static FFT: KernelSpec = KernelSpec {
     label: "fft_stockham",
+    constants: &[&[ShaderConst::u32("WG", WORKGROUP)]],
     source: include_str!("../shaders/fft_stockham.wgsl"),
     entry_points: &["fft_pass"],
     bindings: &[

@@ -40,7 +40,7 @@ struct Params {
 @group(0) @binding(7) var<storage, read_write> slot_map: array<u32>;
 
 fn linear_id(lid: vec3<u32>, wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return (wid.x + wid.y * nwg.x) * 256u + lid.x;
+    return (wid.x + wid.y * nwg.x) * WG + lid.x;
 }
 
 fn rect_of(i: u32) -> vec4<u32> {
@@ -51,7 +51,7 @@ fn rect_of(i: u32) -> vec4<u32> {
     return tile_rect(vec2<f32>(s.x, s.y), s.radius, params.tiles_x, params.tiles_y);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn count_tiles(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -65,7 +65,7 @@ fn count_tiles(
     counts[i] = (r.y - r.x) * (r.w - r.z);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn emit(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -89,7 +89,7 @@ fn emit(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn tile_ranges(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -114,7 +114,7 @@ fn tile_ranges(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn gather(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

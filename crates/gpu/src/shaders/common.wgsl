@@ -30,7 +30,7 @@ struct Splat {
     radius: u32,
 }
 
-const TILE: u32 = 16u;
+// TILE, the tile edge in pixels, is splat's (crate::shader_constants::TILING).
 
 // `a . b` summed left to right like the CPU's `dot3` (the builtin `dot` may reassociate).
 fn dot3(a: vec3<f32>, b: vec3<f32>) -> f32 {
@@ -66,21 +66,22 @@ fn tile_rect(xy: vec2<f32>, radius: u32, tiles_x: u32, tiles_y: u32) -> vec4<u32
     );
 }
 
-// `splat`'s `exp_f32` (Cephes expf: x = n ln2 + r, degree-7 polynomial, 2^n added to the exponent
-// bits), which the CPU compositor uses instead of libm, so both sides evaluate the same alphas.
+// `splat`'s `exp_f32` (Cephes expf: x = n ln2 + r, degree-7 polynomial by Estrin, 2^n added to
+// the exponent bits), which the CPU compositor uses instead of libm, so both sides evaluate the
+// same alphas.
 // `round` is round-half-to-even, exactly what the CPU's add-and-subtract 1.5 * 2^23 trick does;
 // it is written as `round` so no algebraic simplification of (k + C) - C can break it.
 fn exp_cephes(x_in: f32) -> f32 {
     let x = clamp(x_in, -87.0, 88.0);
     let n = round(x * 1.4426950408889634);
     let r = x - n * 0.6933594 - n * -2.1219444e-4;
-    var p = 1.9875691e-4;
-    p = p * r + 1.3981999e-3;
-    p = p * r + 8.333452e-3;
-    p = p * r + 4.1665796e-2;
-    p = p * r + 0.16666666;
-    p = p * r + 0.5;
-    let y = p * r * r + r + 1.0;
+    // Estrin's scheme, the CPU's grouping term for term.
+    let r2 = r * r;
+    let q0 = 0.16666666 * r + 0.5;
+    let q1 = 8.333452e-3 * r + 4.1665796e-2;
+    let q2 = 1.9875691e-4 * r + 1.3981999e-3;
+    let p = (q0 + q1 * r2) + q2 * (r2 * r2);
+    let y = p * r2 + r + 1.0;
     let n_bits = i32(n);
     return bitcast<f32>(bitcast<i32>(y) + (n_bits << 23u));
 }

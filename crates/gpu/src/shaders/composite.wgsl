@@ -9,6 +9,7 @@
 //
 // Outputs, row-major (pixel (x, y) at y * width + x) in one f32 buffer of planes:
 //   [rgb 3n | alpha n | normal 3n | distance n | depth n | t_final n], n = width * height,
+// starting at the *_PLANE multiples of n of the constants header (crate::composite),
 // with rgb over the background, alpha = 1 - T, and PGSR's unbiased plane depth
 // D / -(N . r + 1e-8) for the pixel-centre ray r = ((x - px) / fx, (y - py) / fy, 1); plus, per
 // pixel, 1 + the list index of the last composited splat (for a backward pass).
@@ -37,18 +38,19 @@ struct Params {
 @group(0) @binding(5) var<storage, read_write> last: array<u32>;
 @group(0) @binding(6) var<storage, read_write> observe: array<atomic<u32>>;
 
-const BATCH: u32 = 256u;
+// One invocation per pixel of the tile, and as many splats loaded per batch.
+const BATCH: u32 = TILE * TILE;
 
-var<workgroup> s_xy: array<vec2<f32>, 256>;
-var<workgroup> s_conic_o: array<vec4<f32>, 256>;
-var<workgroup> s_bbox: array<vec4<i32>, 256>;
-var<workgroup> s_id: array<u32, 256>;
-var<workgroup> s_seen: array<atomic<u32>, 256>;
+var<workgroup> s_xy: array<vec2<f32>, BATCH>;
+var<workgroup> s_conic_o: array<vec4<f32>, BATCH>;
+var<workgroup> s_bbox: array<vec4<i32>, BATCH>;
+var<workgroup> s_id: array<u32, BATCH>;
+var<workgroup> s_seen: array<atomic<u32>, BATCH>;
 var<workgroup> s_done: atomic<u32>;
 var<workgroup> s_range: vec2<u32>;
 var<workgroup> s_all_done: u32;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(BATCH)
 fn composite(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -116,12 +118,12 @@ fn composite(
                 if power > 0.0 {
                     continue;
                 }
-                let alpha = min(co.w * exp_cephes(power), 0.99);
-                if alpha < 1.0 / 255.0 {
+                let alpha = min(co.w * exp_cephes(power), ALPHA_MAX);
+                if alpha < ALPHA_MIN {
                     continue;
                 }
                 let test_t = t * (1.0 - alpha);
-                if test_t < 1e-4 {
+                if test_t < T_MIN {
                     done = true;
                     atomicAdd(&s_done, 1u);
                     break;
@@ -154,15 +156,15 @@ fn composite(
     pixels[3u * p] = acc0.x + t * bg.x;
     pixels[3u * p + 1u] = acc0.y + t * bg.y;
     pixels[3u * p + 2u] = acc0.z + t * bg.z;
-    pixels[3u * np + p] = 1.0 - t;
-    pixels[4u * np + 3u * p] = acc0.w;
-    pixels[4u * np + 3u * p + 1u] = acc1.x;
-    pixels[4u * np + 3u * p + 2u] = acc1.y;
-    pixels[7u * np + p] = acc1.z;
+    pixels[ALPHA_PLANE * np + p] = 1.0 - t;
+    pixels[NORMAL_PLANE * np + 3u * p] = acc0.w;
+    pixels[NORMAL_PLANE * np + 3u * p + 1u] = acc1.x;
+    pixels[NORMAL_PLANE * np + 3u * p + 2u] = acc1.y;
+    pixels[DISTANCE_PLANE * np + p] = acc1.z;
     let rx = (fx - params.px) / params.fx;
     let ry = (fy - params.py) / params.fy;
-    let den = -(acc0.w * rx + acc1.x * ry + acc1.y + 1e-8);
-    pixels[8u * np + p] = acc1.z / den;
-    pixels[9u * np + p] = t;
+    let den = -(acc0.w * rx + acc1.x * ry + acc1.y + PLANE_DEPTH_EPS);
+    pixels[DEPTH_PLANE * np + p] = acc1.z / den;
+    pixels[T_FINAL_PLANE * np + p] = t;
     last[p] = last_k;
 }

@@ -22,7 +22,8 @@
 // record j goes to out[j - isect_begin], so `out` only needs to hold one chunk (the host keeps
 // it within the adapter's storage binding size).
 //
-// Output: 16 f32 per intersection (aligned with the sorted list):
+// Output: REC f32 per intersection (crate::backward's, in the constants header; aligned with the
+// sorted list):
 //   xy 2 | conic 3 | opacity 1 | feat 7 (rgb, normal, distance) | xy_abs 2 | 0.
 // Intersections after the tile's last contributor, and splats whose box misses every pixel of
 // the tile, are not written (the buffer starts zeroed).
@@ -60,7 +61,6 @@ struct Params {
 const WG: u32 = 128u;
 const BATCH: u32 = 128u;
 const CH: u32 = 15u;
-const REC: u32 = 16u;
 
 var<workgroup> s_xy: array<vec2<f32>, BATCH>;
 var<workgroup> s_conic_o: array<vec4<f32>, BATCH>;
@@ -153,21 +153,25 @@ fn load_pixel(s: u32, x: u32, y: u32) {
     extra = extra - bg.x * g0.x;
     extra = extra - bg.y * g0.y;
     extra = extra - bg.z * g0.z;
-    extra = extra + upstream[3u * np + p];
-    g0.w = upstream[4u * np + 3u * p];
-    var g1 = vec3<f32>(upstream[4u * np + 3u * p + 1u], upstream[4u * np + 3u * p + 2u], 0.0);
-    g1.z = upstream[7u * np + p];
+    extra = extra + upstream[ALPHA_PLANE * np + p];
+    g0.w = upstream[NORMAL_PLANE * np + 3u * p];
+    var g1 = vec3<f32>(
+        upstream[NORMAL_PLANE * np + 3u * p + 1u],
+        upstream[NORMAL_PLANE * np + 3u * p + 2u],
+        0.0,
+    );
+    g1.z = upstream[DISTANCE_PLANE * np + p];
     if params.has_depth != 0u {
         let n = vec3<f32>(
-            pixels[4u * np + 3u * p],
-            pixels[4u * np + 3u * p + 1u],
-            pixels[4u * np + 3u * p + 2u],
+            pixels[NORMAL_PLANE * np + 3u * p],
+            pixels[NORMAL_PLANE * np + 3u * p + 1u],
+            pixels[NORMAL_PLANE * np + 3u * p + 2u],
         );
-        let d = pixels[7u * np + p];
+        let d = pixels[DISTANCE_PLANE * np + p];
         let rx = (f32(x) - params.px) / params.fx;
         let ry = (f32(y) - params.py) / params.fy;
-        let gd = upstream[8u * np + p];
-        let den = -(n.x * rx + n.y * ry + n.z + 1e-8);
+        let gd = upstream[DEPTH_PLANE * np + p];
+        let den = -(n.x * rx + n.y * ry + n.z + PLANE_DEPTH_EPS);
         let inv = 1.0 / den;
         let sc = gd * d * inv * inv;
         g1.z = g1.z + gd * inv;
@@ -178,7 +182,7 @@ fn load_pixel(s: u32, x: u32, y: u32) {
     p_df0[s] = g0;
     p_df1[s] = g1;
     p_dextra[s] = extra;
-    let t = pixels[9u * np + p];
+    let t = pixels[T_FINAL_PLANE * np + p];
     p_tcur[s] = t;
     p_tfin[s] = t;
     p_last[s] = last_buf[p];
@@ -203,8 +207,8 @@ fn pixel_terms(s: u32, k: u32, idx: u32) -> Terms {
     }
     let gauss = exp_cephes(power);
     let oa = co.w * gauss;
-    let alpha = min(oa, 0.99);
-    if alpha < 1.0 / 255.0 {
+    let alpha = min(oa, ALPHA_MAX);
+    if alpha < ALPHA_MIN {
         return zero_terms();
     }
     let one_m = 1.0 - alpha;
@@ -226,7 +230,7 @@ fn pixel_terms(s: u32, k: u32, idx: u32) -> Terms {
     // ((c0 + c4) + (c2 + c6)) + ((c1 + c5) + (c3 + c7)).
     var d_alpha = ((d0.x + d1.x) + (d0.z + d1.z)) + ((d0.y + d1.y) + (d0.w + 0.0));
     d_alpha = d_alpha * t_before + p_tfin[s] / one_m * p_dextra[s];
-    if oa < 0.99 {
+    if oa < ALPHA_MAX {
         t.opacity = gauss * d_alpha;
         let dpow = alpha * d_alpha;
         t.conic = vec3<f32>(

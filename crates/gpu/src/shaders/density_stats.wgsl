@@ -1,8 +1,9 @@
 // The densification statistics of one view on the device (crates/gpu/src/surfel_terms.rs), as
 // train::step::accumulate_density_stats (3DGS add_densification_stats): for every surfel with
 // radii[i] > 0,
-//   grad_accum[i]     += |d L / d mean2d|      (packed record slots 11, 12)
-//   abs_grad_accum[i] += |mean2d_abs|          (packed record slots 13, 14; AbsGS)
+//   grad_accum[i]     += |d L / d mean2d|      (packed record slots MEAN2D_AT + 0, 1)
+//   abs_grad_accum[i] += |mean2d_abs|          (packed record slots MEAN2D_ABS_AT + 0, 1; AbsGS)
+// The record layout (GRAD_STRIDE f32 per surfel) is crate::backward's, in the constants header.
 //   denom[i]          += 1
 //   max_radii[i]       = max(max_radii[i], radii[i])
 // One invocation per surfel; each writes only its own entries, so no atomics are needed.
@@ -14,12 +15,6 @@ struct Params {
     _pad2: u32,
 }
 
-// Floats per packed gradient record and the slots read here (crate::backward::GRAD_STRIDE and
-// the record layout of GpuSurfelGrads::grads).
-const STRIDE: u32 = 64u;
-const MEAN2D_AT: u32 = 11u;
-const MEAN2D_ABS_AT: u32 = 13u;
-
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> radii: array<u32>;
 @group(0) @binding(2) var<storage, read> grads: array<f32>;
@@ -28,7 +23,7 @@ const MEAN2D_ABS_AT: u32 = 13u;
 @group(0) @binding(5) var<storage, read_write> denom: array<u32>;
 @group(0) @binding(6) var<storage, read_write> max_radii: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn accumulate(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -38,7 +33,7 @@ fn accumulate(
     if i >= params.count || radii[i] == 0u {
         return;
     }
-    let r = STRIDE * i;
+    let r = GRAD_STRIDE * i;
     let gx = grads[r + MEAN2D_AT];
     let gy = grads[r + MEAN2D_AT + 1u];
     let ax = grads[r + MEAN2D_ABS_AT];

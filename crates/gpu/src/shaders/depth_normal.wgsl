@@ -70,7 +70,6 @@ struct Params {
 @group(0) @binding(4) var<storage, read_write> partials: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read_write> result: array<f32>;
 
-const EPS: f32 = 1e-12;
 // Neutral elements of min and max over finite values (an image without interior keeps them,
 // and then no pixel reads them).
 const BIG: f32 = 3.4028235e38;
@@ -180,7 +179,7 @@ fn depth_grad(x: u32, y: u32, mode: u32) -> f32 {
     return dp.x * r.x + dp.y * r.y + dp.z;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn forward_map(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -196,7 +195,7 @@ fn forward_map(
     out[3u * p + 2u] = n.z;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn backward_map(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -222,7 +221,7 @@ fn reduce_min_max(i: u32) {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn loss(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -262,7 +261,7 @@ fn loss(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn loss_finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     // Each invocation sums a fixed strided subset in order, then a tree: deterministic.
     var acc = 0.0;
@@ -285,7 +284,7 @@ fn gt_at(x: u32, y: u32, c: u32) -> f32 {
     return maps[(y * params.width + x) * params.channels + c];
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn edge_gradient(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -320,7 +319,7 @@ fn edge_gradient(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn edge_minmax(@builtin(local_invocation_id) lid: vec3<u32>) {
     var lo = BIG;
     var hi = -BIG;
@@ -337,7 +336,7 @@ fn edge_minmax(@builtin(local_invocation_id) lid: vec3<u32>) {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn edge_weight(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -43,10 +43,8 @@ struct Params {
 @group(0) @binding(7) var<storage, read_write> acc: array<atomic<i32>>;
 @group(0) @binding(8) var<storage, read_write> grid: array<vec2<f32>>;
 
-const WG: u32 = 256u;
-
-var<workgroup> sums_a: array<f32, 256>;
-var<workgroup> sums_b: array<f32, 256>;
+var<workgroup> sums_a: array<f32, WG>;
+var<workgroup> sums_b: array<f32, WG>;
 
 fn node_index(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {
     return (wid.x + wid.y * nwg.x) * WG + lid;
@@ -70,7 +68,7 @@ fn tree_sums(lid: u32) {
     workgroupBarrier();
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn save_field(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
@@ -83,7 +81,7 @@ fn save_field(
     phi_u[n] = (grid[n].x - fstats[0]) * fstats[2];
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn node_partials(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
@@ -106,7 +104,7 @@ fn node_partials(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn reduce_grads(@builtin(local_invocation_index) lid: u32) {
     var a = 0.0;
     var b = 0.0;
@@ -129,7 +127,7 @@ fn reduce_grads(@builtin(local_invocation_index) lid: u32) {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn build_adjoint(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

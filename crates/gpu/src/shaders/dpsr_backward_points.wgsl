@@ -38,8 +38,6 @@ struct Params {
 @group(0) @binding(7) var<storage, read_write> grad_points: array<f32>;
 @group(0) @binding(8) var<storage, read_write> grad_vectors: array<f32>;
 
-const WG: u32 = 256u;
-
 struct Corners {
     idx: array<u32, 8>,
     w: array<f32, 8>,
@@ -86,7 +84,7 @@ fn point_index(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {
     return (wid.x + wid.y * nwg.x) * WG + lid;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn scatter_ones(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
@@ -105,7 +103,7 @@ fn scatter_ones(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn shift_grad(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
@@ -126,7 +124,7 @@ fn shift_grad(
     grad_points[3u * t + 2u] = factor * g.z;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn sample_channel(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

@@ -27,9 +27,7 @@ struct Params {
 @group(0) @binding(5) var<storage, read_write> phi: array<f32>;
 @group(0) @binding(6) var<storage, read> keep: array<f32>;
 
-const WG: u32 = 256u;
-
-var<workgroup> sums: array<f32, 256>;
+var<workgroup> sums: array<f32, WG>;
 
 fn sample(t: u32) -> f32 {
     let r = i32(params.res);
@@ -73,7 +71,7 @@ fn tree_sum(lid: u32) {
     workgroupBarrier();
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn sample_partials(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
@@ -92,7 +90,7 @@ fn sample_partials(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn reduce_stats(@builtin(local_invocation_index) lid: u32) {
     var v = 0.0;
     for (var m = lid; m < params.n_partials; m += WG) {
@@ -109,7 +107,7 @@ fn reduce_stats(@builtin(local_invocation_index) lid: u32) {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn normalise(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

@@ -29,9 +29,7 @@ struct Params {
 @group(0) @binding(3) var<storage, read_write> acc: array<atomic<i32>>;
 @group(0) @binding(4) var<storage, read_write> grid: array<vec2<f32>>;
 
-const WG: u32 = 256u;
-
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn scatter(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
@@ -74,7 +72,7 @@ fn scatter(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn to_complex(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

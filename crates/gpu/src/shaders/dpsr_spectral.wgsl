@@ -25,10 +25,9 @@ struct Params {
 @group(0) @binding(2) var<storage, read> spec: array<vec2<f32>>;
 @group(0) @binding(3) var<storage, read_write> acc: array<vec2<f32>>;
 
-const WG: u32 = 256u;
-const TAU: f32 = 6.283185307179586;
+// TAU (2 pi) and LAPLACIAN_EPS come from the constants header (mesh::dpsr's regulariser).
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn multiply(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
@@ -48,7 +47,7 @@ fn multiply(
         let k2 = ti.x * ti.x + tj.x * tj.x + tk.x * tk.x;
         let g = ti.y * tj.y * tk.y;
         let cube = f32(r * r * r);
-        let kernel = g / ((-(TAU * TAU) * k2 + 1e-6) * cube);
+        let kernel = g / ((-(TAU * TAU) * k2 + LAPLACIAN_EPS) * cube);
         let half = r / 2u;
         let even = (r % 2u) == 0u;
         let d = params.channel;

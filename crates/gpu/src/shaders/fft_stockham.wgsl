@@ -35,8 +35,6 @@ struct Params {
 @group(0) @binding(2) var<storage, read> src: array<vec2<f32>>;
 @group(0) @binding(3) var<storage, read_write> dst: array<vec2<f32>>;
 
-const WG: u32 = 64u;
-
 fn cmul(a: vec2<f32>, b: vec2<f32>) -> vec2<f32> {
     return vec2<f32>(a.x * b.x - a.y * b.y, a.x * b.y + a.y * b.x);
 }
@@ -46,7 +44,7 @@ fn mul_neg_i(z: vec2<f32>) -> vec2<f32> {
     return vec2<f32>(z.y, -z.x);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn fft_pass(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,

@@ -17,7 +17,7 @@ struct Params {
 // [sum of squared errors] of the last run.
 @group(0) @binding(4) var<storage, read_write> result: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn partials(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -38,7 +38,7 @@ fn partials(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     var acc = 0.0;
     for (var j = lid.x; j < params.n_partials; j += WG) {

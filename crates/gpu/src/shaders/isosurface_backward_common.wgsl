@@ -26,8 +26,6 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> params: Params;
 
-const WG: u32 = 256u;
-
 // Linear invocation index of a 1D dispatch split over y (pipeline.rs).
 fn invocation(lid: vec3<u32>, wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return (wid.x + wid.y * nwg.x) * WG + lid.x;

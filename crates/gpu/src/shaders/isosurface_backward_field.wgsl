@@ -54,7 +54,7 @@ fn vertex_of_edge(key: u32) -> u32 {
     return NONE;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn field_gradient(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -6,7 +6,7 @@
 @group(0) @binding(1) var<storage, read> positions: array<f32>;
 @group(0) @binding(2) var<storage, read_write> world: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn world_vertices(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -15,7 +15,7 @@
 @group(0) @binding(5) var<storage, read_write> node_mask: array<u32>;
 @group(0) @binding(6) var<storage, read_write> vert_count: array<u32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn classify_cells(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -70,7 +70,7 @@ fn edge_in_valid_cell(c: vec3<u32>, axis: u32) -> bool {
     return false;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn mark_edges(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

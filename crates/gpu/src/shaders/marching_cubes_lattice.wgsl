@@ -24,13 +24,10 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> params: Params;
 
-const WG: u32 = 256u;
-// Code of an invalid cell (touching a non-finite node) or of a node that is no cell's lower
-// corner: above every case index (0..255).
-const INVALID: u32 = 256u;
-// u32 per case in the table: the triangle count, then 12 triangles of 3 edge codes (corner of
-// the edge's lower end | axis << 3).
-const TABLE_STRIDE: u32 = 37u;
+// From the constants header (crate::isosurface): INVALID, the code of an invalid cell (touching a
+// non-finite node) or of a node that is no cell's lower corner, above every case index; and
+// TABLE_STRIDE, u32 per case in the table: the triangle count, then the most triangles of 3 edge
+// codes (corner of the edge's lower end | axis << 3).
 
 fn lattice_dims() -> vec3<u32> {
     return vec3<u32>(params.lx, params.ly, params.lz);

@@ -9,7 +9,7 @@
 @group(0) @binding(5) var<storage, read> tri_offset: array<u32>;
 @group(0) @binding(6) var<storage, read_write> triangles: array<u32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn emit_triangles(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -8,7 +8,7 @@
 @group(0) @binding(4) var<storage, read_write> positions: array<f32>;
 @group(0) @binding(5) var<storage, read_write> crossings: array<u32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn emit_vertices(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

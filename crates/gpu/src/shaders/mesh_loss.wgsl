@@ -23,7 +23,7 @@ struct Params {
     depth_at: u32,
     grad_normal_at: u32,
     grad_depth_at: u32,
-    // 0: code form, 1: paper form.
+    // FORM_CODE (constants header) for the code form, else the paper form.
     form: u32,
     _pad0: u32,
     extent: f32,
@@ -58,7 +58,7 @@ fn counted(p: u32) -> bool {
     return maps[params.depth_at + p] > 0.0 && mesh_depth[p] > 0.0;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn count(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -78,7 +78,7 @@ fn count(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn count_finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     var acc = 0.0;
     for (var j = lid.x; j < params.n_partials; j += WG) {
@@ -95,7 +95,7 @@ fn count_finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn loss(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -113,7 +113,7 @@ fn loss(
             let ds = maps[params.depth_at + p];
             let dm = mesh_depth[p];
             var gs_depth = 0.0;
-            if params.form == 0u {
+            if params.form == FORM_CODE {
                 let d = dm - ds;
                 ld = log1p(abs(d) / params.extent);
                 let g = params.w_depth * inv * sign0(d) / (params.extent + abs(d));
@@ -163,7 +163,7 @@ fn loss(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn loss_finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     var acc = vec4<f32>(0.0, 0.0, 0.0, 0.0);
     for (var j = lid.x; j < params.n_partials; j += WG) {

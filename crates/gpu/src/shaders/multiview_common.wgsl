@@ -24,10 +24,10 @@ struct GeoRec {
 
 // vec4 slots of the scalars buffer: the public result [L_geo, L_ncc, mask pixels, NCC samples
 // kept], the state the gradient kernels read [k_geo, fixed-point scale, its inverse, 1 / kept],
-// then one partial sum per workgroup of the pass running now.
+// then, from PARTIALS (the host's header length, in the constants header), one partial sum per
+// workgroup of the pass running now.
 const RESULT: u32 = 0u;
 const STATE: u32 = 1u;
-const PARTIALS: u32 = 2u;
 
 // `Pinhole::ray`: K^-1 (u, v, 1) for cam = (fx, fy, px, py).
 fn pinhole_ray(cam: vec4<f32>, u: f32, v: f32) -> vec3<f32> {

@@ -79,7 +79,7 @@ struct Params {
 // The neighbour render backward's upstream buffer (cleared by the host, depth plane written).
 @group(0) @binding(8) var<storage, read_write> nb_up: array<f32>;
 
-var<workgroup> flags: array<u32, 256>;
+var<workgroup> flags: array<u32, WG>;
 
 // `Pinhole::project`: pixel-index coordinates of a camera-space point (p.z > 0).
 fn project(cam: vec4<f32>, p: vec3<f32>) -> vec2<f32> {
@@ -202,7 +202,7 @@ fn reduce_geo(i: u32) {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn geo_forward(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -231,9 +231,11 @@ fn geo_forward(
     if lid.x == 0u {
         scalars[PARTIALS + g] = red[0];
     }
-    // A workgroup's 256 pixels are words 8g .. 8g + 8 of the mask (bit i of word j: pixel 32j + i).
-    let word = 8u * g + lid.x;
-    if lid.x < 8u && word < params.n_words {
+    // A workgroup's WG pixels are words (WG / 32) g .. (WG / 32) (g + 1) of the mask (bit i of
+    // word j: pixel 32j + i).
+    let words = WG / 32u;
+    let word = words * g + lid.x;
+    if lid.x < words && word < params.n_words {
         var bits = 0u;
         for (var i = 0u; i < 32u; i++) {
             bits = bits | (flags[32u * lid.x + i] << i);
@@ -242,7 +244,7 @@ fn geo_forward(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn geo_finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     // Each invocation sums a fixed strided subset in order, then a tree: deterministic. Counts
     // are exact (at most 256 per partial, summed as integers).
@@ -313,7 +315,7 @@ fn add_fixed(q: u32, v: f32, fixed_scale: f32) {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn geo_grads(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -346,7 +348,7 @@ fn geo_grads(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn geo_neighbour(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -81,11 +81,7 @@ struct NccRec {
 @group(0) @binding(7) var<storage, read_write> scalars: array<vec4<f32>>;
 @group(0) @binding(8) var<storage, read_write> up: array<f32>;
 
-var<workgroup> kept: array<u32, 256>;
-
-const PATCH_EDGE: u32 = 7u;
-const PATCH_POINTS: u32 = 49u;
-const PATCH_RADIUS: i32 = 3;
+var<workgroup> kept: array<u32, WG>;
 
 // Grey value at integer (x, y) of the reference (which = 0) or neighbour image, 0 outside.
 fn grey_at(which: u32, x: i32, y: i32, w: u32, h: u32) -> f32 {
@@ -165,8 +161,8 @@ fn ncc_sample(pixel: u32) -> Sample {
     let rgh = params.ref_grey_height;
     let ngw = params.nb_grey_width;
     let ngh = params.nb_grey_height;
-    var r: array<f32, 49>;
-    var s: array<f32, 49>;
+    var r: array<f32, PATCH_POINTS>;
+    var s: array<f32, PATCH_POINTS>;
     for (var k = 0u; k < PATCH_POINTS; k++) {
         let uv = patch_point(uc, vc, k);
         r[k] = bilinear_zero(0u, rgw, rgh, uv.x, uv.y).x;
@@ -225,7 +221,7 @@ fn ncc_sample(pixel: u32) -> Sample {
     return Sample(true, ncc, d_normal, d_distance);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn ncc_forward(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -268,7 +264,7 @@ fn ncc_forward(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn ncc_finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     var sum = 0.0;
     var count = 0u;
@@ -304,7 +300,7 @@ fn ncc_finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     scalars[STATE] = vec4<f32>(state.x, state.y, state.z, inv);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn ncc_grads(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

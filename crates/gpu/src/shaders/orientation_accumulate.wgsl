@@ -17,15 +17,13 @@ struct Params {
 @group(0) @binding(2) var<storage, read> radii: array<u32>;
 @group(0) @binding(3) var<storage, read_write> view_acc: array<f32>;
 
-const WG: u32 = 256u;
-
 // Finite by the exponent bits: a float test may be folded away by a compiler that assumes
 // finite math.
 fn finite(v: f32) -> bool {
     return (bitcast<u32>(v) & 0x7f800000u) != 0x7f800000u;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn accumulate(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -22,14 +22,9 @@
 @group(0) @binding(4) var<storage, read> grad_positions: array<f32>;
 @group(0) @binding(5) var<storage, read> grad_vectors: array<f32>;
 @group(0) @binding(6) var<storage, read_write> scratch: array<u32>;
-// Packed per-surfel records, STRIDE f32 each (crate::backward::GRAD_STRIDE / GRAD_OFFSETS).
+// Packed per-surfel records, GRAD_STRIDE f32 each (crate::backward's layout, in the constants
+// header).
 @group(0) @binding(7) var<storage, read_write> grads: array<f32>;
-
-const STRIDE: u32 = 64u;
-const MEANS_AT: u32 = 0u;
-const ROTATIONS_AT: u32 = 3u;
-const LOG_SCALES_AT: u32 = 7u;
-const OPACITY_AT: u32 = 10u;
 
 fn load3(j: u32, which: u32) -> vec3<f32> {
     if which == 0u {
@@ -50,7 +45,7 @@ fn grad_weight(gv: vec3<f32>, sign: f32, col_n: vec3<f32>) -> f32 {
     return gv.x * sign * col_n.x + gv.y * sign * col_n.y + gv.z * sign * col_n.z;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn cross_partials(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -76,7 +71,7 @@ fn cross_partials(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn cross_finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     var acc = 0.0;
     for (var j = lid.x; j < params.n_partials; j += WG) {
@@ -90,7 +85,7 @@ fn cross_finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn gather(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -155,7 +150,7 @@ fn gather(
     }
     // ProxyChain::backward: dL/dlogit = dL/dalpha * alpha * (1 - alpha).
     let g_logit = g_alpha * alpha * (1.0 - alpha);
-    let at = STRIDE * i;
+    let at = GRAD_STRIDE * i;
     for (var d = 0u; d < 3u; d++) {
         grads[at + MEANS_AT + d] += g_mean[d];
         grads[at + LOG_SCALES_AT + d] += g_ls[d];

@@ -20,8 +20,8 @@
 @group(0) @binding(7) var<storage, read_write> point_counts: array<u32>;
 @group(0) @binding(8) var<storage, read_write> scratch: array<u32>;
 
-var<workgroup> red_max: array<f32, 256>;
-var<workgroup> red_arg: array<u32, 256>;
+var<workgroup> red_max: array<f32, WG>;
+var<workgroup> red_arg: array<u32, WG>;
 
 fn sigmoid(x: f32) -> f32 {
     return 1.0 / (1.0 + exp(-x));
@@ -31,7 +31,7 @@ fn put_f32(i: u32, k: u32, v: f32) {
     records[REC * i + k] = bitcast<u32>(v);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn classify(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -26,15 +26,13 @@ struct Params {
     _pad1: f32,
 }
 
-const MODE_PAPER: u32 = 0u;
-const MODE_CENTRE: u32 = 1u;
-// "No surfel": the argmax when nothing is kept.
-const NONE: u32 = 0xffffffffu;
+// The constants header (crate::points) gives MODE_PAPER and MODE_CENTRE, NONE ("no surfel":
+// the argmax when nothing is kept), REC (u32 words per surfel record, laid out here) and the
+// scratch header's words S_* the host reads back.
 
 // The per-surfel record (u32 words, floats as bits so integers never pass through an f32 lane):
 // everything the emit and the backward need, computed once, so the backward sees exactly the
 // forward's values (and the surfel buffers may change between the two, e.g. an Adam step).
-const REC: u32 = 16u;
 const REC_MEAN: u32 = 0u; // 3 f32
 const REC_QUAT: u32 = 3u; // 4 f32: the unit quaternion (w, x, y, z), identity for a degenerate one
 const REC_NORM: u32 = 7u; // f32: its norm (1 for the identity fallback), divides column_backward
@@ -44,14 +42,14 @@ const REC_TANGENT_SCALES: u32 = 10u; // 2 f32: exp(log-scale) of the two tangent
 const REC_NORMAL_AXIS: u32 = 12u; // u32: smallest log-scale, first on ties
 const REC_COUNT: u32 = 13u; // u32: points of this surfel, 0 when skipped
 
-// The scratch buffer (u32 words): a header, then the partials of each reduction.
-const S_MAX: u32 = 0u; // f32: max opacity over kept surfels (0 when none)
-const S_ARG: u32 = 1u; // u32: its surfel, the first on ties (NONE when none)
-const S_TOTAL: u32 = 2u; // u32: points (copied from the scan's total by the host encoder)
-const S_CROSS: u32 = 3u; // f32: CentreOnly backward, sum over points of gw alpha / max^2
-const S_SUMS: u32 = 4u; // 3 f32: per-channel sum of |vector| (the DPSR scatter's scale)
-const S_NON_FINITE: u32 = 7u; // u32: points whose vector is not finite
-const S_HEADER: u32 = 8u;
+// The scratch buffer (u32 words): a header of S_HEADER words, then the partials of each
+// reduction. Header words:
+//   S_MAX:        f32: max opacity over kept surfels (0 when none)
+//   S_ARG:        u32: its surfel, the first on ties (NONE when none)
+//   S_TOTAL:      u32: points (copied from the scan's total by the host encoder)
+//   S_CROSS:      f32: CentreOnly backward, sum over points of gw alpha / max^2
+//   S_SUMS:       3 f32: per-channel sum of |vector| (the DPSR scatter's scale)
+//   S_NON_FINITE: u32: points whose vector is not finite
 
 // Max partials: (value bits, surfel) per workgroup.
 fn max_partial_at(g: u32) -> u32 {

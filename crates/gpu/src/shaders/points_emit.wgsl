@@ -22,10 +22,10 @@
 // 0 the centre, 1..=4 the tangent offsets (+a, -a, +b, -b).
 @group(0) @binding(7) var<storage, read_write> offset_of_point: array<u32>;
 
-var<workgroup> red_max: array<f32, 256>;
-var<workgroup> red_arg: array<u32, 256>;
+var<workgroup> red_max: array<f32, WG>;
+var<workgroup> red_arg: array<u32, WG>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn finish_max(@builtin(local_invocation_id) lid: vec3<u32>) {
     var best = 0.0;
     var arg = NONE;
@@ -81,7 +81,7 @@ fn finite3(v: vec3<f32>) -> bool {
     return is_finite(v.x) && is_finite(v.y) && is_finite(v.z);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn emit(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -129,7 +129,7 @@ fn emit(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn finish_sums(@builtin(local_invocation_id) lid: vec3<u32>) {
     var acc = vec4<f32>(0.0);
     for (var j = lid.x; j < params.n_partials; j += WG) {

@@ -220,13 +220,13 @@ fn project_surfel(i: u32) -> Splat {
     return s;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn project(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid.x;
+    let i = (wid.x + wid.y * nwg.x) * WG + lid.x;
     if i >= cam.count {
         return;
     }

@@ -8,7 +8,7 @@
 // zero derivative) -> M = R S -> quaternion (through its normalisation) and log-scales. The host
 // prepends common.wgsl, sh_eval.wgsl and camera.wgsl.
 //
-// Output: 64 f32 per surfel:
+// Output: GRAD_STRIDE f32 per surfel (crate::backward's record, in the constants header):
 //   means 3 | rotations 4 | log_scales 3 | opacity logit 1 | mean2d 2 | mean2d_abs 2 | 0 |
 //   sh 48 (16 coefficients x rgb, coefficient-major).
 // Culled surfels (radius 0) are not written (the buffer starts zeroed), as the CPU leaves them.
@@ -23,17 +23,15 @@
 @group(0) @binding(7) var<storage, read> summed: array<f32>;
 @group(0) @binding(8) var<storage, read_write> out: array<f32>;
 
-const OUT: u32 = 64u;
-
 // `splat::sh::basis` with gradients: values b[k] and d b[k] / d dir for the active degree.
 fn sh_basis(
     degree: u32,
     d: vec3<f32>,
-    b: ptr<function, array<f32, 16>>,
-    g: ptr<function, array<vec3<f32>, 16>>,
+    b: ptr<function, array<f32, SH_COEFFS>>,
+    g: ptr<function, array<vec3<f32>, SH_COEFFS>>,
 ) {
     let z0 = 0.0;
-    for (var k = 0u; k < 16u; k++) {
+    for (var k = 0u; k < SH_COEFFS; k++) {
         (*b)[k] = 0.0;
         (*g)[k] = vec3<f32>(0.0);
     }
@@ -105,7 +103,7 @@ fn world_from_camera(v: vec3<f32>) -> vec3<f32> {
 }
 
 fn project_backward_surfel(i: u32) {
-    let gbase = i * 16u;
+    let gbase = i * REC;
     let g_xy = vec2<f32>(summed[gbase], summed[gbase + 1u]);
     let g_conic = vec3<f32>(summed[gbase + 2u], summed[gbase + 3u], summed[gbase + 4u]);
     let g_opacity = summed[gbase + 5u];
@@ -114,13 +112,13 @@ fn project_backward_surfel(i: u32) {
         g_feat[c] = summed[gbase + 6u + c];
     }
     let g_xy_abs = vec2<f32>(summed[gbase + 13u], summed[gbase + 14u]);
-    let obase = i * OUT;
+    let obase = i * GRAD_STRIDE;
     let sx = 0.5 * f32(cam.width);
     let sy = 0.5 * f32(cam.height);
-    out[obase + 11u] = g_xy.x * sx;
-    out[obase + 12u] = g_xy.y * sy;
-    out[obase + 13u] = g_xy_abs.x * sx;
-    out[obase + 14u] = g_xy_abs.y * sy;
+    out[obase + MEAN2D_AT] = g_xy.x * sx;
+    out[obase + MEAN2D_AT + 1u] = g_xy.y * sy;
+    out[obase + MEAN2D_ABS_AT] = g_xy_abs.x * sx;
+    out[obase + MEAN2D_ABS_AT + 1u] = g_xy_abs.y * sy;
 
     // ---- forward intermediates (project.wgsl's `project_surfel`) ----
     let mean = vec3<f32>(means[3u * i], means[3u * i + 1u], means[3u * i + 2u]);
@@ -222,13 +220,14 @@ fn project_backward_surfel(i: u32) {
             d_color[c] = 0.0;
         }
     }
-    var b: array<f32, 16>;
-    var gb: array<vec3<f32>, 16>;
+    var b: array<f32, SH_COEFFS>;
+    var gb: array<vec3<f32>, SH_COEFFS>;
     sh_basis(cam.degree, dir, &b, &gb);
-    let n_coeffs = (min(cam.degree, 3u) + 1u) * (min(cam.degree, 3u) + 1u);
+    let active_degree = min(cam.degree, MAX_SH_DEGREE);
+    let n_coeffs = (active_degree + 1u) * (active_degree + 1u);
     var d_dir = vec3<f32>(0.0);
-    for (var k = 0u; k < 16u; k++) {
-        let base = obase + 16u + 3u * k;
+    for (var k = 0u; k < SH_COEFFS; k++) {
+        let base = obase + SH_AT + 3u * k;
         if k >= n_coeffs {
             out[base] = 0.0;
             out[base + 1u] = 0.0;
@@ -254,7 +253,7 @@ fn project_backward_surfel(i: u32) {
         det_raw = (cov.x - cam.dilation) * (cov.z - cam.dilation) - cov.y * cov.y;
         compensation = sqrt(max(det_raw, 0.0) / det);
     }
-    out[obase + 10u] = g_opacity * compensation * o * (1.0 - o);
+    out[obase + OPACITY_AT] = g_opacity * compensation * o * (1.0 - o);
     // Normal and plane distance: dist = -(n_c . p_c), n_c = sign W n_w.
     let d_dist = g_feat[6];
     let d_nc = vec3<f32>(g_feat[3], g_feat[4], g_feat[5]) - d_dist * p_c;
@@ -367,21 +366,21 @@ fn project_backward_surfel(i: u32) {
     let d_quat = (d_qn - qn * qd) / q_len;
     let d_mean = dm + world_from_camera(dp);
     for (var k = 0u; k < 3u; k++) {
-        out[obase + k] = d_mean[k];
-        out[obase + 7u + k] = d_ls[k];
+        out[obase + MEANS_AT + k] = d_mean[k];
+        out[obase + LOG_SCALES_AT + k] = d_ls[k];
     }
     for (var k = 0u; k < 4u; k++) {
-        out[obase + 3u + k] = d_quat[k];
+        out[obase + ROTATIONS_AT + k] = d_quat[k];
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn project_backward(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid.x;
+    let i = (wid.x + wid.y * nwg.x) * WG + lid.x;
     if i >= cam.count || radii[i] == 0u {
         return;
     }

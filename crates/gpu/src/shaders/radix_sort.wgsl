@@ -20,11 +20,11 @@
 // passes where 4-bit digits took 11; the (digit, invocation) table stays at 2048 entries
 // (8 KiB) with 32 invocations of 64 pairs each.
 
+// BLOCK (pairs per block) and DIGIT_BITS come from the host (crate::sort), which sizes the
+// histogram and the dispatches by them.
 const WG: u32 = 32u;
-const ELEMS: u32 = 64u;
-const BLOCK: u32 = 2048u; // WG * ELEMS
-const BINS: u32 = 64u;
-const DIGIT_BITS: u32 = 6u;
+const ELEMS: u32 = BLOCK / WG;
+const BINS: u32 = 1u << DIGIT_BITS;
 const SCAN_WG: u32 = 256u;
 
 struct Params {
@@ -45,12 +45,12 @@ struct Params {
 @group(0) @binding(4) var<storage, read_write> values_out: array<u32>;
 @group(0) @binding(5) var<storage, read_write> hist: array<u32>;
 
-var<workgroup> local_hist: array<atomic<u32>, 64>;
-var<workgroup> chunk_sums: array<u32, 256>;
+var<workgroup> local_hist: array<atomic<u32>, BINS>;
+var<workgroup> chunk_sums: array<u32, SCAN_WG>;
 // (digit, invocation) counts, digit-major: table[digit * WG + invocation]. 8 KiB.
-var<workgroup> table: array<u32, 2048>;
-var<workgroup> offsets: array<u32, 64>;
-var<workgroup> digit_start: array<u32, 64>;
+var<workgroup> table: array<u32, BINS * WG>;
+var<workgroup> offsets: array<u32, BINS>;
+var<workgroup> digit_start: array<u32, BINS>;
 
 fn digit_of(i: u32) -> u32 {
     var d = keys_in[i * params.words + params.word] >> params.shift;
@@ -60,7 +60,7 @@ fn digit_of(i: u32) -> u32 {
     return d & (BINS - 1u);
 }
 
-@compute @workgroup_size(32)
+@compute @workgroup_size(WG)
 fn count(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -86,7 +86,7 @@ fn count(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(SCAN_WG)
 fn scan(@builtin(local_invocation_id) lid: vec3<u32>) {
     let total = BINS * params.n_blocks;
     let per = (total + SCAN_WG - 1u) / SCAN_WG;
@@ -115,7 +115,7 @@ fn scan(@builtin(local_invocation_id) lid: vec3<u32>) {
     }
 }
 
-@compute @workgroup_size(32)
+@compute @workgroup_size(WG)
 fn scatter(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -36,8 +36,8 @@ struct Face {
 
 @group(0) @binding(0) var<uniform> params: Params;
 
-const WG: u32 = 64u;
-const NO_FACE: u32 = 0xffffffffu;
+// WG (the host's workgroup size) and NO_FACE (mesh::raster's "no face") come from the constants
+// header.
 const EXP_BITS: u32 = 0x7f800000u;
 
 // Linear invocation index of a 1D dispatch split over y (pipeline.rs).

@@ -20,7 +20,7 @@ fn position(v: u32) -> vec3<f32> {
     return vec3<f32>(positions[3u * v], positions[3u * v + 1u], positions[3u * v + 2u]);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn clear_pixels(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -45,7 +45,7 @@ fn centre_range(a: f32, b: f32, n: u32) -> vec2<u32> {
     return vec2<u32>(u32(lo), u32(hi));
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn setup_faces(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -124,7 +124,7 @@ fn covered_depth_bits(face: Face, i: u32, j: u32) -> u32 {
     return bits;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn depth_test(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -149,7 +149,7 @@ fn depth_test(
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn resolve_ids(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -22,7 +22,7 @@ fn position(v: u32) -> vec3<f32> {
     return vec3<f32>(positions[3u * v], positions[3u * v + 1u], positions[3u * v + 2u]);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn clear_boxes(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -38,7 +38,7 @@ fn clear_boxes(
     atomicStore(&boxes[4u * f + 3u], 0u);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn face_boxes(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -60,7 +60,7 @@ fn face_boxes(
     atomicMax(&boxes[4u * f + 3u], j);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn face_grads(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -8,7 +8,7 @@
 @group(0) @binding(5) var<storage, read_write> normal: array<f32>;
 @group(0) @binding(6) var<storage, read_write> visible: array<atomic<u32>>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn shade(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -14,7 +14,7 @@
 @group(0) @binding(5) var<storage, read_write> grad_positions: array<f32>;
 @group(0) @binding(6) var<storage, read_write> status: array<atomic<u32>>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn check_corners(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -30,7 +30,7 @@ fn check_corners(
     corner_from_sorted[k] = k;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn gather(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -2,7 +2,8 @@
 // train::losses::scale::scale_loss through train::step::add_scale_loss:
 //   L_s = (sum over visible surfels of exp(s_k)) * (1 / count),  k = min_axis(s) (first on ties),
 // visible meaning radii[i] > 0, and weight * exp(s_k) * (1 / count) added into the log-scale slot
-// 7 + k of surfel i's packed gradient record (other slots untouched). No visible surfel: L_s = 0
+// LOG_SCALES_AT + k of surfel i's packed gradient record (crate::backward's layout, in the
+// constants header; other slots untouched). No visible surfel: L_s = 0
 // and nothing added.
 //
 // Entry points, one invocation per surfel except scale_finish (one workgroup):
@@ -20,11 +21,6 @@ struct Params {
     _pad: u32,
 }
 
-// Floats per packed gradient record and its log-scale slots (crate::backward::GRAD_STRIDE,
-// GRAD_OFFSETS[2]).
-const STRIDE: u32 = 64u;
-const LOG_SCALES_AT: u32 = 7u;
-
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> radii: array<u32>;
 // Three f32 per surfel, as GpuSurfels::log_scales.
@@ -37,7 +33,7 @@ const LOG_SCALES_AT: u32 = 7u;
 // [L_s, count as f32] of the last run.
 @group(0) @binding(7) var<storage, read_write> result: array<f32>;
 
-var<workgroup> red_count: array<u32, 256>;
+var<workgroup> red_count: array<u32, WG>;
 
 // Index of the smallest component, the first on ties (train::losses::scale::min_axis; a NaN
 // component never wins a comparison, as on the CPU).
@@ -58,7 +54,7 @@ fn scales_of(i: u32) -> vec3<f32> {
     return vec3<f32>(log_scales[3u * i], log_scales[3u * i + 1u], log_scales[3u * i + 2u]);
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn scale_partials(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -82,7 +78,7 @@ fn scale_partials(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn scale_finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     var acc = 0.0;
     var n = 0u;
@@ -114,7 +110,7 @@ fn scale_finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn scale_grad(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -129,7 +125,7 @@ fn scale_grad(
     let k = min_axis(s);
     let e = exp(s[k]);
     let inv = 1.0 / f32(count);
-    let at = STRIDE * i + LOG_SCALES_AT + k;
+    let at = GRAD_STRIDE * i + LOG_SCALES_AT + k;
     // (weight * e) * inv, the CPU's order.
     grads[at] = grads[at] + params.weight * e * inv;
 }

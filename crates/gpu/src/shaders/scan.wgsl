@@ -7,9 +7,9 @@
 //                    thread totals) and adds its block offset.
 // Integer sums are exact, so the result equals the CPU's running sum.
 
+// BLOCK (values per block) comes from the host (crate::scan), which sizes the block sums by it.
 const WG: u32 = 256u;
-const PER: u32 = 4u;
-const BLOCK: u32 = 1024u; // WG * PER
+const PER: u32 = BLOCK / WG;
 
 struct Params {
     len: u32,
@@ -23,7 +23,7 @@ struct Params {
 @group(0) @binding(2) var<storage, read_write> out: array<u32>;
 @group(0) @binding(3) var<storage, read_write> sums: array<u32>;
 
-var<workgroup> partial: array<u32, 256>;
+var<workgroup> partial: array<u32, WG>;
 
 fn value(i: u32) -> u32 {
     if i < params.len {
@@ -46,7 +46,7 @@ fn scan_partial(lid: u32) {
     workgroupBarrier();
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn reduce_blocks(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -65,7 +65,7 @@ fn reduce_blocks(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn scan_block_sums(@builtin(local_invocation_id) lid: vec3<u32>) {
     let total = params.n_blocks;
     let per = (total + WG - 1u) / WG;
@@ -88,7 +88,7 @@ fn scan_block_sums(@builtin(local_invocation_id) lid: vec3<u32>) {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn scan_blocks(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -96,7 +96,7 @@ fn scan_blocks(
 ) {
     let block = wid.x + wid.y * nwg.x;
     let base = block * BLOCK + lid.x * PER;
-    var v: array<u32, 4>;
+    var v: array<u32, PER>;
     var s = 0u;
     for (var k = 0u; k < PER; k++) {
         v[k] = value(base + k);

@@ -1,24 +1,10 @@
 // The SH colour of splat's projection as a function, shared by the SH kernel and the projection
-// (prepended to both). It reads the module-scope `sh` array (48 f32 per surfel: 16 coefficients
-// x rgb, coefficient-major as `Surfels::sh`), which each including shader declares.
-
-const C0: f32 = 0.28209479177387814;
-const C1: f32 = 0.4886025119029199;
-const C2_0: f32 = 1.0925484305920792;
-const C2_1: f32 = -1.0925484305920792;
-const C2_2: f32 = 0.31539156525252005;
-const C2_3: f32 = -1.0925484305920792;
-const C2_4: f32 = 0.5462742152960396;
-const C3_0: f32 = -0.5900435899266435;
-const C3_1: f32 = 2.890611442640554;
-const C3_2: f32 = -0.4570457994644658;
-const C3_3: f32 = 0.3731763325901154;
-const C3_4: f32 = -0.4570457994644658;
-const C3_5: f32 = 1.445305721320277;
-const C3_6: f32 = -0.5900435899266435;
+// (prepended to both). It reads the module-scope `sh` array (3 SH_COEFFS f32 per surfel:
+// coefficients x rgb, coefficient-major as `Surfels::sh`), which each including shader declares.
+// The basis constants C0 .. C3_6 are splat's, from the constants header (crate::shader_constants).
 
 fn sh_coeff(i: u32, k: u32) -> vec3<f32> {
-    let base = (i * 16u + k) * 3u;
+    let base = (i * SH_COEFFS + k) * 3u;
     return vec3<f32>(sh[base], sh[base + 1u], sh[base + 2u]);
 }
 

@@ -42,8 +42,9 @@ struct Params {
     c1: f32,
     c2: f32,
     _pad3: f32,
-    // The 11 normalised Gaussian taps (computed on the host in f64 as the CPU does).
-    taps: array<vec4<f32>, 3>,
+    // The 2 RADIUS + 1 normalised Gaussian taps (computed on the host in f64 as the CPU does),
+    // zero-padded to TAP_VEC4S vec4s.
+    taps: array<vec4<f32>, TAP_VEC4S>,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -55,10 +56,7 @@ struct Params {
 @group(0) @binding(6) var<storage, read_write> result: array<f32>;
 @group(0) @binding(7) var<storage, read_write> grad: array<f32>;
 
-const RADIUS: i32 = 5;
-const WG: u32 = 256u;
-
-var<workgroup> red: array<vec4<f32>, 256>;
+var<workgroup> red: array<vec4<f32>, WG>;
 
 fn tap(k: i32) -> f32 {
     let u = u32(k);
@@ -99,7 +97,7 @@ fn row_window(i: u32) -> RowWindow {
     );
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn blur_h_moments(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -134,7 +132,7 @@ fn blur_h_moments(
     tmp[4u * n + i] = e_ab;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn blur_v_moments(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -191,7 +189,7 @@ fn blur_v_moments(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     // Each invocation sums a fixed strided subset in order, then a tree: deterministic.
     var acc = vec4<f32>(0.0);
@@ -220,7 +218,7 @@ fn finish(@builtin(local_invocation_id) lid: vec3<u32>) {
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn blur_h_grad(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -249,7 +247,7 @@ fn blur_h_grad(
     tmp[2u * n + i] = f.z;
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn blur_v_grad(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,

@@ -19,17 +19,15 @@ struct Params {
     _pad2: u32,
 }
 
-// Floats per packed gradient record and its rotation slots (crate::backward::GRAD_STRIDE,
-// GRAD_OFFSETS[1]).
-const STRIDE: u32 = 64u;
-const ROTATIONS_AT: u32 = 3u;
+// The packed gradient record (GRAD_STRIDE, ROTATIONS_AT) is crate::backward's, in the constants
+// header.
 
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> pixels: array<f32>;
 @group(0) @binding(2) var<storage, read> src: array<f32>;
 @group(0) @binding(3) var<storage, read_write> dst: array<f32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn masked_add(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -47,7 +45,7 @@ fn masked_add(
     }
 }
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn zero_rotations(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -58,6 +56,6 @@ fn zero_rotations(
         return;
     }
     for (var c = 0u; c < 4u; c++) {
-        dst[STRIDE * i + ROTATIONS_AT + c] = 0.0;
+        dst[GRAD_STRIDE * i + ROTATIONS_AT + c] = 0.0;
     }
 }

@@ -24,21 +24,21 @@ struct Params {
 @group(0) @binding(4) var<storage, read> isect_grads: array<f32>;
 @group(0) @binding(5) var<storage, read_write> summed: array<f32>;
 
-const REC: u32 = 16u;
+// REC, the f32 of one record, comes from the constants header (crate::backward).
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn reduce(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let i = (wid.x + wid.y * nwg.x) * 256u + lid.x;
+    let i = (wid.x + wid.y * nwg.x) * WG + lid.x;
     if i >= params.count {
         return;
     }
     let first = offsets[i];
     let end = first + counts[i];
-    var acc: array<f32, 16>;
+    var acc: array<f32, REC>;
     for (var c = 0u; c < REC; c++) {
         acc[c] = summed[i * REC + c];
     }

@@ -27,7 +27,7 @@ struct Params {
     inv_trunc: f32,
     width: u32,
     height: u32,
-    // Voxels to update: 512 per touched block.
+    // Voxels to update: BLOCK_VOXELS per touched block.
     voxels: u32,
     has_color: u32,
 }
@@ -47,24 +47,24 @@ struct Slot {
 @group(0) @binding(6) var<storage, read_write> weight: array<f32>;
 @group(0) @binding(7) var<storage, read_write> color: array<f32>;
 
-const BLOCK_VOXELS: u32 = 512u;
+// BLOCK (voxels per block edge) and BLOCK_VOXELS come from the constants header (mesh::tsdf).
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(WG)
 fn integrate(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let idx = (wid.x + wid.y * nwg.x) * 256u + lid.x;
+    let idx = (wid.x + wid.y * nwg.x) * WG + lid.x;
     if idx >= params.voxels {
         return;
     }
     let slot = slots[idx / BLOCK_VOXELS];
-    // Voxel (i, j, k) of the block sits at (i * 8 + j) * 8 + k, x slowest.
+    // Voxel (i, j, k) of the block sits at (i * BLOCK + j) * BLOCK + k, x slowest.
     let n = idx % BLOCK_VOXELS;
-    let i = f32(n / 64u);
-    let j = f32((n / 8u) % 8u);
-    let k = f32(n % 8u);
+    let i = f32(n / (BLOCK * BLOCK));
+    let j = f32((n / BLOCK) % BLOCK);
+    let k = f32(n % BLOCK);
     let row = slot.base + params.step0.xyz * i + params.step1.xyz * j;
     let p = row + params.step2.xyz * k;
     if p.z <= 0.0 {

@@ -1,10 +1,9 @@
-// Shared by the per-pixel loss shaders (depth_normal.wgsl, mesh_loss.wgsl): 256-wide 1D
-// workgroups over a 2D dispatch grid, a fixed-order tree sum in workgroup memory (deterministic,
-// no float atomics) and the CPU's sign with sign(0) = 0.
+// Shared by the per-pixel loss shaders (depth_normal.wgsl, mesh_loss.wgsl): 1D workgroups of WG
+// invocations (the host module's workgroup size, from the constants header) over a 2D dispatch
+// grid, a fixed-order tree sum in workgroup memory (deterministic, no float atomics) and the
+// CPU's sign with sign(0) = 0.
 
-const WG: u32 = 256u;
-
-var<workgroup> red: array<vec4<f32>, 256>;
+var<workgroup> red: array<vec4<f32>, WG>;
 
 fn linear_index(lid: vec3<u32>, wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return (wid.x + wid.y * nwg.x) * WG + lid.x;

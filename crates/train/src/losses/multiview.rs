@@ -55,11 +55,13 @@ pub const DEFAULT_MAX_SAMPLES: usize = 102_400;
 pub const NCC_KEEP_BELOW: f64 = 0.9;
 /// Half the patch edge: 7x7 patches.
 pub const PATCH_RADIUS: i32 = 3;
-const PATCH_EDGE: usize = 2 * PATCH_RADIUS as usize + 1;
-const PATCH_POINTS: usize = PATCH_EDGE * PATCH_EDGE;
-const NCC_EPS: f64 = 1e-8;
+/// Patch edge and pixels.
+pub const PATCH_EDGE: usize = 2 * PATCH_RADIUS as usize + 1;
+pub const PATCH_POINTS: usize = PATCH_EDGE * PATCH_EDGE;
+/// Added to the NCC's variance product, so flat patches do not divide by zero.
+pub const NCC_EPS: f64 = 1e-8;
 /// Reprojections and warps with a camera z at or below this are rejected.
-const MIN_Z: f64 = 1e-6;
+pub const MIN_Z: f64 = 1e-6;
 
 /// ITU-R 601 luma weights, as PIL's `convert('L')` that PGSR uses.
 const LUMA: [f64; 3] = [0.299, 0.587, 0.114];

@@ -18,13 +18,15 @@ use num_traits::Float;
 use rayon::prelude::*;
 
 /// Window radius: the window is `2 * RADIUS + 1 = 11` taps wide.
-const RADIUS: usize = 5;
-const SIGMA: f64 = 1.5;
-const C1: f64 = 0.01 * 0.01;
-const C2: f64 = 0.03 * 0.03;
+pub const RADIUS: usize = 5;
+/// The window's standard deviation in pixels.
+pub const SIGMA: f64 = 1.5;
+/// The stabilising constants of the SSIM fraction, `(0.01 L)^2` and `(0.03 L)^2` for `L = 1`.
+pub const C1: f64 = 0.01 * 0.01;
+pub const C2: f64 = 0.03 * 0.03;
 
-/// The normalised 1-D Gaussian taps.
-fn taps<T: Float>() -> [T; 2 * RADIUS + 1] {
+/// The normalised 1-D Gaussian taps, computed in f64 and rounded to `T`.
+pub fn taps<T: Float>() -> [T; 2 * RADIUS + 1] {
     let mut w = [0.0f64; 2 * RADIUS + 1];
     for (i, wi) in w.iter_mut().enumerate() {
         let x = i as f64 - RADIUS as f64;

@@ -23,7 +23,7 @@ use num_traits::Float;
 use realfft::FftNum;
 
 /// Value of the padding layer around the DPSR grid (outside).
-const PAD: f64 = 0.5;
+pub const PAD: f64 = 0.5;
 
 /// Why the proxy mesh cannot be built or differentiated.
 #[derive(Debug, thiserror::Error, PartialEq)]
