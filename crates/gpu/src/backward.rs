@@ -322,6 +322,8 @@ pub(crate) fn render_backward_chunked(
     let n_tiles = tiles_x * tiles_y;
     let surfel_groups = count.div_ceil(WORKGROUP);
     let out = GpuSurfelGrads {
+        // Zeroed: culled surfels and the record's pad slot are never written, and later terms
+        // add into the records.
         grads: storage_zeroed::<f32>(ctx, "surfel grads", GRAD_STRIDE * surfels.count)?,
         count: surfels.count,
     };
@@ -359,6 +361,7 @@ pub(crate) fn render_backward_chunked(
     // One records buffer for every chunk, cleared between chunks (the compositing backward
     // leaves the records of non-contributing intersections unwritten).
     let records = storage_zeroed::<f32>(ctx, "isect grads", REC * chunk_len as usize)?;
+    // Running sums over the chunks, from zero.
     let summed = storage_zeroed::<f32>(ctx, "summed grads", REC * surfels.count)?;
     let composite = ctx.kernel(&COMPOSITE_BACKWARD)?;
     let reduce = ctx.kernel(&SURFEL_REDUCE)?;

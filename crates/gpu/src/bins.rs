@@ -10,7 +10,7 @@
 //! list, in list order ([`GpuBins::isect_from_slot`] over the surfel's slot range). That replaces
 //! a second sort (by surfel) in the backward.
 
-use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
+use crate::buffers::{read_back, storage_from, storage_output, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -190,8 +190,8 @@ pub fn bin_splats(
         n_tiles,
         _pad: [0; 3],
     };
-    let counts = storage_zeroed::<u32>(ctx, "tile counts", splats.count)?;
-    let offsets = storage_zeroed::<u32>(ctx, "isect offsets", splats.count)?;
+    let counts = storage_output::<u32>(ctx, "tile counts", splats.count)?;
+    let offsets = storage_output::<u32>(ctx, "isect offsets", splats.count)?;
     let scan = Scan::new(ctx, &counts, &offsets, splats.count)?;
     // Pass 1: count and scan. The pair buffers do not exist yet: bind (distinct) placeholders,
     // which count_tiles never touches.
@@ -233,10 +233,16 @@ pub fn bin_splats(
     )?;
     let total = sums.last().copied().unwrap_or(0);
     // Pass 2: emit, sort, ranges.
-    let keys = storage_zeroed::<u64>(ctx, "bin keys", total as usize)?;
-    let values = storage_zeroed::<u32>(ctx, "surfel_from_isect", total as usize)?;
-    let isect_from_tile = storage_zeroed::<u32>(ctx, "isect_from_tile", n_tiles as usize + 1)?;
-    let isect_from_slot = storage_zeroed::<u32>(ctx, "isect_from_slot", total as usize)?;
+    let keys = storage_output::<u64>(ctx, "bin keys", total as usize)?;
+    let values = storage_output::<u32>(ctx, "surfel_from_isect", total as usize)?;
+    // tile_ranges writes every tile offset, but runs only for intersections: without any, the
+    // zero-initialised offsets are the (empty) ranges.
+    let isect_from_tile = if total == 0 {
+        storage_zeroed::<u32>(ctx, "isect_from_tile", n_tiles as usize + 1)?
+    } else {
+        storage_output::<u32>(ctx, "isect_from_tile", n_tiles as usize + 1)?
+    };
+    let isect_from_slot = storage_output::<u32>(ctx, "isect_from_slot", total as usize)?;
     let uniform = uniform_from(ctx, "bins params", &params(total));
     let bind = kernel.bind(
         ctx,

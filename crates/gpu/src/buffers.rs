@@ -45,7 +45,9 @@ pub fn storage_from<T: Pod>(
     Ok(buffer)
 }
 
-/// A zero-filled storage buffer of `len` values of `T`.
+/// A zero-filled storage buffer of `len` values of `T`, for buffers whose zero start the
+/// algorithm relies on (atomic or `+=` accumulators, counters, flags only ever set); outputs a
+/// kernel writes in full take [`storage_output`].
 pub fn storage_zeroed<T: Pod>(
     ctx: &GpuContext,
     what: &'static str,
@@ -59,6 +61,35 @@ pub fn storage_zeroed<T: Pod>(
         usage: STORAGE_USAGE,
         mapped_at_creation: false,
     }))
+}
+
+/// The 32-bit word every 4 bytes of a [`storage_output`] buffer hold in unit tests: a quiet NaN
+/// as f32 (it fails every tolerance, equality and finiteness check) and about 2^31 as u32 or
+/// i32 (no plausible index, count or offset, and not the `u32::MAX` "none" sentinel kernels
+/// write on purpose).
+#[cfg(test)]
+pub(crate) const POISON: u32 = 0x7FC0_DEAD;
+
+/// A storage buffer of `len` values of `T` that a kernel (or a copy) writes completely before
+/// anything reads it: an output or scratch whose initial value the algorithm never uses. Its
+/// contents are unspecified. In production they are zero (wgpu zero-initialises), but in unit
+/// tests every word is [`POISON`], so a cell a kernel forgets to write fails the test that reads
+/// it instead of passing as a plausible 0. Accumulators, counters and anything else that relies
+/// on starting at zero take [`storage_zeroed`].
+pub fn storage_output<T: Pod>(
+    ctx: &GpuContext,
+    what: &'static str,
+    len: usize,
+) -> Result<wgpu::Buffer, GpuError> {
+    let buffer = storage_zeroed::<T>(ctx, what, len)?;
+    #[cfg(test)]
+    {
+        // Queued writes land before the next submission, so before any kernel sees the buffer.
+        let words = vec![POISON; (buffer.size() / 4) as usize];
+        ctx.queue
+            .write_buffer(&buffer, 0, bytemuck::cast_slice(&words));
+    }
+    Ok(buffer)
 }
 
 /// A uniform buffer holding one `value` (a `#[repr(C)]` struct laid out as the WGSL struct).
@@ -142,4 +173,31 @@ pub(crate) fn check_len(
         });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::test_context;
+
+    #[test]
+    fn output_buffers_are_poisoned_in_tests() {
+        // The guarantee every kernel test leans on: an output cell no kernel wrote reads back as
+        // NaN / about 2^31, not as a 0 that an expected 0 would accept.
+        let Some(ctx) = test_context() else { return };
+        let floats = storage_output::<f32>(&ctx, "poisoned f32", 5).expect("alloc");
+        let got: Vec<f32> = read_back(&ctx, "poisoned f32", &floats, 5).expect("read");
+        assert!(got.iter().all(|v| v.is_nan()), "{got:?}");
+        let words = storage_output::<[u32; 3]>(&ctx, "poisoned u32", 3).expect("alloc");
+        let got: Vec<u32> = read_back(&ctx, "poisoned u32", &words, 9).expect("read");
+        assert!(got.iter().all(|&w| w == POISON), "{got:x?}");
+        // An empty output still gets its 4-byte minimum, poisoned too.
+        let empty = storage_output::<u32>(&ctx, "poisoned empty", 0).expect("alloc");
+        let got: Vec<u32> = read_back(&ctx, "poisoned empty", &empty, 1).expect("read");
+        assert_eq!(got, [POISON]);
+        // Zeroed buffers stay zero: accumulators rely on it.
+        let zeroed = storage_zeroed::<f32>(&ctx, "zeroed", 5).expect("alloc");
+        let got: Vec<f32> = read_back(&ctx, "zeroed", &zeroed, 5).expect("read");
+        assert!(got.iter().all(|v| v.to_bits() == 0), "{got:?}");
+    }
 }

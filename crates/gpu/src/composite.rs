@@ -5,7 +5,7 @@
 //! pixel stay on the device for a backward pass.
 
 use crate::bins::GpuBins;
-use crate::buffers::{read_back, storage_zeroed, uniform_from};
+use crate::buffers::{read_back, storage_output, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -139,8 +139,9 @@ pub fn composite(
     let images = GpuImages {
         width: cam.width,
         height: cam.height,
-        pixels: storage_zeroed::<f32>(ctx, "composite pixels", PLANES * n)?,
-        last: storage_zeroed::<u32>(ctx, "last", n)?,
+        pixels: storage_output::<f32>(ctx, "composite pixels", PLANES * n)?,
+        last: storage_output::<u32>(ctx, "last", n)?,
+        // Added into with atomics.
         observe: storage_zeroed::<u32>(ctx, "observe", splats.count)?,
         count: splats.count,
     };

@@ -16,7 +16,7 @@
 //! [`GpuImageLosses`] shows the whole composition with the photometric loss.
 
 use crate::backward::upstream_len;
-use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
+use crate::buffers::{check_len, read_back, storage_output, storage_zeroed, uniform_from};
 use crate::composite::{ALPHA_PLANE, DEPTH_PLANE, NORMAL_PLANE};
 use crate::context::GpuContext;
 use crate::error::GpuError;
@@ -220,14 +220,14 @@ impl GpuEdgeWeight {
         let out = Self {
             width,
             height,
-            weight: storage_zeroed::<f32>(ctx, "edge weight", width * height)?,
+            weight: storage_output::<f32>(ctx, "edge weight", width * height)?,
         };
-        let partials = storage_zeroed::<[f32; 4]>(
+        let partials = storage_output::<[f32; 4]>(
             ctx,
             "edge weight workgroup min max",
             params.n_partials as usize,
         )?;
-        let minmax = storage_zeroed::<f32>(ctx, "edge weight min max", 4)?;
+        let minmax = storage_output::<f32>(ctx, "edge weight min max", 4)?;
         let uniform = uniform_from(ctx, "edge weight params", &params);
         let kernel = ctx.kernel(&DEPTH_NORMAL)?;
         let bind = kernel.bind(ctx, &[&uniform, gt, gt, &out.weight, &partials, &minmax])?;
@@ -259,7 +259,7 @@ pub fn depth_normal(
     let params = Params::of_camera(cam)?;
     let n = params.len as usize;
     check_len("depth normal depth", depth, n)?;
-    let out = storage_zeroed::<f32>(ctx, "depth normal", 3 * n)?;
+    let out = storage_output::<f32>(ctx, "depth normal", 3 * n)?;
     run_map(ctx, &params, FORWARD_MAP, depth, depth, &out)?;
     Ok(out)
 }
@@ -276,7 +276,7 @@ pub fn depth_normal_backward(
     let n = params.len as usize;
     check_len("depth normal depth", depth, n)?;
     check_len("depth normal d_normal", d_normal, 3 * n)?;
-    let out = storage_zeroed::<f32>(ctx, "depth normal d_depth", n)?;
+    let out = storage_output::<f32>(ctx, "depth normal d_depth", n)?;
     run_map(ctx, &params, BACKWARD_MAP, depth, d_normal, &out)?;
     Ok(out)
 }
@@ -332,12 +332,12 @@ impl GpuDepthNormalLoss {
             width,
             height,
             n_partials,
-            partials: storage_zeroed::<[f32; 4]>(
+            partials: storage_output::<[f32; 4]>(
                 ctx,
                 "depth normal loss workgroup sums",
                 n_partials as usize,
             )?,
-            result: storage_zeroed::<f32>(ctx, "depth normal loss result", RESULT_LEN)?,
+            result: storage_output::<f32>(ctx, "depth normal loss result", RESULT_LEN)?,
         })
     }
 
@@ -467,7 +467,8 @@ impl GpuImageLosses {
         Ok(Self {
             rgb: GpuRgbLoss::new(ctx, width, height, 3)?,
             single_view: GpuDepthNormalLoss::new(ctx, width, height)?,
-            upstream: storage_zeroed::<f32>(ctx, "upstream grads", upstream_len(width * height))?,
+            // Each encode copies the rgb gradient in and clears the rest: written in full.
+            upstream: storage_output::<f32>(ctx, "upstream grads", upstream_len(width * height))?,
         })
     }
 

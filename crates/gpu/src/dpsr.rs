@@ -21,7 +21,7 @@
 pub(crate) mod backward;
 pub(crate) mod fft;
 
-use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
+use crate::buffers::{read_back, storage_from, storage_output, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -225,12 +225,14 @@ impl GpuDpsr {
             limit,
         })?;
         let fft = Fft3::new(ctx, res, &rad)?;
-        let grid_a = storage_zeroed::<[f32; 2]>(ctx, "dpsr grid a", n)?;
-        let grid_b = storage_zeroed::<[f32; 2]>(ctx, "dpsr grid b", n)?;
-        let spec = storage_zeroed::<[f32; 2]>(ctx, "dpsr spectrum", n)?;
+        let grid_a = storage_output::<[f32; 2]>(ctx, "dpsr grid a", n)?;
+        let grid_b = storage_output::<[f32; 2]>(ctx, "dpsr grid b", n)?;
+        let spec = storage_output::<[f32; 2]>(ctx, "dpsr spectrum", n)?;
+        // Added into with atomics (and reset to 0 by each read).
         let acc = storage_zeroed::<i32>(ctx, "dpsr scatter accumulator", n)?;
-        let phi = storage_zeroed::<f32>(ctx, "dpsr field", n)?;
-        let stats = storage_zeroed::<f32>(ctx, "dpsr stats", 4)?;
+        let phi = storage_output::<f32>(ctx, "dpsr field", n)?;
+        let stats = storage_output::<f32>(ctx, "dpsr stats", 4)?;
+        // Bound in place of the prior, never read.
         let dummy_keep = storage_zeroed::<f32>(ctx, "dpsr no prior", 1)?;
 
         // Per-axis (signed frequency, Gaussian factor), computed as the CPU's tables in f64.
@@ -393,9 +395,9 @@ impl GpuDpsr {
         }
         let capacity = count.next_power_of_two();
         self.points = Some(PointBuffers {
-            points: storage_zeroed::<f32>(ctx, "dpsr points", 3 * capacity)?,
-            vectors: storage_zeroed::<f32>(ctx, "dpsr vectors", 3 * capacity)?,
-            partials: storage_zeroed::<f32>(
+            points: storage_output::<f32>(ctx, "dpsr points", 3 * capacity)?,
+            vectors: storage_output::<f32>(ctx, "dpsr vectors", 3 * capacity)?,
+            partials: storage_output::<f32>(
                 ctx,
                 "dpsr shift partials",
                 capacity.div_ceil(WORKGROUP as usize),

@@ -13,7 +13,7 @@
 //! [`marching_cubes_device`] leaves the mesh on the device ([`GpuIsoMesh`], for a rasteriser);
 //! [`GpuIsoMesh::read`] brings it back as a `mesh::isosurface::IsoMesh`.
 
-use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
+use crate::buffers::{read_back, storage_from, storage_output, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -406,13 +406,13 @@ pub fn marching_cubes_device(
         },
     );
     let table = storage_from(ctx, "marching cubes table", &table_rows())?;
-    let cell_case = storage_zeroed::<u32>(ctx, "marching cubes cell cases", len)?;
-    let tri_count = storage_zeroed::<u32>(ctx, "marching cubes triangle counts", len)?;
-    let node_mask = storage_zeroed::<u32>(ctx, "marching cubes edge masks", len)?;
-    let vert_count = storage_zeroed::<u32>(ctx, "marching cubes vertex counts", len)?;
-    let vert_offset = storage_zeroed::<u32>(ctx, "marching cubes vertex offsets", len)?;
-    let tri_offset = storage_zeroed::<u32>(ctx, "marching cubes triangle offsets", len)?;
-    let totals = storage_zeroed::<u32>(ctx, "marching cubes totals", 2)?;
+    let cell_case = storage_output::<u32>(ctx, "marching cubes cell cases", len)?;
+    let tri_count = storage_output::<u32>(ctx, "marching cubes triangle counts", len)?;
+    let node_mask = storage_output::<u32>(ctx, "marching cubes edge masks", len)?;
+    let vert_count = storage_output::<u32>(ctx, "marching cubes vertex counts", len)?;
+    let vert_offset = storage_output::<u32>(ctx, "marching cubes vertex offsets", len)?;
+    let tri_offset = storage_output::<u32>(ctx, "marching cubes triangle offsets", len)?;
+    let totals = storage_output::<u32>(ctx, "marching cubes totals", 2)?;
     let vert_scan = Scan::new(ctx, &vert_count, &vert_offset, len)?;
     let tri_scan = Scan::new(ctx, &tri_count, &tri_offset, len)?;
     let count = ctx.kernel(&COUNT)?;
@@ -454,9 +454,9 @@ pub fn marching_cubes_device(
             }
         };
 
-    let positions = storage_zeroed::<[f32; 3]>(ctx, "marching cubes positions", vertex_count)?;
-    let crossings = storage_zeroed::<[u32; 2]>(ctx, "marching cubes crossings", vertex_count)?;
-    let triangles = storage_zeroed::<[u32; 3]>(ctx, "marching cubes triangles", triangle_count)?;
+    let positions = storage_output::<[f32; 3]>(ctx, "marching cubes positions", vertex_count)?;
+    let crossings = storage_output::<[u32; 2]>(ctx, "marching cubes crossings", vertex_count)?;
+    let triangles = storage_output::<[u32; 3]>(ctx, "marching cubes triangles", triangle_count)?;
     let vertices = ctx.kernel(&VERTICES)?;
     let vertices_bind = vertices.bind(
         ctx,

@@ -20,7 +20,7 @@
 //! Edges are visited in the CPU's vertex order with the CPU's arithmetic per term, so the sums
 //! match the CPU's up to the device's division rounding (measured in the tests).
 
-use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
+use crate::buffers::{check_len, read_back, storage_output, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::isosurface::GpuIsoMesh;
@@ -86,8 +86,8 @@ pub struct GpuProxyVertices {
     res: usize,
     cube: UnitCube,
     iso: f32,
-    /// `R^3` f32, layout `(i R + j) R + k`: `dL/dphi` of the last [`Self::backward`] (zero
-    /// before the first).
+    /// `R^3` f32, layout `(i R + j) R + k`: `dL/dphi` of the last [`Self::backward`]
+    /// (unspecified before the first).
     pub grad_field: wgpu::Buffer,
 }
 
@@ -126,7 +126,7 @@ impl GpuProxyVertices {
             res,
             cube,
             iso,
-            grad_field: storage_zeroed::<f32>(ctx, "proxy field gradient", nodes)?,
+            grad_field: storage_output::<f32>(ctx, "proxy field gradient", nodes)?,
         })
     }
 
@@ -211,7 +211,7 @@ impl GpuProxyVertices {
         mesh: &GpuIsoMesh,
     ) -> Result<wgpu::Buffer, GpuError> {
         let _span = tracing::trace_span!("gpu_proxy_world_vertices").entered();
-        let world = storage_zeroed::<[f32; 3]>(ctx, "proxy world vertices", mesh.vertex_count)?;
+        let world = storage_output::<[f32; 3]>(ctx, "proxy world vertices", mesh.vertex_count)?;
         let mut encoder = ctx.encoder("proxy world vertices");
         self.encode_world_vertices(ctx, &mut encoder, mesh, &world)?;
         ctx.submit_and_wait("proxy world vertices", encoder)?;
@@ -301,7 +301,7 @@ pub fn world_mesh<'a>(mesh: &'a GpuIsoMesh, world: &'a wgpu::Buffer) -> MeshBuff
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::buffers::storage_from;
+    use crate::buffers::{storage_from, storage_zeroed};
     use crate::dpsr::GpuDpsr;
     use crate::isosurface::marching_cubes_device;
     use crate::testing::test_context;

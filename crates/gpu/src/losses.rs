@@ -20,7 +20,7 @@
 //! Memory: 8 f32 scratch values per image value (five moment planes, reused for the backward's
 //! three, and three partial planes) plus the gradient: about 220 MB for a 1080p RGB image.
 
-use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
+use crate::buffers::{read_back, storage_from, storage_output, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -113,7 +113,7 @@ pub struct GpuRgbLoss {
     partials: wgpu::Buffer,
     /// `d L_rgb / d render`, `width * height * channels` f32 (HWC), overwritten by each run.
     pub grad: wgpu::Buffer,
-    /// [`RESULT_LEN`] f32: `[total, l1, ssim, dL/da, dL/db, 0, 0, 0]`.
+    /// [`RESULT_LEN`] f32: `[total, l1, ssim, dL/da, dL/db]` and three unspecified pad values.
     pub result: wgpu::Buffer,
 }
 
@@ -150,15 +150,15 @@ impl GpuRgbLoss {
             channels,
             len,
             n_partials,
-            tmp: storage_zeroed::<f32>(ctx, "rgb loss moments", 5 * n)?,
-            terms: storage_zeroed::<f32>(ctx, "rgb loss partials", 3 * n)?,
-            partials: storage_zeroed::<[f32; 4]>(
+            tmp: storage_output::<f32>(ctx, "rgb loss moments", 5 * n)?,
+            terms: storage_output::<f32>(ctx, "rgb loss partials", 3 * n)?,
+            partials: storage_output::<[f32; 4]>(
                 ctx,
                 "rgb loss workgroup sums",
                 n_partials as usize,
             )?,
-            grad: storage_zeroed::<f32>(ctx, "rgb loss gradient", n)?,
-            result: storage_zeroed::<f32>(ctx, "rgb loss result", RESULT_LEN)?,
+            grad: storage_output::<f32>(ctx, "rgb loss gradient", n)?,
+            result: storage_output::<f32>(ctx, "rgb loss result", RESULT_LEN)?,
         })
     }
 

@@ -22,7 +22,7 @@
 //! (deterministic, no float atomics).
 
 use crate::backward::upstream_len;
-use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
+use crate::buffers::{check_len, read_back, storage_output, uniform_from};
 use crate::composite::{DEPTH_PLANE, NORMAL_PLANE};
 use crate::context::GpuContext;
 use crate::depth_normal::RenderMaps;
@@ -146,14 +146,14 @@ impl GpuMeshLoss {
             width,
             height,
             n_partials,
-            partials: storage_zeroed::<[f32; 4]>(
+            partials: storage_output::<[f32; 4]>(
                 ctx,
                 "mesh loss workgroup sums",
                 n_partials as usize,
             )?,
-            grad_depth: storage_zeroed::<f32>(ctx, "mesh loss mesh depth grad", n)?,
-            grad_normal: storage_zeroed::<f32>(ctx, "mesh loss mesh normal grad", 3 * n)?,
-            result: storage_zeroed::<f32>(ctx, "mesh loss result", RESULT_LEN)?,
+            grad_depth: storage_output::<f32>(ctx, "mesh loss mesh depth grad", n)?,
+            grad_normal: storage_output::<f32>(ctx, "mesh loss mesh normal grad", 3 * n)?,
+            result: storage_output::<f32>(ctx, "mesh loss result", RESULT_LEN)?,
         })
     }
 
@@ -301,7 +301,7 @@ impl GpuMeshLoss {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::buffers::storage_from;
+    use crate::buffers::{storage_from, storage_zeroed};
     use crate::testing::test_context;
     use scene::rng::SplitMix64;
     use train::stage2::mesh_loss::{mesh_losses, MeshLossGrads, MeshLossInputs};

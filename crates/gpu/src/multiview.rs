@@ -47,7 +47,7 @@
 //! term, both f32 sides are within 3e-5 of the maximum elsewhere.
 
 use crate::backward::{upstream_len, GpuSurfelGrads, GRAD_OFFSETS, GRAD_STRIDE};
-use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
+use crate::buffers::{check_len, read_back, storage_output, storage_zeroed, uniform_from};
 use crate::composite::{ALPHA_PLANE, DEPTH_PLANE, DISTANCE_PLANE, NORMAL_PLANE};
 use crate::context::GpuContext;
 use crate::error::GpuError;
@@ -406,17 +406,19 @@ impl GpuMultiViewLoss {
         Ok(Self {
             reference_size: reference,
             neighbour_size: neighbour,
-            geo: storage_zeroed::<u32>(ctx, "multiview geo records", GEO_RECORD_WORDS * n)?,
-            mask: storage_zeroed::<u32>(ctx, "multiview mask", n.div_ceil(32))?,
-            scalars: storage_zeroed::<[f32; 4]>(ctx, "multiview scalars", HEADER + partials)?,
+            geo: storage_output::<u32>(ctx, "multiview geo records", GEO_RECORD_WORDS * n)?,
+            mask: storage_output::<u32>(ctx, "multiview mask", n.div_ceil(32))?,
+            scalars: storage_output::<[f32; 4]>(ctx, "multiview scalars", HEADER + partials)?,
+            // Both cleared by each encode_geometric: the accumulator is added into with atomics,
+            // the neighbour upstream is written in its depth plane only.
             neighbour_upstream: storage_zeroed::<f32>(
                 ctx,
                 "multiview neighbour upstream",
                 upstream_len(nn),
             )?,
             accumulator: storage_zeroed::<u32>(ctx, "multiview neighbour accumulator", 2 * nn)?,
-            samples: storage_zeroed::<u32>(ctx, "multiview samples", 1)?,
-            ncc_records: storage_zeroed::<u32>(ctx, "multiview ncc records", NCC_RECORD_WORDS)?,
+            samples: storage_output::<u32>(ctx, "multiview samples", 1)?,
+            ncc_records: storage_output::<u32>(ctx, "multiview ncc records", NCC_RECORD_WORDS)?,
             sample_capacity: 1,
             chosen: Vec::new(),
             pixels: Vec::new(),
@@ -654,9 +656,9 @@ impl GpuMultiViewLoss {
         if self.chosen.len() > self.sample_capacity {
             // Grown to the largest count seen so far (at most the reference pixel count).
             let cap = self.chosen.len().next_power_of_two().min(n);
-            self.samples = storage_zeroed::<u32>(ctx, "multiview samples", cap)?;
+            self.samples = storage_output::<u32>(ctx, "multiview samples", cap)?;
             self.ncc_records =
-                storage_zeroed::<u32>(ctx, "multiview ncc records", NCC_RECORD_WORDS * cap)?;
+                storage_output::<u32>(ctx, "multiview ncc records", NCC_RECORD_WORDS * cap)?;
             self.sample_capacity = cap;
         }
         ctx.queue

@@ -56,7 +56,7 @@
 //! `NonFinite`; positions are inside the unit cube by construction).
 
 use crate::backward::GRAD_STRIDE;
-use crate::buffers::{check_len, read_back, storage_zeroed, uniform_from};
+use crate::buffers::{check_len, read_back, storage_output, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -319,17 +319,17 @@ impl GpuPointSampler {
             _pad1: 0.0,
         };
         let uniform = uniform_from(ctx, "points params", &params);
-        let records = storage_zeroed::<u32>(ctx, "points surfel records", RECORD * count)?;
-        let point_counts = storage_zeroed::<u32>(ctx, "points per surfel", count)?;
-        let first_point = storage_zeroed::<u32>(ctx, "points first point", count)?;
+        let records = storage_output::<u32>(ctx, "points surfel records", RECORD * count)?;
+        let point_counts = storage_output::<u32>(ctx, "points per surfel", count)?;
+        let first_point = storage_output::<u32>(ctx, "points first point", count)?;
         // Header, then 2 (max), 4 (vector sums) and 1 (cross term) words per partial.
         let scratch =
-            storage_zeroed::<u32>(ctx, "points scratch", S_HEADER + 7 * n_partials as usize)?;
+            storage_output::<u32>(ctx, "points scratch", S_HEADER + 7 * n_partials as usize)?;
         let scan = Scan::new(ctx, &point_counts, &first_point, count)?;
-        let positions = storage_zeroed::<f32>(ctx, "points positions", 3 * capacity)?;
-        let vectors = storage_zeroed::<f32>(ctx, "points vectors", 3 * capacity)?;
-        let surfel_from_point = storage_zeroed::<u32>(ctx, "points surfel", capacity)?;
-        let offset_of_point = storage_zeroed::<u32>(ctx, "points offset", capacity)?;
+        let positions = storage_output::<f32>(ctx, "points positions", 3 * capacity)?;
+        let vectors = storage_output::<f32>(ctx, "points vectors", 3 * capacity)?;
+        let surfel_from_point = storage_output::<u32>(ctx, "points surfel", capacity)?;
+        let offset_of_point = storage_output::<u32>(ctx, "points offset", capacity)?;
         let emit = ctx.kernel(&EMIT)?;
         let emit_bind = emit.bind(
             ctx,
@@ -607,7 +607,7 @@ impl GpuPointSampler {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::buffers::storage_from;
+    use crate::buffers::{storage_from, storage_zeroed};
     use crate::dpsr::GpuDpsr;
     use crate::test_scenes::random_surfels;
     use crate::testing::test_context;

@@ -8,7 +8,7 @@
 //! `exp`, `log`, `sqrt` or division round differently from Rust's (a few ulp), or where a driver
 //! contracts a multiply-add. See the test for the measured differences.
 
-use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
+use crate::buffers::{read_back, storage_from, storage_output, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -240,8 +240,8 @@ pub fn project(
     let _span = tracing::trace_span!("gpu_project", count = surfels.count).entered();
     let out = GpuSplats {
         // At least one element: a binding of an array of 76-byte structs must hold one.
-        splats: storage_zeroed::<GpuSplat>(ctx, "splats", surfels.count.max(1))?,
-        radii: storage_zeroed::<u32>(ctx, "splat radii", surfels.count)?,
+        splats: storage_output::<GpuSplat>(ctx, "splats", surfels.count.max(1))?,
+        radii: storage_output::<u32>(ctx, "splat radii", surfels.count)?,
         count: surfels.count,
     };
     let mut encoder = ctx.encoder("project");

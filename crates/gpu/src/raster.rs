@@ -15,7 +15,7 @@
 //! radix sort of the corners by vertex ([`crate::sort::sort_pairs`]). Like the CPU it has no
 //! silhouette term.
 
-use crate::buffers::{read_back, storage_from, storage_zeroed, uniform_from};
+use crate::buffers::{read_back, storage_from, storage_output, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::isosurface::GpuIsoMesh;
@@ -347,13 +347,14 @@ pub fn rasterize_device(
     let uniform = uniform_from(ctx, "raster params", &params(camera, near, &mesh));
     let rays = storage_from(ctx, "raster rays", &rays(camera))?;
     // At least one record: the shader's binding size is one `Face`, even for an empty mesh.
-    let face_records = storage_zeroed::<u8>(ctx, "raster faces", faces.max(1) * FACE_BYTES)?;
-    let depth_bits = storage_zeroed::<u32>(ctx, "raster depth bits", pixels)?;
+    let face_records = storage_output::<u8>(ctx, "raster faces", faces.max(1) * FACE_BYTES)?;
+    let depth_bits = storage_output::<u32>(ctx, "raster depth bits", pixels)?;
     let status = storage_from(ctx, "raster status", &[u32::MAX])?;
     let out = GpuRaster {
-        face_id: storage_zeroed::<u32>(ctx, "raster face ids", pixels)?,
-        depth: storage_zeroed::<f32>(ctx, "raster depth", pixels)?,
-        normal: storage_zeroed::<[f32; 3]>(ctx, "raster normal", pixels)?,
+        face_id: storage_output::<u32>(ctx, "raster face ids", pixels)?,
+        depth: storage_output::<f32>(ctx, "raster depth", pixels)?,
+        normal: storage_output::<[f32; 3]>(ctx, "raster normal", pixels)?,
+        // Only visible faces are flagged.
         face_visible: storage_zeroed::<u32>(ctx, "raster face visibility", faces)?,
         width: camera.width,
         height: camera.height,
@@ -502,12 +503,12 @@ pub fn rasterize_backward_device(
     // The near plane plays no part in the backward.
     let uniform = uniform_from(ctx, "raster params", &params(camera, 1.0, &mesh));
     let rays = storage_from(ctx, "raster rays", &rays(camera))?;
-    let boxes = storage_zeroed::<[u32; 4]>(ctx, "raster face boxes", faces)?;
-    let corner_grad = storage_zeroed::<[f32; 4]>(ctx, "raster corner gradients", corners)?;
-    let sorted_vertex = storage_zeroed::<u32>(ctx, "raster sorted corner vertices", corners)?;
-    let corner_from_sorted = storage_zeroed::<u32>(ctx, "raster corner order", corners)?;
+    let boxes = storage_output::<[u32; 4]>(ctx, "raster face boxes", faces)?;
+    let corner_grad = storage_output::<[f32; 4]>(ctx, "raster corner gradients", corners)?;
+    let sorted_vertex = storage_output::<u32>(ctx, "raster sorted corner vertices", corners)?;
+    let corner_from_sorted = storage_output::<u32>(ctx, "raster corner order", corners)?;
     let grad_positions =
-        storage_zeroed::<[f32; 3]>(ctx, "raster position gradient", mesh.vertex_count)?;
+        storage_output::<[f32; 3]>(ctx, "raster position gradient", mesh.vertex_count)?;
     let status = storage_from(ctx, "raster status", &[u32::MAX])?;
 
     let face_kernel = ctx.kernel(&FACE_GRADS)?;

@@ -3,7 +3,7 @@
 //! submission. Sums are exact integers: the result equals the CPU's running sum as long as the
 //! total fits in u32.
 
-use crate::buffers::{storage_zeroed, uniform_from};
+use crate::buffers::{storage_output, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, ComputeKernel, KernelSpec};
@@ -61,7 +61,13 @@ impl Scan {
             })?;
         let n_blocks = n.div_ceil(BLOCK);
         let kernel = ctx.kernel(&SCAN)?;
-        let sums = storage_zeroed::<u32>(ctx, "scan sums", n_blocks as usize + 1)?;
+        // The kernels write every block sum and the total, but an empty input runs none of
+        // them: its total is the zero-initialised word.
+        let sums = if n_blocks == 0 {
+            storage_zeroed::<u32>(ctx, "scan sums", 1)?
+        } else {
+            storage_output::<u32>(ctx, "scan sums", n_blocks as usize + 1)?
+        };
         let uniform = uniform_from(
             ctx,
             "scan params",
@@ -110,7 +116,7 @@ mod tests {
         for &n in &[0usize, 1, 5, 1023, 1024, 1025, 4097, 300_001] {
             let vals: Vec<u32> = (0..n).map(|_| rng.next_u32() % 50).collect();
             let ib = storage_from(&ctx, "in", &vals).expect("in");
-            let ob = storage_zeroed::<u32>(&ctx, "out", n).expect("out");
+            let ob = storage_output::<u32>(&ctx, "out", n).expect("out");
             let scan = Scan::new(&ctx, &ib, &ob, n).expect("scan");
             let mut encoder = ctx.encoder("scan test");
             {

@@ -12,7 +12,7 @@
 //! counts (O(1) per pair), which made the sort about 8x faster on lavapipe than ranking by
 //! comparison with every earlier pair of a 256-pair round.
 
-use crate::buffers::{storage_zeroed, uniform_from};
+use crate::buffers::{storage_output, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -100,10 +100,10 @@ pub fn sort_pairs(
     let n = len as u32;
     let n_blocks = n.div_ceil(BLOCK);
     let kernel = ctx.kernel(&RADIX)?;
-    let keys_alt = storage_zeroed::<u32>(ctx, "radix keys scratch", words as usize)?;
-    let values_alt = storage_zeroed::<u32>(ctx, "radix values scratch", len)?;
+    let keys_alt = storage_output::<u32>(ctx, "radix keys scratch", words as usize)?;
+    let values_alt = storage_output::<u32>(ctx, "radix values scratch", len)?;
     let bins = 1u32 << DIGIT_BITS;
-    let hist = storage_zeroed::<u32>(ctx, "radix histogram", (bins * n_blocks) as usize)?;
+    let hist = storage_output::<u32>(ctx, "radix histogram", (bins * n_blocks) as usize)?;
     // One small uniform per pass: all passes go into one command buffer, so a single uniform
     // rewritten between passes would be seen at its last value by every pass.
     let mut binds = Vec::with_capacity(passes as usize);

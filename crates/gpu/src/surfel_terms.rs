@@ -21,7 +21,7 @@
 //! device's `exp` / `sqrt` rounding (see the tests for the measured differences).
 
 use crate::backward::GRAD_STRIDE;
-use crate::buffers::{check_len, read_back, storage_from, storage_zeroed, uniform_from};
+use crate::buffers::{check_len, read_back, storage_from, storage_output, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -283,10 +283,10 @@ impl GpuScaleLoss {
         Ok(Self {
             count,
             n_partials,
-            partial_sums: storage_zeroed::<f32>(ctx, "scale loss sums", n_partials as usize)?,
-            partial_counts: storage_zeroed::<u32>(ctx, "scale loss counts", n_partials as usize)?,
-            total: storage_zeroed::<u32>(ctx, "scale loss count", 1)?,
-            result: storage_zeroed::<f32>(ctx, "scale loss result", SCALE_RESULT_LEN)?,
+            partial_sums: storage_output::<f32>(ctx, "scale loss sums", n_partials as usize)?,
+            partial_counts: storage_output::<u32>(ctx, "scale loss counts", n_partials as usize)?,
+            total: storage_output::<u32>(ctx, "scale loss count", 1)?,
+            result: storage_output::<f32>(ctx, "scale loss result", SCALE_RESULT_LEN)?,
         })
     }
 
@@ -405,8 +405,8 @@ impl GpuImageError {
         Ok(Self {
             len: len_u32,
             n_partials,
-            partial_sums: storage_zeroed::<f32>(ctx, "image error sums", n_partials as usize)?,
-            result: storage_zeroed::<f32>(ctx, "image error result", IMAGE_ERROR_RESULT_LEN)?,
+            partial_sums: storage_output::<f32>(ctx, "image error sums", n_partials as usize)?,
+            result: storage_output::<f32>(ctx, "image error result", IMAGE_ERROR_RESULT_LEN)?,
         })
     }
 
@@ -494,6 +494,7 @@ pub fn psnr_of(sum: f32, len: usize) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::buffers::storage_zeroed;
     use crate::testing::test_context;
     use scene::rng::SplitMix64;
     use splat::{RenderOutput, SurfelGrads};

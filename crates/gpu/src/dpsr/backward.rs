@@ -19,7 +19,7 @@ use super::fft::FftBindings;
 use super::{
     dpsr_error, GpuDpsr, SpectralParams, FIXED_POINT_RANGE, SPECTRAL, WG_HEADER, WORKGROUP,
 };
-use crate::buffers::{read_back, storage_zeroed, uniform_from};
+use crate::buffers::{read_back, storage_output, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -152,9 +152,9 @@ impl GpuDpsr {
                 .collect::<Result<Vec<_>, _>>()?;
             let zero = BackwardParams::zeroed();
             self.backward = Some(BackwardState {
-                unblended: storage_zeroed::<f32>(ctx, "dpsr unblended field", n)?,
-                partials: storage_zeroed::<f32>(ctx, "dpsr backward partials", 2 * node_groups)?,
-                stats: storage_zeroed::<f32>(ctx, "dpsr backward stats", 4)?,
+                unblended: storage_output::<f32>(ctx, "dpsr unblended field", n)?,
+                partials: storage_output::<f32>(ctx, "dpsr backward partials", 2 * node_groups)?,
+                stats: storage_output::<f32>(ctx, "dpsr backward stats", 4)?,
                 params: [0, 1, 2].map(|_| uniform_from(ctx, "dpsr backward params", &zero)),
                 spectral_groups,
                 fft,
@@ -191,7 +191,7 @@ impl GpuDpsr {
         let upload = match &state.upload {
             Some(u) => u.clone(),
             None => {
-                let u = storage_zeroed::<f32>(ctx, "dpsr field gradient", n)?;
+                let u = storage_output::<f32>(ctx, "dpsr field gradient", n)?;
                 state.upload = Some(u.clone());
                 u
             }
@@ -246,8 +246,8 @@ impl GpuDpsr {
         if state.grads.as_ref().is_none_or(|g| g.capacity < count) {
             let capacity = count.next_power_of_two();
             state.grads = Some(GradBuffers {
-                points: storage_zeroed::<f32>(ctx, "dpsr point gradients", 3 * capacity)?,
-                vectors: storage_zeroed::<f32>(ctx, "dpsr vector gradients", 3 * capacity)?,
+                points: storage_output::<f32>(ctx, "dpsr point gradients", 3 * capacity)?,
+                vectors: storage_output::<f32>(ctx, "dpsr vector gradients", 3 * capacity)?,
                 capacity,
                 count,
             });
