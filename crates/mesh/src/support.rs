@@ -79,6 +79,21 @@ pub fn component_coverage(
     })
 }
 
+/// What [`supported_components`] kept and dropped, so a caller can say when the rule dropped
+/// something large (a real part the views saw too little of, rather than a speck or a shell).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SupportSummary {
+    pub kept: usize,
+    pub kept_faces: usize,
+    pub dropped: usize,
+    pub dropped_faces: usize,
+    /// The dropped component with the most faces: its faces, its coverage as a share of the
+    /// best-covered component's, and the views in which it owns `rule.min_pixels`.
+    pub largest_dropped_faces: usize,
+    pub largest_dropped_share: f64,
+    pub largest_dropped_views: usize,
+}
+
 /// Keeps the components that `rule` finds supported by `cameras`, then drops unreferenced
 /// vertices. A mesh that no view sees at all is returned whole: there is nothing to judge by.
 pub fn keep_supported_components(
@@ -86,23 +101,56 @@ pub fn keep_supported_components(
     cameras: &[&Camera],
     rule: &SupportRule,
 ) -> Result<Mesh, RasterError> {
+    supported_components(mesh, cameras, rule).map(|(m, _)| m)
+}
+
+/// [`keep_supported_components`] with the summary of its decision.
+pub fn supported_components(
+    mesh: &Mesh,
+    cameras: &[&Camera],
+    rule: &SupportRule,
+) -> Result<(Mesh, SupportSummary), RasterError> {
     let ComponentCoverage {
         component_of_face,
         pixels,
         views,
     } = component_coverage(mesh, cameras, rule)?;
     let best = pixels.iter().copied().max().unwrap_or(0);
+    let mut faces = vec![0usize; pixels.len()];
+    for &c in &component_of_face {
+        faces[c as usize] += 1;
+    }
     if best == 0 {
-        return Ok(remove_unreferenced_vertices(mesh));
+        let summary = SupportSummary {
+            kept: pixels.len(),
+            kept_faces: mesh.face_count(),
+            ..SupportSummary::default()
+        };
+        return Ok((remove_unreferenced_vertices(mesh), summary));
     }
     let keep: Vec<bool> = pixels
         .iter()
         .zip(&views)
         .map(|(&p, &v)| p as f64 >= rule.min_share * best as f64 && v >= rule.min_views)
         .collect();
-    Ok(remove_unreferenced_vertices(&filter_faces(mesh, |f| {
-        keep[component_of_face[f] as usize]
-    })))
+    let mut summary = SupportSummary::default();
+    for (c, &k) in keep.iter().enumerate() {
+        if k {
+            summary.kept += 1;
+            summary.kept_faces += faces[c];
+        } else {
+            summary.dropped += 1;
+            summary.dropped_faces += faces[c];
+            if faces[c] > summary.largest_dropped_faces {
+                summary.largest_dropped_faces = faces[c];
+                summary.largest_dropped_share = pixels[c] as f64 / best as f64;
+                summary.largest_dropped_views = views[c];
+            }
+        }
+    }
+    let kept =
+        remove_unreferenced_vertices(&filter_faces(mesh, |f| keep[component_of_face[f] as usize]));
+    Ok((kept, summary))
 }
 
 #[cfg(test)]
@@ -151,8 +199,13 @@ mod tests {
         assert_eq!(pixels.len(), 4);
         assert_eq!(pixels[2], 0, "the inner shell is hidden");
         assert!(pixels[1] > 0 && views[1] >= 2);
-        let kept = keep_supported_components(&mesh, &refs, &rule).expect("raster");
+        let (kept, summary) = supported_components(&mesh, &refs, &rule).expect("raster");
         assert_eq!(kept.face_count(), 24, "A and B, 12 faces each");
+        assert_eq!((summary.kept, summary.kept_faces), (2, 24));
+        assert_eq!((summary.dropped, summary.dropped_faces), (2, 24));
+        // The shell and the speck have 12 faces each; the first of them (the shell) is named.
+        assert_eq!(summary.largest_dropped_faces, 12);
+        assert_eq!(summary.largest_dropped_share, 0.0);
         let (lo, hi) = kept.bounds().expect("bounds");
         assert!((lo[0] + 0.8).abs() < 1e-6 && (hi[0] - 0.7).abs() < 1e-6);
         assert!(hi[2] < 0.31, "the speck is gone");

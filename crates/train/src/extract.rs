@@ -11,6 +11,9 @@ use mesh::Mesh;
 use scene::Scene;
 use splat::{RenderSettings, RenderState, Surfels};
 
+/// A dropped component with at least this share of the kept faces is reported.
+const LARGE_DROPPED_SHARE: f64 = 0.02;
+
 /// Fuses the rendered depth of `surfels` over the scene's training views into a cleaned mesh.
 pub fn tsdf_mesh(
     surfels: &Surfels,
@@ -72,12 +75,29 @@ pub fn clean_mesh(raw: &Mesh, clusters: Clusters, scene: &Scene) -> Result<Mesh,
         Clusters::Supported => {
             let m = mesh::cleanup::remove_degenerate_faces(raw, 0.0);
             let cameras: Vec<&scene::Camera> = scene.train.iter().map(|v| &v.camera).collect();
-            mesh::support::keep_supported_components(
+            let (kept, s) = mesh::support::supported_components(
                 &m,
                 &cameras,
                 &mesh::support::SupportRule::default(),
             )
-            .map_err(|e| TrainError::Mesh(format!("component support: {e}")))
+            .map_err(|e| TrainError::Mesh(format!("component support: {e}")))?;
+            // Specks and hidden shells are small; a large dropped piece is more likely a real
+            // part the views saw little of, which the user should hear about.
+            if s.largest_dropped_faces as f64 >= LARGE_DROPPED_SHARE * s.kept_faces as f64 {
+                tracing::warn!(
+                    "the mesh's component rule dropped {} of {} components ({} faces beside {} \
+                     kept); the largest dropped has {} faces, {:.1}% of the best-covered \
+                     component's screen coverage, in {} views: `--clusters 0` keeps it",
+                    s.dropped,
+                    s.kept + s.dropped,
+                    s.dropped_faces,
+                    s.kept_faces,
+                    s.largest_dropped_faces,
+                    100.0 * s.largest_dropped_share,
+                    s.largest_dropped_views
+                );
+            }
+            Ok(kept)
         }
     }
 }
