@@ -39,15 +39,6 @@ pub struct CpuBackend {
     iteration: usize,
 }
 
-fn non_finite(iteration: usize, tensor: &str, value: f64, view: &str) -> TrainError {
-    TrainError::NonFinite {
-        iteration,
-        tensor: tensor.to_string(),
-        value,
-        view: format!(", view '{view}'"),
-    }
-}
-
 /// `slot` (grown to `i + 1` entries) made by `make` on first use.
 fn cached<T>(slots: &mut Vec<Option<T>>, i: usize, make: impl FnOnce() -> T) -> &mut T {
     if slots.len() <= i {
@@ -242,7 +233,12 @@ impl Backend for CpuBackend {
         }
         times.backward = t.elapsed().as_secs_f64();
         if !losses.total.is_finite() {
-            return Err(non_finite(iteration, "loss", losses.total, &camera.name));
+            return Err(TrainError::non_finite(
+                iteration,
+                "loss",
+                losses.total,
+                &camera.name,
+            ));
         }
         for (name, values) in [
             ("gradient of means", grads.means.as_flattened()),
@@ -252,7 +248,12 @@ impl Backend for CpuBackend {
             ("gradient of sh", grads.sh.as_flattened()),
         ] {
             if let Some(x) = values.iter().find(|x| !x.is_finite()) {
-                return Err(non_finite(iteration, name, f64::from(*x), &camera.name));
+                return Err(TrainError::non_finite(
+                    iteration,
+                    name,
+                    f64::from(*x),
+                    &camera.name,
+                ));
             }
         }
 

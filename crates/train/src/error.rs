@@ -41,4 +41,14 @@ impl TrainError {
             source,
         }
     }
+
+    /// A non-finite `value` of `tensor` at `iteration`, in training view `view`.
+    pub fn non_finite(iteration: usize, tensor: &str, value: f64, view: &str) -> Self {
+        Self::NonFinite {
+            iteration,
+            tensor: tensor.to_string(),
+            value,
+            view: format!(", view '{view}'"),
+        }
+    }
 }

@@ -115,15 +115,6 @@ fn render_settings_of(config: &TrainConfig, sh_degree: usize) -> RenderSettings 
     }
 }
 
-fn non_finite(iteration: usize, tensor: &str, value: f64, view: &str) -> TrainError {
-    TrainError::NonFinite {
-        iteration,
-        tensor: tensor.to_string(),
-        value,
-        view: format!(", view '{view}'"),
-    }
-}
-
 impl<'a> Trainer<'a> {
     /// A trainer with surfels initialised from the scene's points (or randomly without any).
     pub fn new(scene: &'a Scene, config: TrainConfig) -> Result<Self, TrainError> {
@@ -368,19 +359,34 @@ impl<'a> Trainer<'a> {
             } else {
                 "loss"
             };
-            return Err(non_finite(iteration, tensor, outcome.losses.total, name));
+            return Err(TrainError::non_finite(
+                iteration,
+                tensor,
+                outcome.losses.total,
+                name,
+            ));
         }
         if exposure.is_some() {
             let t = Instant::now();
             if let Some(x) = outcome.d_exposure.iter().find(|x| !x.is_finite()) {
                 let value = f64::from(*x);
-                return Err(non_finite(iteration, "gradient of exposure", value, name));
+                return Err(TrainError::non_finite(
+                    iteration,
+                    "gradient of exposure",
+                    value,
+                    name,
+                ));
             }
             let e = &mut self.state.exposure;
             e.optimiser_step(v, outcome.d_exposure, rates.exposure);
             if let Some((i, x)) = e.first_non_finite() {
                 let name = &self.scene.train[i].camera.name;
-                return Err(non_finite(iteration, "exposure", f64::from(x), name));
+                return Err(TrainError::non_finite(
+                    iteration,
+                    "exposure",
+                    f64::from(x),
+                    name,
+                ));
             }
             times.optimiser += t.elapsed().as_secs_f64();
         }

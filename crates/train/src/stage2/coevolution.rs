@@ -191,12 +191,12 @@ impl CoEvolution {
             } else {
                 ("mesh depth loss", v.depth)
             };
-            return Err(TrainError::NonFinite {
+            return Err(TrainError::non_finite(
                 iteration,
-                tensor: tensor.into(),
+                tensor,
                 value,
-                view: format!(", view '{}'", camera.name),
-            });
+                &camera.name,
+            ));
         }
         losses.total += total;
         self.values = v;
