@@ -28,11 +28,12 @@ pub struct BenchResult {
     pub max_ms: f64,
 }
 
-/// Runs `bench` once untimed (warm-up), then `repeats` timed runs.
-pub fn run(bench: &Benchmark) -> BenchResult {
+/// Runs `bench` once untimed (warm-up), then `repeats` timed runs (`bench.repeats` unless
+/// overridden).
+pub fn run(bench: &Benchmark, repeats: Option<usize>) -> BenchResult {
     let mut f = (bench.setup)();
     f();
-    let repeats = bench.repeats.max(1);
+    let repeats = repeats.unwrap_or(bench.repeats).max(1);
     let mut times: Vec<f64> = (0..repeats)
         .map(|_| {
             let t = Instant::now();

@@ -350,10 +350,13 @@ mod tests {
             rgb_loss_host(ctx, &render, &gt, w, h, c, LAMBDA, exposure).expect("gpu loss");
 
         // The CPU in f32 (what training runs) and in f64 (the exact value).
-        let (mut g32, mut s32, mut k32) = (vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]);
+        use train::losses::ssim::SsimScratch;
+        let (mut g32, mut s32, mut k32) =
+            (vec![0.0f32; n], SsimScratch::default(), vec![0.0f32; n]);
         let r64: Vec<f64> = render.iter().map(|&v| f64::from(v)).collect();
         let t64: Vec<f64> = gt.iter().map(|&v| f64::from(v)).collect();
-        let (mut g64, mut s64, mut k64) = (vec![0.0f64; n], vec![0.0f64; n], vec![0.0f64; n]);
+        let (mut g64, mut s64, mut k64) =
+            (vec![0.0f64; n], SsimScratch::default(), vec![0.0f64; n]);
         let (c32, d32, c64, d64) = if exposure == [0.0, 0.0] {
             let c32 = train::losses::rgb_loss(&render, &gt, w, h, c, LAMBDA, &mut g32, &mut s32);
             let c64 =

@@ -11,6 +11,7 @@ use crate::losses::multiview::{
     NccInputs, ViewPair,
 };
 use crate::losses::photometric::rgb_loss_exposed;
+use crate::losses::ssim::SsimScratch;
 use crate::losses::{depth_normal_loss, rgb_loss, scale_loss};
 use crate::model::Model;
 use crate::rng::Rng;
@@ -39,7 +40,7 @@ pub struct OutputGrads {
     pub d_distance: Vec<f32>,
     /// Gradient of the view's exposure `[a, b]` (zero without exposure compensation).
     pub d_exposure: [f32; 2],
-    scratch: Vec<f32>,
+    ssim: SsimScratch<f32>,
     d_depth_normal: Vec<f32>,
     /// The exposure-compensated render (empty without compensation).
     compensated: Vec<f32>,
@@ -68,7 +69,6 @@ pub fn image_losses(
     let (w, h) = (out.width, out.height);
     let n = w * h;
     grads.d_rgb.resize(3 * n, 0.0);
-    grads.scratch.resize(3 * n, 0.0);
     grads.d_exposure = [0.0; 2];
     let lambda = lambda_dssim;
     let rgb = match exposure {
@@ -82,7 +82,7 @@ pub fn image_losses(
                 3,
                 lambda,
                 &mut grads.d_rgb,
-                &mut grads.scratch,
+                &mut grads.ssim,
             )
         }
         Some(ab) => {
@@ -96,7 +96,7 @@ pub fn image_losses(
                 lambda,
                 ab,
                 &mut grads.d_rgb,
-                &mut grads.scratch,
+                &mut grads.ssim,
                 &mut grads.compensated,
             );
             grads.d_exposure = d_ab;

@@ -8,8 +8,10 @@
 use eval::bench::Benchmark;
 use mesh::points::{SampleMode, UnitCube};
 use train::backend::{MeshLoopSetup, MeshTerms};
+use train::stage2::coevolution::CoTimes;
 use train::stage2::orientation::Orientation;
 use train::stage2::Stage2Config;
+use train::trainer::{PhaseTimes, StepReport};
 use train::{TrainConfig, TrainError, Trainer};
 
 fn setup(
@@ -68,11 +70,58 @@ fn setup(
         extent: scene.extent as f32,
         freeze_rotation: false,
     };
-    Ok(Box::new(move || {
-        if let Err(e) = trainer.step_mesh(Some(terms)) {
-            eprintln!("stage-2 step failed: {e}");
-        }
+    let mut phases = PhaseLog::default();
+    Ok(Box::new(move || match trainer.step_mesh(Some(terms)) {
+        Ok(report) => phases.add(&report),
+        Err(e) => eprintln!("stage-2 step failed: {e}"),
     }))
+}
+
+/// Per-phase means over the benchmark's steps (warm-up included), printed to stderr when the
+/// benchmark is done, so a slower step says where it lost its time.
+#[derive(Default)]
+struct PhaseLog {
+    steps: usize,
+    times: PhaseTimes,
+    mesh: CoTimes,
+}
+
+impl PhaseLog {
+    fn add(&mut self, r: &StepReport) {
+        self.steps += 1;
+        let (t, o) = (&mut self.times, &r.times);
+        t.render += o.render;
+        t.losses += o.losses;
+        t.backward += o.backward;
+        t.optimiser += o.optimiser;
+        t.density += o.density;
+        self.mesh.add(&r.mesh_times);
+    }
+}
+
+impl Drop for PhaseLog {
+    fn drop(&mut self) {
+        if self.steps == 0 {
+            return;
+        }
+        let ms = |s: f64| 1e3 * s / self.steps as f64;
+        let (t, m) = (&self.times, &self.mesh);
+        eprintln!(
+            "  mean ms over {} steps: render {:.1}, losses {:.1} (mesh: points+dpsr {:.1}, \
+             marching cubes {:.1}, raster {:.1}, loss {:.1}, backward {:.1}), backward {:.1}, \
+             optimiser {:.1}",
+            self.steps,
+            ms(t.render),
+            ms(t.losses),
+            ms(m.points_and_dpsr),
+            ms(m.marching_cubes),
+            ms(m.mesh_raster),
+            ms(m.mesh_loss),
+            ms(m.backward),
+            ms(t.backward),
+            ms(t.optimiser),
+        );
+    }
 }
 
 fn bench(

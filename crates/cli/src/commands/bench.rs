@@ -17,6 +17,10 @@ pub struct Args {
     /// List the benchmarks and exit.
     #[arg(long)]
     pub list: bool,
+    /// Timed runs per benchmark instead of each one's own count (more for a quieter median on a
+    /// busy machine, or to profile the timed closure rather than its setup).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub repeats: Option<u32>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -53,7 +57,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     for b in selected {
-        let r = eval::bench::run(b);
+        let r = eval::bench::run(b, args.repeats.map(|n| n as usize));
         if args.json {
             println!("{}", serde_json::to_string(&r)?);
         } else {

@@ -3,7 +3,7 @@
 //! compensation ([`rgb_loss_exposed`]) the L1 term sees `exp(a) render + b` and SSIM the raw
 //! render, as PGSR.
 
-use super::ssim::ssim_backward;
+use super::ssim::{ssim_backward_with, SsimScratch};
 use num_traits::Float;
 use rayon::prelude::*;
 
@@ -45,8 +45,8 @@ pub struct RgbLoss<T> {
 }
 
 /// `L_rgb` of a rendered HWC image against the ground truth, with `d L_rgb / d render` written
-/// into `grad` (overwritten; same length as `render`). `scratch` is a buffer of the same length
-/// (reused between calls by the trainer). Sizes must agree; otherwise every field is NaN.
+/// into `grad` (overwritten; same length as `render`). `ssim` holds SSIM's buffers (reused
+/// between calls by the trainer). Sizes must agree; otherwise every field is NaN.
 #[allow(clippy::too_many_arguments)]
 pub fn rgb_loss<T: Float + Send + Sync>(
     render: &[T],
@@ -56,26 +56,27 @@ pub fn rgb_loss<T: Float + Send + Sync>(
     channels: usize,
     lambda_dssim: T,
     grad: &mut [T],
-    scratch: &mut [T],
+    ssim: &mut SsimScratch<T>,
 ) -> RgbLoss<T> {
     let nan = RgbLoss {
         l1: T::nan(),
         ssim: T::nan(),
         total: T::nan(),
     };
-    if grad.len() != render.len() || scratch.len() != render.len() || gt.len() != render.len() {
+    if grad.len() != render.len() || gt.len() != render.len() {
         return nan;
     }
-    let ssim = ssim_backward(render, gt, width, height, channels, scratch);
-    if ssim.is_nan() {
+    let value = ssim_backward_with(render, gt, width, height, channels, ssim);
+    if value.is_nan() {
         return nan;
     }
     let l1v = l1(render, gt);
     let one = T::one();
     grad.par_iter_mut()
-        .zip(scratch.par_iter())
+        .zip(ssim.grad.par_iter())
         .for_each(|(g, s)| *g = -lambda_dssim * *s);
     l1_backward(render, gt, one - lambda_dssim, grad);
+    let ssim = value;
     RgbLoss {
         l1: l1v,
         ssim,
@@ -85,9 +86,9 @@ pub fn rgb_loss<T: Float + Send + Sync>(
 
 /// [`rgb_loss`] with exposure compensation (PGSR): `(1 - lambda) L1(exp(a) render + b, gt) +
 /// lambda (1 - SSIM(render, gt))`; `l1` of the result is that of the compensated image. Writes
-/// `d L_rgb / d render` into `grad` and returns the loss with `[dL/da, dL/db]`. `scratch` and
-/// `compensated` are buffers of the render's length (`compensated` holds the compensated image
-/// afterwards). Sizes must agree; otherwise every value is NaN.
+/// `d L_rgb / d render` into `grad` and returns the loss with `[dL/da, dL/db]`. `ssim` holds
+/// SSIM's buffers and `compensated` is a buffer of the render's length (it holds the compensated
+/// image afterwards). Sizes must agree; otherwise every value is NaN.
 #[allow(clippy::too_many_arguments)]
 pub fn rgb_loss_exposed<T: Float + Send + Sync>(
     render: &[T],
@@ -98,7 +99,7 @@ pub fn rgb_loss_exposed<T: Float + Send + Sync>(
     lambda_dssim: T,
     exposure: [T; 2],
     grad: &mut [T],
-    scratch: &mut [T],
+    ssim: &mut SsimScratch<T>,
     compensated: &mut [T],
 ) -> (RgbLoss<T>, [T; 2]) {
     let nan = RgbLoss {
@@ -107,11 +108,11 @@ pub fn rgb_loss_exposed<T: Float + Send + Sync>(
         total: T::nan(),
     };
     let n = render.len();
-    if grad.len() != n || scratch.len() != n || gt.len() != n || compensated.len() != n {
+    if grad.len() != n || gt.len() != n || compensated.len() != n {
         return (nan, [T::nan(); 2]);
     }
-    let ssim = ssim_backward(render, gt, width, height, channels, scratch);
-    if ssim.is_nan() {
+    let value = ssim_backward_with(render, gt, width, height, channels, ssim);
+    if value.is_nan() {
         return (nan, [T::nan(); 2]);
     }
     let [a, b] = exposure;
@@ -119,17 +120,18 @@ pub fn rgb_loss_exposed<T: Float + Send + Sync>(
     let l1v = l1(compensated, gt);
     let one = T::one();
     grad.par_iter_mut()
-        .zip(scratch.par_iter())
+        .zip(ssim.grad.par_iter())
         .for_each(|(g, s)| *g = -lambda_dssim * *s);
-    // scratch now holds d L_rgb / d compensated (the L1 part only).
-    scratch.fill(T::zero());
-    l1_backward(compensated, gt, one - lambda_dssim, scratch);
-    let d_ab = crate::exposure::backward(render, a, scratch, grad);
+    // The SSIM gradient's buffer now holds d L_rgb / d compensated (the L1 part only).
+    let d_compensated = &mut ssim.grad;
+    d_compensated.fill(T::zero());
+    l1_backward(compensated, gt, one - lambda_dssim, d_compensated);
+    let d_ab = crate::exposure::backward(render, a, d_compensated, grad);
     (
         RgbLoss {
             l1: l1v,
-            ssim,
-            total: (one - lambda_dssim) * l1v + lambda_dssim * (one - ssim),
+            ssim: value,
+            total: (one - lambda_dssim) * l1v + lambda_dssim * (one - value),
         },
         d_ab,
     )
@@ -147,10 +149,10 @@ mod tests {
         let gt: Vec<f64> = (0..w * h * c).map(|_| rng.uniform()).collect();
         let render: Vec<f64> = gt.iter().map(|v| v + 0.2 * (rng.uniform() - 0.5)).collect();
         let mut grad = vec![f64::NAN; render.len()];
-        let mut scratch = vec![f64::NAN; render.len()];
+        let mut scratch = SsimScratch::default();
         let value = |r: &[f64]| {
             let mut g = vec![0.0; r.len()];
-            let mut s = vec![0.0; r.len()];
+            let mut s = SsimScratch::default();
             rgb_loss(r, &gt, w, h, c, 0.2, &mut g, &mut s).total
         };
         let loss = rgb_loss(&render, &gt, w, h, c, 0.2, &mut grad, &mut scratch);
@@ -175,14 +177,14 @@ mod tests {
         let render: Vec<f64> = gt.iter().map(|v| v + 0.2 * (rng.uniform() - 0.5)).collect();
         let n = render.len();
         let value = |r: &[f64], ab: [f64; 2]| {
-            let (mut g, mut s, mut k) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            let (mut g, mut s, mut k) = (vec![0.0; n], SsimScratch::default(), vec![0.0; n]);
             rgb_loss_exposed(r, &gt, w, h, c, 0.2, ab, &mut g, &mut s, &mut k)
                 .0
                 .total
         };
         let ab = [0.15, -0.04];
         let (mut grad, mut scratch, mut comp) =
-            (vec![f64::NAN; n], vec![f64::NAN; n], vec![f64::NAN; n]);
+            (vec![f64::NAN; n], SsimScratch::default(), vec![f64::NAN; n]);
         let (loss, d_ab) = rgb_loss_exposed(
             &render,
             &gt,
@@ -197,7 +199,7 @@ mod tests {
         );
         assert!((loss.l1 - l1(&comp, &gt)).abs() < 1e-15);
         let mut g0 = vec![0.0; n];
-        let mut s0 = vec![0.0; n];
+        let mut s0 = SsimScratch::default();
         let raw = rgb_loss(&render, &gt, w, h, c, 0.2, &mut g0, &mut s0);
         assert!(
             (loss.ssim - raw.ssim).abs() < 1e-15,
@@ -233,7 +235,7 @@ mod tests {
     fn mismatched_sizes_give_nan() {
         let a = vec![0.5f32; 12];
         let mut g = vec![0.0f32; 12];
-        let mut s = vec![0.0f32; 12];
+        let mut s = SsimScratch::default();
         assert!(l1(&a, &a[..6]).is_nan());
         let r = rgb_loss(&a, &a[..6], 2, 2, 3, 0.2, &mut g, &mut s);
         assert!(r.total.is_nan());

@@ -40,101 +40,152 @@ fn cast<T: Float>(v: f64) -> T {
     T::from(v).unwrap_or_else(T::zero)
 }
 
-/// Separable zero-padded Gaussian blur of an HWC image; `tmp` has the same length as `src`.
-fn blur<T: Float + Send + Sync>(
-    src: &[T],
-    dst: &mut [T],
-    tmp: &mut [T],
+/// Buffers of [`ssim_backward_with`], kept between calls so that a training step does not map
+/// and fault in a dozen image-sized allocations (sized on use).
+#[derive(Clone, Debug)]
+pub struct SsimScratch<T> {
+    /// Horizontal passes of the five moments (forward) or the three partials (backward),
+    /// `MOMENTS` images back to back.
+    horizontal: Vec<T>,
+    /// Per-pixel partials of the map with respect to mu_a, E[a^2] and E[ab], back to back.
+    partials: Vec<T>,
+    /// dSSIM / da after [`ssim_backward_with`].
+    pub grad: Vec<T>,
+    row_sums: Vec<f64>,
+}
+
+impl<T> Default for SsimScratch<T> {
+    fn default() -> Self {
+        Self {
+            horizontal: Vec::new(),
+            partials: Vec::new(),
+            grad: Vec::new(),
+            row_sums: Vec::new(),
+        }
+    }
+}
+
+/// The five local moments, in the order of [`SsimScratch::horizontal`]: mu_a, mu_b, E[a^2],
+/// E[b^2], E[ab].
+const MOMENTS: usize = 5;
+
+/// The horizontal pass of the zero-padded Gaussian blur over one HWC row `src` into `out`.
+/// Where the window is clipped, tap by tap; inside, contiguous passes over the row in the same
+/// order (taps left to right from zero), which vectorise.
+fn blur_row<T: Float>(
+    w: &[T; 2 * RADIUS + 1],
     width: usize,
-    height: usize,
     channels: usize,
+    src: &[T],
+    out: &mut [T],
 ) {
-    let w = taps::<T>();
-    let row = width * channels;
-    // Horizontal pass.
-    tmp.par_chunks_mut(row)
-        .zip(src.par_chunks(row))
-        .for_each(|(out, inp)| {
-            // Where the window is clipped, tap by tap; inside, the same sums in the same order
-            // (taps left to right from zero) as contiguous passes over the row, which vectorise.
-            let clipped = |x: usize| x < RADIUS || x + RADIUS >= width;
-            for x in (0..width).filter(|&x| clipped(x)) {
-                let lo = x.saturating_sub(RADIUS);
-                let hi = (x + RADIUS).min(width - 1);
-                for c in 0..channels {
-                    let mut acc = T::zero();
-                    for xs in lo..=hi {
-                        acc = acc + w[xs + RADIUS - x] * inp[xs * channels + c];
-                    }
-                    out[x * channels + c] = acc;
-                }
+    let clipped = |x: usize| x < RADIUS || x + RADIUS >= width;
+    for x in (0..width).filter(|&x| clipped(x)) {
+        let lo = x.saturating_sub(RADIUS);
+        let hi = (x + RADIUS).min(width - 1);
+        for c in 0..channels {
+            let mut acc = T::zero();
+            for xs in lo..=hi {
+                acc = acc + w[xs + RADIUS - x] * src[xs * channels + c];
             }
-            if width > 2 * RADIUS {
-                let inner = &mut out[RADIUS * channels..(width - RADIUS) * channels];
-                inner.fill(T::zero());
-                for (k, &wk) in w.iter().enumerate() {
-                    let src = &inp[k * channels..k * channels + inner.len()];
-                    for (o, &i) in inner.iter_mut().zip(src) {
-                        *o = *o + wk * i;
-                    }
-                }
+            out[x * channels + c] = acc;
+        }
+    }
+    if width > 2 * RADIUS {
+        let inner = &mut out[RADIUS * channels..(width - RADIUS) * channels];
+        inner.fill(T::zero());
+        for (k, &wk) in w.iter().enumerate() {
+            let src = &src[k * channels..k * channels + inner.len()];
+            for (o, &i) in inner.iter_mut().zip(src) {
+                *o = *o + wk * i;
             }
-        });
-    // Vertical pass.
-    let tmp = &*tmp;
-    dst.par_chunks_mut(row).enumerate().for_each(|(y, out)| {
-        let lo = y.saturating_sub(RADIUS);
-        let hi = (y + RADIUS).min(height - 1);
-        out.fill(T::zero());
+        }
+    }
+}
+
+/// The vertical pass of the blur of `K` images (`K` images of `row * height` back to back in
+/// `horizontal`) for output row `y`, into `out` (`K` rows back to back).
+fn blur_column<T: Float>(
+    w: &[T; 2 * RADIUS + 1],
+    horizontal: &[T],
+    row: usize,
+    height: usize,
+    y: usize,
+    out: &mut [T],
+) {
+    let plane = row * height;
+    let lo = y.saturating_sub(RADIUS);
+    let hi = (y + RADIUS).min(height - 1);
+    out.fill(T::zero());
+    for (k, o) in out.chunks_exact_mut(row).enumerate() {
+        let image = &horizontal[k * plane..(k + 1) * plane];
         for ys in lo..=hi {
             let wy = w[ys + RADIUS - y];
-            let inp = &tmp[ys * row..(ys + 1) * row];
-            for (o, i) in out.iter_mut().zip(inp) {
+            for (o, i) in o.iter_mut().zip(&image[ys * row..(ys + 1) * row]) {
                 *o = *o + wy * *i;
             }
         }
-    });
+    }
 }
 
-/// The five local moments of a pair of images.
-struct Moments<T> {
-    mu_a: Vec<T>,
-    mu_b: Vec<T>,
-    aa: Vec<T>,
-    bb: Vec<T>,
-    ab: Vec<T>,
+/// Splits `buf` (at least `K * len` long) into its first `K` chunks of `len`.
+fn split<T, const K: usize>(buf: &mut [T], len: usize) -> [&mut [T]; K] {
+    let mut chunks = buf.chunks_exact_mut(len);
+    std::array::from_fn(|_| chunks.next().expect("buffer holds K chunks"))
 }
 
-fn moments<T: Float + Send + Sync>(
+/// The horizontal passes of the five moments of `a` and `b` into `scratch.horizontal`.
+fn horizontal_moments<T: Float + Send + Sync>(
     a: &[T],
     b: &[T],
     width: usize,
     height: usize,
     channels: usize,
-) -> Moments<T> {
-    let n = a.len();
-    let mut tmp = vec![T::zero(); n];
-    let mut prod = vec![T::zero(); n];
-    let out = || vec![T::zero(); n];
-    let (mut mu_a, mut mu_b, mut aa, mut bb, mut ab) = (out(), out(), out(), out(), out());
-    blur(a, &mut mu_a, &mut tmp, width, height, channels);
-    blur(b, &mut mu_b, &mut tmp, width, height, channels);
-    let mut blur_of = |f: &dyn Fn(T, T) -> T, dst: &mut [T]| {
-        for ((p, x), y) in prod.iter_mut().zip(a).zip(b) {
-            *p = f(*x, *y);
-        }
-        blur(&prod, dst, &mut tmp, width, height, channels);
-    };
-    blur_of(&|x, _| x * x, &mut aa);
-    blur_of(&|_, y| y * y, &mut bb);
-    blur_of(&|x, y| x * y, &mut ab);
-    Moments {
-        mu_a,
-        mu_b,
-        aa,
-        bb,
-        ab,
-    }
+    horizontal: &mut Vec<T>,
+) {
+    let w = taps::<T>();
+    let row = width * channels;
+    let n = row * height;
+    horizontal.resize(MOMENTS * n, T::zero());
+    let [ha, hb, haa, hbb, hab] = split::<T, MOMENTS>(horizontal, n);
+    ha.par_chunks_mut(row)
+        .zip(hb.par_chunks_mut(row))
+        .zip(haa.par_chunks_mut(row))
+        .zip(hbb.par_chunks_mut(row))
+        .zip(hab.par_chunks_mut(row))
+        .enumerate()
+        .for_each_init(
+            || vec![T::zero(); 3 * row],
+            |products, (y, ((((ra, rb), raa), rbb), rab))| {
+                let (ia, ib) = (&a[y * row..(y + 1) * row], &b[y * row..(y + 1) * row]);
+                let [pa, pb, pab] = split::<T, 3>(products, row);
+                for (((x, z), (qa, qb)), q) in ia
+                    .iter()
+                    .zip(ib)
+                    .zip(pa.iter_mut().zip(pb.iter_mut()))
+                    .zip(pab.iter_mut())
+                {
+                    (*qa, *qb, *q) = (*x * *x, *z * *z, *x * *z);
+                }
+                blur_row(&w, width, channels, ia, ra);
+                blur_row(&w, width, channels, ib, rb);
+                blur_row(&w, width, channels, pa, raa);
+                blur_row(&w, width, channels, pb, rbb);
+                blur_row(&w, width, channels, pab, rab);
+            },
+        );
+}
+
+/// The SSIM map at one pixel and channel from its five blurred moments.
+fn map_value<T: Float>(m: [T; MOMENTS]) -> (T, [T; 4]) {
+    let [ma, mb, aa, bb, ab] = m;
+    let (c1, c2) = (cast::<T>(C1), cast::<T>(C2));
+    let two = cast::<T>(2.0);
+    let a1 = two * ma * mb + c1;
+    let a2 = two * (ab - ma * mb) + c2;
+    let b1 = ma * ma + mb * mb + c1;
+    let b2 = aa - ma * ma + bb - mb * mb + c2;
+    (a1 * a2 / (b1 * b2), [a1, a2, b1, b2])
 }
 
 /// Whether the arguments describe a valid image pair.
@@ -154,18 +205,26 @@ pub fn ssim_generic<T: Float + Send + Sync>(
     if !check(a.len(), b.len(), width, height, channels) {
         return T::nan();
     }
-    let m = moments(a, b, width, height, channels);
-    let (c1, c2) = (cast::<T>(C1), cast::<T>(C2));
-    let two = cast::<T>(2.0);
-    let sum = (0..a.len())
-        .into_par_iter()
-        .map(|i| {
-            let (ma, mb) = (m.mu_a[i], m.mu_b[i]);
-            let num = (two * ma * mb + c1) * (two * (m.ab[i] - ma * mb) + c2);
-            let den = (ma * ma + mb * mb + c1) * (m.aa[i] - ma * ma + m.bb[i] - mb * mb + c2);
-            (num / den).to_f64().unwrap_or(f64::NAN)
-        })
-        .sum::<f64>();
+    let mut scratch = SsimScratch::default();
+    let row = width * channels;
+    horizontal_moments(a, b, width, height, channels, &mut scratch.horizontal);
+    let w = taps::<T>();
+    scratch.row_sums.resize(height, 0.0);
+    let horizontal = &scratch.horizontal;
+    scratch.row_sums.par_iter_mut().enumerate().for_each_init(
+        || vec![T::zero(); MOMENTS * row],
+        |m, (y, sum)| {
+            blur_column(&w, horizontal, row, height, y, m);
+            *sum = (0..row)
+                .map(|i| {
+                    let (s, _) = map_value(std::array::from_fn(|k| m[k * row + i]));
+                    s.to_f64().unwrap_or(f64::NAN)
+                })
+                .sum();
+        },
+    );
+    // Row sums added in row order: the same value whatever the thread count.
+    let sum: f64 = scratch.row_sums.iter().sum();
     cast(sum / a.len() as f64)
 }
 
@@ -184,49 +243,104 @@ pub fn ssim_backward<T: Float + Send + Sync>(
     channels: usize,
     grad_a: &mut [T],
 ) -> T {
-    if !check(a.len(), b.len(), width, height, channels) || grad_a.len() != a.len() {
+    if grad_a.len() != a.len() {
         return T::nan();
     }
-    let m = moments(a, b, width, height, channels);
+    let mut scratch = SsimScratch::default();
+    let value = ssim_backward_with(a, b, width, height, channels, &mut scratch);
+    if !value.is_nan() {
+        grad_a.copy_from_slice(&scratch.grad);
+    }
+    value
+}
+
+/// Mean SSIM and its gradient with respect to `a`, left in `scratch.grad`, with `scratch`'s
+/// buffers reused. Returns NaN when the sizes do not match.
+pub fn ssim_backward_with<T: Float + Send + Sync>(
+    a: &[T],
+    b: &[T],
+    width: usize,
+    height: usize,
+    channels: usize,
+    scratch: &mut SsimScratch<T>,
+) -> T {
+    if !check(a.len(), b.len(), width, height, channels) {
+        return T::nan();
+    }
     let n = a.len();
-    let (c1, c2) = (cast::<T>(C1), cast::<T>(C2));
+    let row = width * channels;
     let two = cast::<T>(2.0);
     let inv_n = cast::<T>(1.0 / n as f64);
-    // Per-pixel partials of (map / n) with respect to mu_a, E[a^2], E[ab].
-    let mut g1 = vec![T::zero(); n];
-    let mut g11 = vec![T::zero(); n];
-    let mut g12 = vec![T::zero(); n];
-    let sum = g1
+    horizontal_moments(a, b, width, height, channels, &mut scratch.horizontal);
+    // Per-pixel partials of (map / n) with respect to mu_a, E[a^2], E[ab], stored as three
+    // images back to back, each row's three partials written by the row that owns them.
+    scratch.partials.resize(3 * n, T::zero());
+    let (d1, rest) = scratch.partials.split_at_mut(n);
+    let (d11, d12) = rest.split_at_mut(n);
+    let mut rows: Vec<[&mut [T]; 3]> = d1
+        .chunks_mut(row)
+        .zip(d11.chunks_mut(row))
+        .zip(d12.chunks_mut(row))
+        .map(|((x, y), z)| [x, y, z])
+        .collect();
+    let w = taps::<T>();
+    scratch.row_sums.resize(height, 0.0);
+    let horizontal = &scratch.horizontal;
+    scratch
+        .row_sums
         .par_iter_mut()
-        .zip(g11.par_iter_mut())
-        .zip(g12.par_iter_mut())
+        .zip(rows.par_iter_mut())
         .enumerate()
-        .map(|(i, ((d1, d11), d12))| {
-            let (ma, mb) = (m.mu_a[i], m.mu_b[i]);
-            let a1 = two * ma * mb + c1;
-            let a2 = two * (m.ab[i] - ma * mb) + c2;
-            let b1 = ma * ma + mb * mb + c1;
-            let b2 = m.aa[i] - ma * ma + m.bb[i] - mb * mb + c2;
-            let s = a1 * a2 / (b1 * b2);
-            // dS/dmu_a through all four factors.
-            let ds_dma =
-                (two * mb * a2 - two * mb * a1) / (b1 * b2) - s * (two * ma / b1 - two * ma / b2);
-            *d1 = ds_dma * inv_n;
-            *d11 = -s / b2 * inv_n;
-            *d12 = two * a1 / (b1 * b2) * inv_n;
-            s.to_f64().unwrap_or(f64::NAN)
-        })
-        .sum::<f64>();
-    let mut tmp = vec![T::zero(); n];
-    let mut f1 = vec![T::zero(); n];
-    let mut f11 = vec![T::zero(); n];
-    let mut f12 = vec![T::zero(); n];
-    blur(&g1, &mut f1, &mut tmp, width, height, channels);
-    blur(&g11, &mut f11, &mut tmp, width, height, channels);
-    blur(&g12, &mut f12, &mut tmp, width, height, channels);
-    grad_a.par_iter_mut().enumerate().for_each(|(i, g)| {
-        *g = f1[i] + two * a[i] * f11[i] + b[i] * f12[i];
-    });
+        .for_each_init(
+            || vec![T::zero(); MOMENTS * row],
+            |m, (y, (sum, [g1, g11, g12]))| {
+                blur_column(&w, horizontal, row, height, y, m);
+                let mut total = 0.0;
+                for i in 0..row {
+                    let mv: [T; MOMENTS] = std::array::from_fn(|k| m[k * row + i]);
+                    let (ma, mb) = (mv[0], mv[1]);
+                    let (s, [a1, a2, b1, b2]) = map_value(mv);
+                    // dS/dmu_a through all four factors.
+                    let ds_dma = (two * mb * a2 - two * mb * a1) / (b1 * b2)
+                        - s * (two * ma / b1 - two * ma / b2);
+                    g1[i] = ds_dma * inv_n;
+                    g11[i] = -s / b2 * inv_n;
+                    g12[i] = two * a1 / (b1 * b2) * inv_n;
+                    total += s.to_f64().unwrap_or(f64::NAN);
+                }
+                *sum = total;
+            },
+        );
+    drop(rows);
+    let sum: f64 = scratch.row_sums.iter().sum();
+    // The blur is its own adjoint: dL/da = G*g1 + 2 a (G*g11) + b (G*g12).
+    scratch.horizontal.resize(3 * n, T::zero());
+    {
+        let partials = &scratch.partials;
+        let [h1, h11, h12] = split::<T, 3>(&mut scratch.horizontal, n);
+        h1.par_chunks_mut(row)
+            .zip(h11.par_chunks_mut(row))
+            .zip(h12.par_chunks_mut(row))
+            .enumerate()
+            .for_each(|(y, ((r1, r11), r12))| {
+                let at = |k: usize| &partials[k * n + y * row..k * n + (y + 1) * row];
+                blur_row(&w, width, channels, at(0), r1);
+                blur_row(&w, width, channels, at(1), r11);
+                blur_row(&w, width, channels, at(2), r12);
+            });
+    }
+    scratch.grad.resize(n, T::zero());
+    let horizontal = &scratch.horizontal;
+    scratch.grad.par_chunks_mut(row).enumerate().for_each_init(
+        || vec![T::zero(); 3 * row],
+        |f, (y, g)| {
+            blur_column(&w, horizontal, row, height, y, f);
+            let (ia, ib) = (&a[y * row..(y + 1) * row], &b[y * row..(y + 1) * row]);
+            for i in 0..row {
+                g[i] = f[i] + two * ia[i] * f[row + i] + ib[i] * f[2 * row + i];
+            }
+        },
+    );
     cast(sum / n as f64)
 }
 
