@@ -41,14 +41,15 @@ fn cast<T: Float>(v: f64) -> T {
 }
 
 /// Buffers of [`ssim_backward_with`], kept between calls so that a training step does not map
-/// and fault in a dozen image-sized allocations (sized on use).
+/// and fault in a dozen image-sized allocations (sized on use, never shrunk).
 #[derive(Clone, Debug)]
 pub struct SsimScratch<T> {
-    /// Horizontal passes of the five moments (forward) or the three partials (backward),
-    /// `MOMENTS` images back to back.
-    horizontal: Vec<T>,
+    /// Horizontal passes of the five moments, `MOMENTS` images back to back.
+    moments: Vec<T>,
     /// Per-pixel partials of the map with respect to mu_a, E[a^2] and E[ab], back to back.
     partials: Vec<T>,
+    /// Horizontal passes of the three partials, back to back.
+    blurred_partials: Vec<T>,
     /// dSSIM / da after [`ssim_backward_with`].
     pub grad: Vec<T>,
     row_sums: Vec<f64>,
@@ -57,28 +58,87 @@ pub struct SsimScratch<T> {
 impl<T> Default for SsimScratch<T> {
     fn default() -> Self {
         Self {
-            horizontal: Vec::new(),
+            moments: Vec::new(),
             partials: Vec::new(),
+            blurred_partials: Vec::new(),
             grad: Vec::new(),
             row_sums: Vec::new(),
         }
     }
 }
 
-/// The five local moments, in the order of [`SsimScratch::horizontal`]: mu_a, mu_b, E[a^2],
+/// The five local moments, in the order of [`SsimScratch::moments`]: mu_a, mu_b, E[a^2],
 /// E[b^2], E[ab].
 const MOMENTS: usize = 5;
+
+/// The 11 window taps.
+type Taps<T> = [T; 2 * RADIUS + 1];
+
+/// One row's work (its arguments, a tuple) run through `scene::simd`, built for the widest
+/// instruction set the CPU has (the blurs are FMA-free adds and multiplies, so every level gives
+/// the same bits). The row functions are `#[inline(always)]` and reached through this trait, not
+/// a closure or a fn value: those stay functions of their own, built for the baseline.
+trait Row {
+    fn run(self);
+}
+
+struct OnLanes<R>(R);
+
+impl<R: Row> pulp::WithSimd for OnLanes<R> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        self.0.run()
+    }
+}
+
+impl<T: Float> Row for MomentsRow<'_, T> {
+    #[inline(always)]
+    fn run(self) {
+        moments_row(self)
+    }
+}
+
+impl<T: Float> Row for ColumnRow<'_, T, &mut f64> {
+    #[inline(always)]
+    fn run(self) {
+        map_row(self)
+    }
+}
+
+impl<T: Float> Row for ColumnRow<'_, T, PartialsOut<'_, T>> {
+    #[inline(always)]
+    fn run(self) {
+        partials_row(self)
+    }
+}
+
+impl<T: Float> Row for PartialsBlurRow<'_, T> {
+    #[inline(always)]
+    fn run(self) {
+        partials_blur_row(self)
+    }
+}
+
+impl<T: Float> Row for ColumnRow<'_, T, GradientOut<'_, T>> {
+    #[inline(always)]
+    fn run(self) {
+        gradient_row(self)
+    }
+}
+
+/// Grows `buf` to at least `len` values (a shorter request keeps the longer buffer).
+fn ensure<T: Float>(buf: &mut Vec<T>, len: usize) {
+    if buf.len() < len {
+        buf.resize(len, T::zero());
+    }
+}
 
 /// The horizontal pass of the zero-padded Gaussian blur over one HWC row `src` into `out`.
 /// Where the window is clipped, tap by tap; inside, contiguous passes over the row in the same
 /// order (taps left to right from zero), which vectorise.
-fn blur_row<T: Float>(
-    w: &[T; 2 * RADIUS + 1],
-    width: usize,
-    channels: usize,
-    src: &[T],
-    out: &mut [T],
-) {
+#[inline(always)]
+fn blur_row<T: Float>(w: &Taps<T>, width: usize, channels: usize, src: &[T], out: &mut [T]) {
     let clipped = |x: usize| x < RADIUS || x + RADIUS >= width;
     for x in (0..width).filter(|&x| clipped(x)) {
         let lo = x.saturating_sub(RADIUS);
@@ -103,11 +163,12 @@ fn blur_row<T: Float>(
     }
 }
 
-/// The vertical pass of the blur of `K` images (`K` images of `row * height` back to back in
-/// `horizontal`) for output row `y`, into `out` (`K` rows back to back).
+/// The vertical pass of the blur for output row `y` of the images stored back to back in
+/// `images` (each `row * height`), one output row per image back to back in `out`.
+#[inline(always)]
 fn blur_column<T: Float>(
-    w: &[T; 2 * RADIUS + 1],
-    horizontal: &[T],
+    w: &Taps<T>,
+    images: &[T],
     row: usize,
     height: usize,
     y: usize,
@@ -118,7 +179,7 @@ fn blur_column<T: Float>(
     let hi = (y + RADIUS).min(height - 1);
     out.fill(T::zero());
     for (k, o) in out.chunks_exact_mut(row).enumerate() {
-        let image = &horizontal[k * plane..(k + 1) * plane];
+        let image = &images[k * plane..(k + 1) * plane];
         for ys in lo..=hi {
             let wy = w[ys + RADIUS - y];
             for (o, i) in o.iter_mut().zip(&image[ys * row..(ys + 1) * row]) {
@@ -129,25 +190,59 @@ fn blur_column<T: Float>(
 }
 
 /// Splits `buf` (at least `K * len` long) into its first `K` chunks of `len`.
+#[inline(always)]
 fn split<T, const K: usize>(buf: &mut [T], len: usize) -> [&mut [T]; K] {
     let mut chunks = buf.chunks_exact_mut(len);
     std::array::from_fn(|_| chunks.next().expect("buffer holds K chunks"))
 }
 
-/// The horizontal passes of the five moments of `a` and `b` into `scratch.horizontal`.
+/// The arguments of [`moments_row`]: taps, width, channels, the row of `a` and of `b`, a
+/// buffer of three rows for the products, the five output rows.
+type MomentsRow<'a, T> = (
+    &'a Taps<T>,
+    usize,
+    usize,
+    &'a [T],
+    &'a [T],
+    &'a mut [T],
+    [&'a mut [T]; MOMENTS],
+);
+
+/// The horizontal passes of one row's five moments.
+#[inline(always)]
+fn moments_row<T: Float>((w, width, channels, ia, ib, products, out): MomentsRow<'_, T>) {
+    let row = ia.len();
+    let [pa, pb, pab] = split::<T, 3>(products, row);
+    for (((x, z), (qa, qb)), q) in ia
+        .iter()
+        .zip(ib)
+        .zip(pa.iter_mut().zip(pb.iter_mut()))
+        .zip(pab.iter_mut())
+    {
+        (*qa, *qb, *q) = (*x * *x, *z * *z, *x * *z);
+    }
+    let [ra, rb, raa, rbb, rab] = out;
+    blur_row(w, width, channels, ia, ra);
+    blur_row(w, width, channels, ib, rb);
+    blur_row(w, width, channels, pa, raa);
+    blur_row(w, width, channels, pb, rbb);
+    blur_row(w, width, channels, pab, rab);
+}
+
+/// The horizontal passes of the five moments of `a` and `b` into `moments`.
 fn horizontal_moments<T: Float + Send + Sync>(
     a: &[T],
     b: &[T],
     width: usize,
     height: usize,
     channels: usize,
-    horizontal: &mut Vec<T>,
+    moments: &mut Vec<T>,
 ) {
     let w = taps::<T>();
     let row = width * channels;
     let n = row * height;
-    horizontal.resize(MOMENTS * n, T::zero());
-    let [ha, hb, haa, hbb, hab] = split::<T, MOMENTS>(horizontal, n);
+    ensure(moments, MOMENTS * n);
+    let [ha, hb, haa, hbb, hab] = split::<T, MOMENTS>(moments, n);
     ha.par_chunks_mut(row)
         .zip(hb.par_chunks_mut(row))
         .zip(haa.par_chunks_mut(row))
@@ -158,25 +253,16 @@ fn horizontal_moments<T: Float + Send + Sync>(
             || vec![T::zero(); 3 * row],
             |products, (y, ((((ra, rb), raa), rbb), rab))| {
                 let (ia, ib) = (&a[y * row..(y + 1) * row], &b[y * row..(y + 1) * row]);
-                let [pa, pb, pab] = split::<T, 3>(products, row);
-                for (((x, z), (qa, qb)), q) in ia
-                    .iter()
-                    .zip(ib)
-                    .zip(pa.iter_mut().zip(pb.iter_mut()))
-                    .zip(pab.iter_mut())
-                {
-                    (*qa, *qb, *q) = (*x * *x, *z * *z, *x * *z);
-                }
-                blur_row(&w, width, channels, ia, ra);
-                blur_row(&w, width, channels, ib, rb);
-                blur_row(&w, width, channels, pa, raa);
-                blur_row(&w, width, channels, pb, rbb);
-                blur_row(&w, width, channels, pab, rab);
+                let rows = [ra, rb, raa, rbb, rab];
+                let args = (&w, width, channels, ia, ib, &mut products[..], rows);
+                scene::simd::run(OnLanes(args));
             },
         );
 }
 
-/// The SSIM map at one pixel and channel from its five blurred moments.
+/// The SSIM map at one pixel and channel from its five blurred moments, with the factors
+/// `[a1, a2, b1, b2]` of `a1 a2 / (b1 b2)`.
+#[inline(always)]
 fn map_value<T: Float>(m: [T; MOMENTS]) -> (T, [T; 4]) {
     let [ma, mb, aa, bb, ab] = m;
     let (c1, c2) = (cast::<T>(C1), cast::<T>(C2));
@@ -193,6 +279,79 @@ fn check(a_len: usize, b_len: usize, width: usize, height: usize, channels: usiz
     width > 0 && height > 0 && channels > 0 && a_len == width * height * channels && b_len == a_len
 }
 
+/// The arguments of the vertical passes: taps, the horizontal passes, row length, height,
+/// the output row, a buffer of one row per image, and what the row produces.
+type ColumnRow<'a, T, O> = (&'a Taps<T>, &'a [T], usize, usize, usize, &'a mut [T], O);
+
+/// One row of the moments' vertical pass and the sum of its SSIM map into `sum`.
+#[inline(always)]
+fn map_row<T: Float>((w, moments, row, height, y, m, sum): ColumnRow<'_, T, &mut f64>) {
+    blur_column(w, moments, row, height, y, m);
+    let mut total = 0.0;
+    for i in 0..row {
+        let (s, _) = map_value(std::array::from_fn(|k| m[k * row + i]));
+        total += s.to_f64().unwrap_or(f64::NAN);
+    }
+    *sum = total;
+}
+
+/// What [`partials_row`] produces: the row's map sum, its three partial rows and `1 / n`.
+type PartialsOut<'a, T> = (&'a mut f64, [&'a mut [T]; 3], T);
+
+/// One row of the moments' vertical pass: the map's partials (over `n`) with respect to mu_a,
+/// E[a^2] and E[ab] into the three partial rows, and the map's sum.
+#[inline(always)]
+fn partials_row<T: Float>(
+    (w, moments, row, height, y, m, (sum, g, inv_n)): ColumnRow<'_, T, PartialsOut<'_, T>>,
+) {
+    let two = cast::<T>(2.0);
+    blur_column(w, moments, row, height, y, m);
+    let [g1, g11, g12] = g;
+    let mut total = 0.0;
+    for i in 0..row {
+        let mv: [T; MOMENTS] = std::array::from_fn(|k| m[k * row + i]);
+        let (ma, mb) = (mv[0], mv[1]);
+        let (s, [a1, a2, b1, b2]) = map_value(mv);
+        // dS/dmu_a through all four factors.
+        let ds_dma =
+            (two * mb * a2 - two * mb * a1) / (b1 * b2) - s * (two * ma / b1 - two * ma / b2);
+        g1[i] = ds_dma * inv_n;
+        g11[i] = -s / b2 * inv_n;
+        g12[i] = two * a1 / (b1 * b2) * inv_n;
+        total += s.to_f64().unwrap_or(f64::NAN);
+    }
+    *sum = total;
+}
+
+/// The arguments of [`partials_blur_row`]: taps, width, channels, the partials' rows, the
+/// output rows.
+type PartialsBlurRow<'a, T> = (&'a Taps<T>, usize, usize, [&'a [T]; 3], [&'a mut [T]; 3]);
+
+/// One row of the partials' horizontal passes.
+#[inline(always)]
+fn partials_blur_row<T: Float>((w, width, channels, p, r): PartialsBlurRow<'_, T>) {
+    let [r1, r11, r12] = r;
+    blur_row(w, width, channels, p[0], r1);
+    blur_row(w, width, channels, p[1], r11);
+    blur_row(w, width, channels, p[2], r12);
+}
+
+/// What [`gradient_row`] reads and writes: the rows of `a` and `b`, the gradient's row.
+type GradientOut<'a, T> = (&'a [T], &'a [T], &'a mut [T]);
+
+/// One row of the gradient: the partials' vertical passes, then `G*g1 + 2 a (G*g11) +
+/// b (G*g12)` with the rows of `a` and `b`.
+#[inline(always)]
+fn gradient_row<T: Float>(
+    (w, blurred, row, height, y, f, (ia, ib, g)): ColumnRow<'_, T, GradientOut<'_, T>>,
+) {
+    let two = cast::<T>(2.0);
+    blur_column(w, blurred, row, height, y, f);
+    for i in 0..row {
+        g[i] = f[i] + two * ia[i] * f[row + i] + ib[i] * f[2 * row + i];
+    }
+}
+
 /// Mean SSIM of two HWC images (3DGS variant), generic over the float type. Returns NaN when
 /// the buffer sizes do not match `width * height * channels`.
 pub fn ssim_generic<T: Float + Send + Sync>(
@@ -207,20 +366,15 @@ pub fn ssim_generic<T: Float + Send + Sync>(
     }
     let mut scratch = SsimScratch::default();
     let row = width * channels;
-    horizontal_moments(a, b, width, height, channels, &mut scratch.horizontal);
+    horizontal_moments(a, b, width, height, channels, &mut scratch.moments);
     let w = taps::<T>();
     scratch.row_sums.resize(height, 0.0);
-    let horizontal = &scratch.horizontal;
+    let moments = &scratch.moments[..];
     scratch.row_sums.par_iter_mut().enumerate().for_each_init(
         || vec![T::zero(); MOMENTS * row],
         |m, (y, sum)| {
-            blur_column(&w, horizontal, row, height, y, m);
-            *sum = (0..row)
-                .map(|i| {
-                    let (s, _) = map_value(std::array::from_fn(|k| m[k * row + i]));
-                    s.to_f64().unwrap_or(f64::NAN)
-                })
-                .sum();
+            let args = (&w, moments, row, height, y, &mut m[..], sum);
+            scene::simd::run(OnLanes(args));
         },
     );
     // Row sums added in row order: the same value whatever the thread count.
@@ -269,76 +423,55 @@ pub fn ssim_backward_with<T: Float + Send + Sync>(
     }
     let n = a.len();
     let row = width * channels;
-    let two = cast::<T>(2.0);
     let inv_n = cast::<T>(1.0 / n as f64);
-    horizontal_moments(a, b, width, height, channels, &mut scratch.horizontal);
-    // Per-pixel partials of (map / n) with respect to mu_a, E[a^2], E[ab], stored as three
-    // images back to back, each row's three partials written by the row that owns them.
-    scratch.partials.resize(3 * n, T::zero());
-    let (d1, rest) = scratch.partials.split_at_mut(n);
-    let (d11, d12) = rest.split_at_mut(n);
-    let mut rows: Vec<[&mut [T]; 3]> = d1
+    let w = taps::<T>();
+    horizontal_moments(a, b, width, height, channels, &mut scratch.moments);
+    // The map's partials, three images back to back, each row's written by the row that owns
+    // them.
+    ensure(&mut scratch.partials, 3 * n);
+    let [d1, d11, d12] = split::<T, 3>(&mut scratch.partials, n);
+    let rows: Vec<[&mut [T]; 3]> = d1
         .chunks_mut(row)
         .zip(d11.chunks_mut(row))
         .zip(d12.chunks_mut(row))
         .map(|((x, y), z)| [x, y, z])
         .collect();
-    let w = taps::<T>();
     scratch.row_sums.resize(height, 0.0);
-    let horizontal = &scratch.horizontal;
+    let moments = &scratch.moments[..];
     scratch
         .row_sums
         .par_iter_mut()
-        .zip(rows.par_iter_mut())
+        .zip(rows.into_par_iter())
         .enumerate()
         .for_each_init(
             || vec![T::zero(); MOMENTS * row],
-            |m, (y, (sum, [g1, g11, g12]))| {
-                blur_column(&w, horizontal, row, height, y, m);
-                let mut total = 0.0;
-                for i in 0..row {
-                    let mv: [T; MOMENTS] = std::array::from_fn(|k| m[k * row + i]);
-                    let (ma, mb) = (mv[0], mv[1]);
-                    let (s, [a1, a2, b1, b2]) = map_value(mv);
-                    // dS/dmu_a through all four factors.
-                    let ds_dma = (two * mb * a2 - two * mb * a1) / (b1 * b2)
-                        - s * (two * ma / b1 - two * ma / b2);
-                    g1[i] = ds_dma * inv_n;
-                    g11[i] = -s / b2 * inv_n;
-                    g12[i] = two * a1 / (b1 * b2) * inv_n;
-                    total += s.to_f64().unwrap_or(f64::NAN);
-                }
-                *sum = total;
+            |m, (y, (sum, g))| {
+                let args = (&w, moments, row, height, y, &mut m[..], (sum, g, inv_n));
+                scene::simd::run(OnLanes(args));
             },
         );
-    drop(rows);
     let sum: f64 = scratch.row_sums.iter().sum();
     // The blur is its own adjoint: dL/da = G*g1 + 2 a (G*g11) + b (G*g12).
-    scratch.horizontal.resize(3 * n, T::zero());
-    {
-        let partials = &scratch.partials;
-        let [h1, h11, h12] = split::<T, 3>(&mut scratch.horizontal, n);
-        h1.par_chunks_mut(row)
-            .zip(h11.par_chunks_mut(row))
-            .zip(h12.par_chunks_mut(row))
-            .enumerate()
-            .for_each(|(y, ((r1, r11), r12))| {
-                let at = |k: usize| &partials[k * n + y * row..k * n + (y + 1) * row];
-                blur_row(&w, width, channels, at(0), r1);
-                blur_row(&w, width, channels, at(1), r11);
-                blur_row(&w, width, channels, at(2), r12);
-            });
-    }
+    ensure(&mut scratch.blurred_partials, 3 * n);
+    let partials = &scratch.partials[..];
+    let [h1, h11, h12] = split::<T, 3>(&mut scratch.blurred_partials, n);
+    h1.par_chunks_mut(row)
+        .zip(h11.par_chunks_mut(row))
+        .zip(h12.par_chunks_mut(row))
+        .enumerate()
+        .for_each(|(y, ((r1, r11), r12))| {
+            let at = |k: usize| &partials[k * n + y * row..k * n + (y + 1) * row];
+            let args = (&w, width, channels, [at(0), at(1), at(2)], [r1, r11, r12]);
+            scene::simd::run(OnLanes(args));
+        });
     scratch.grad.resize(n, T::zero());
-    let horizontal = &scratch.horizontal;
+    let blurred = &scratch.blurred_partials[..3 * n];
     scratch.grad.par_chunks_mut(row).enumerate().for_each_init(
         || vec![T::zero(); 3 * row],
         |f, (y, g)| {
-            blur_column(&w, horizontal, row, height, y, f);
             let (ia, ib) = (&a[y * row..(y + 1) * row], &b[y * row..(y + 1) * row]);
-            for i in 0..row {
-                g[i] = f[i] + two * ia[i] * f[row + i] + ib[i] * f[2 * row + i];
-            }
+            let args = (&w, blurred, row, height, y, &mut f[..], (ia, ib, g));
+            scene::simd::run(OnLanes(args));
         },
     );
     cast(sum / n as f64)
