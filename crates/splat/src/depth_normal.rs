@@ -55,12 +55,30 @@ fn diffs<F: Real>(depth: &[F], cam: &CameraF<F>, x: usize, y: usize) -> ([F; 3],
 
 /// Normal map (H x W x 3, row-major) of a plane-depth map (H x W).
 pub fn depth_normal<F: Real>(depth: &[F], cam: &CameraF<F>) -> Result<Vec<F>, RenderError> {
+    let mut out = Vec::new();
+    depth_normal_into(depth, cam, &mut out)?;
+    Ok(out)
+}
+
+/// [`depth_normal`] into `out` (resized; its buffer reused between calls).
+pub fn depth_normal_into<F: Real>(
+    depth: &[F],
+    cam: &CameraF<F>,
+    out: &mut Vec<F>,
+) -> Result<(), RenderError> {
     let (w, h) = (cam.width, cam.height);
     check("depth", depth.len(), w * h)?;
-    let mut out = vec![F::zero(); 3 * w * h];
+    out.resize(3 * w * h, F::zero());
+    if w == 0 {
+        return Ok(());
+    }
     out.par_chunks_mut(3 * w).enumerate().for_each(|(y, row)| {
         if y == 0 || y + 1 >= h {
+            row.fill(F::zero());
             return;
+        }
+        for x in [0, w - 1] {
+            row[3 * x..3 * x + 3].fill(F::zero());
         }
         for x in 1..w.saturating_sub(1) {
             let (a, b) = diffs(depth, cam, x, y);
@@ -73,7 +91,7 @@ pub fn depth_normal<F: Real>(depth: &[F], cam: &CameraF<F>) -> Result<Vec<F>, Re
             }
         }
     });
-    Ok(out)
+    Ok(())
 }
 
 /// Backward of [`depth_normal`]: `dL/d depth` (H x W) for `d_normal` (H x W x 3).
@@ -82,16 +100,42 @@ pub fn depth_normal_backward<F: Real>(
     cam: &CameraF<F>,
     d_normal: &[F],
 ) -> Result<Vec<F>, RenderError> {
+    let mut out = Vec::new();
+    depth_normal_backward_into(depth, cam, d_normal, &mut Vec::new(), &mut out)?;
+    Ok(out)
+}
+
+/// Per pixel, the gradients of its vertical and horizontal difference vectors
+/// ([`depth_normal_backward_into`]'s scratch).
+pub type DifferenceGrads<F> = Vec<[[F; 3]; 2]>;
+
+/// [`depth_normal_backward`] into `out` (resized), with `dab` a scratch buffer; both reused
+/// between calls.
+pub fn depth_normal_backward_into<F: Real>(
+    depth: &[F],
+    cam: &CameraF<F>,
+    d_normal: &[F],
+    dab: &mut DifferenceGrads<F>,
+    out: &mut Vec<F>,
+) -> Result<(), RenderError> {
     let (w, h) = (cam.width, cam.height);
     check("depth", depth.len(), w * h)?;
     check("d_normal", d_normal.len(), 3 * w * h)?;
     let zero = F::zero();
-    // Per interior pixel: gradients of its vertical (a) and horizontal (b) difference vectors.
-    let mut dab = vec![[[zero; 3]; 2]; w * h];
+    // Per interior pixel: gradients of its vertical (a) and horizontal (b) difference vectors;
+    // zero on the border.
+    dab.resize(w * h, [[zero; 3]; 2]);
+    out.resize(w * h, zero);
+    if w == 0 {
+        return Ok(());
+    }
     dab.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         if y == 0 || y + 1 >= h {
+            row.fill([[zero; 3]; 2]);
             return;
         }
+        row[0] = [[zero; 3]; 2];
+        row[w - 1] = [[zero; 3]; 2];
         for x in 1..w.saturating_sub(1) {
             let (a, b) = diffs(depth, cam, x, y);
             let c = cross(a, b);
@@ -109,7 +153,7 @@ pub fn depth_normal_backward<F: Real>(
             row[x] = [cross(b, dc), cross(dc, a)];
         }
     });
-    let mut out = vec![zero; w * h];
+    let dab = &dab[..];
     out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         for (x, o) in row.iter_mut().enumerate() {
             // P(x, y) enters a of (x, y-1) with +, a of (x, y+1) with -, b of (x-1, y) with +,
@@ -136,5 +180,5 @@ pub fn depth_normal_backward<F: Real>(
             *o = dp[0] * r[0] + dp[1] * r[1] + dp[2];
         }
     });
-    Ok(out)
+    Ok(())
 }

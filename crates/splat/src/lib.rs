@@ -22,7 +22,10 @@ pub mod tiles;
 
 pub use camera_f::CameraF;
 pub use composite::{ALPHA_MAX, ALPHA_MIN, T_MIN};
-pub use depth_normal::{depth_normal, depth_normal_backward};
+pub use depth_normal::{
+    depth_normal, depth_normal_backward, depth_normal_backward_into, depth_normal_into,
+    DifferenceGrads,
+};
 pub use params::{SurfelBuffers, SurfelParams};
 pub use render::{
     render, render_backward, render_backward_into, render_backward_params,

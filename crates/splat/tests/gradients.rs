@@ -238,3 +238,31 @@ fn depth_normal_backward_matches_finite_differences() {
         .collect();
     compare("depth", Out::Depth, &g, &num);
 }
+
+#[test]
+fn depth_normal_into_reused_buffers_give_the_fresh_result() {
+    let cam = common::look_at(
+        glam::DVec3::new(0.0, -3.0, 0.5),
+        glam::DVec3::ZERO,
+        12,
+        9,
+        10.0,
+    );
+    let camf = CameraF::<f64>::new(&cam);
+    let mut rng = SplitMix64::new(4);
+    let depth: Vec<f64> = (0..12 * 9).map(|_| rng.range(1.5, 2.5)).collect();
+    let w = weights(6, 3 * 12 * 9);
+    // Buffers left dirty (NaN, a longer length) by an earlier call must not leak into the
+    // border pixels, which the kernels do not compute.
+    let mut normal = vec![f64::NAN; 400];
+    let mut dab = vec![[[f64::NAN; 3]; 2]; 200];
+    let mut grad = vec![f64::NAN; 7];
+    splat::depth_normal_into(&depth, &camf, &mut normal).expect("dn");
+    splat::depth_normal_backward_into(&depth, &camf, &w, &mut dab, &mut grad).expect("backward");
+    let fresh = depth_normal(&depth, &camf).expect("dn");
+    let fresh_grad = depth_normal_backward(&depth, &camf, &w).expect("backward");
+    assert_eq!(normal.len(), fresh.len());
+    assert!(normal.iter().zip(&fresh).all(|(a, b)| a.to_bits() == b.to_bits()));
+    assert_eq!(grad.len(), fresh_grad.len());
+    assert!(grad.iter().zip(&fresh_grad).all(|(a, b)| a.to_bits() == b.to_bits()));
+}

@@ -41,7 +41,10 @@ pub struct OutputGrads {
     /// Gradient of the view's exposure `[a, b]` (zero without exposure compensation).
     pub d_exposure: [f32; 2],
     ssim: SsimScratch<f32>,
+    /// The render's depth normal times its alpha.
+    depth_normal: Vec<f32>,
     d_depth_normal: Vec<f32>,
+    difference_grads: splat::DifferenceGrads<f32>,
     /// The exposure-compensated render (empty without compensation).
     compensated: Vec<f32>,
 }
@@ -113,13 +116,11 @@ pub fn image_losses(
     grads.d_depth.clear();
     grads.d_distance.clear();
     if single_view_weight > 0.0 {
-        let raw = splat::depth_normal(&out.depth, camera)?;
+        splat::depth_normal_into(&out.depth, camera, &mut grads.depth_normal)?;
         // depth_normal * detached alpha, as PGSR.
-        let dn: Vec<f32> = raw
-            .iter()
-            .enumerate()
-            .map(|(i, v)| v * out.alpha[i / 3])
-            .collect();
+        for (i, v) in grads.depth_normal.iter_mut().enumerate() {
+            *v *= out.alpha[i / 3];
+        }
         grads.d_normal.resize(3 * n, 0.0);
         grads.d_normal.fill(0.0);
         grads.d_depth_normal.resize(3 * n, 0.0);
@@ -127,7 +128,7 @@ pub fn image_losses(
         let weight = single_view_weight;
         let sv = depth_normal_loss(
             &out.normal,
-            &dn,
+            &grads.depth_normal,
             edge_weight,
             weight,
             &mut grads.d_normal,
@@ -136,7 +137,13 @@ pub fn image_losses(
         for (i, g) in grads.d_depth_normal.iter_mut().enumerate() {
             *g *= out.alpha[i / 3];
         }
-        grads.d_depth = splat::depth_normal_backward(&out.depth, camera, &grads.d_depth_normal)?;
+        splat::depth_normal_backward_into(
+            &out.depth,
+            camera,
+            &grads.d_depth_normal,
+            &mut grads.difference_grads,
+            &mut grads.d_depth,
+        )?;
         for (g, a) in grads.d_depth.iter_mut().zip(&out.alpha) {
             if *a < DEPTH_GRADIENT_MIN_ALPHA {
                 *g = 0.0;
