@@ -24,11 +24,11 @@ use crate::step::{encode_adam_groups, GpuImage, GroupRates};
 use crate::surfel_terms::{
     psnr_of, DensityStatsHost, GpuDensityStats, GpuImageError, GpuScaleLoss,
 };
+use scene::rng::Xoshiro256PlusPlus;
 use splat::{CameraF, RenderSettings};
 use std::time::Instant;
 use train::adam::Moments;
 use train::backend::MeshLoopSetup;
-use train::rng::Rng;
 use train::step::LossValues;
 use train::{Backend, Model, StepOutcome, StepPlan, TrainError};
 
@@ -181,7 +181,7 @@ impl WgpuBackend {
     fn step_on_device(
         &mut self,
         job: &StepPlan<'_>,
-        rng: &mut Rng,
+        rng: &mut Xoshiro256PlusPlus,
     ) -> Result<StepOutcome, GpuError> {
         let camera = CameraF::<f32>::new(job.camera);
         let (w, h) = (camera.width, camera.height);
@@ -446,7 +446,7 @@ impl Backend for WgpuBackend {
         &mut self,
         plan: &StepPlan<'_>,
         _model: &mut Model,
-        rng: &mut Rng,
+        rng: &mut Xoshiro256PlusPlus,
     ) -> Result<StepOutcome, TrainError> {
         self.resident()?;
         let _span = tracing::trace_span!("gpu_warmup_step", iteration = plan.iteration).entered();

@@ -55,11 +55,11 @@ use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::project::image_dims;
 use crate::render::GpuFrame;
 use crate::shader_constants::{ShaderConst, TILING};
+use scene::rng::Xoshiro256PlusPlus;
 use train::losses::multiview::{
     grey_image, grey_size, sample_pixels, GeoPixel, Pinhole, PixelSample, ViewPair,
     MIN_NEIGHBOUR_Z, MIN_Z, NCC_EPS, NCC_KEEP_BELOW, PATCH_EDGE, PATCH_POINTS, PATCH_RADIUS,
 };
-use train::rng::Rng;
 use train::step::DEPTH_GRADIENT_MIN_ALPHA;
 
 const WORKGROUP: usize = 256;
@@ -624,7 +624,7 @@ impl GpuMultiViewLoss {
         &mut self,
         ctx: &GpuContext,
         settings: &MultiViewSettings,
-        rng: &mut Rng,
+        rng: &mut Xoshiro256PlusPlus,
     ) -> Result<usize, GpuError> {
         self.chosen.clear();
         // The CPU's test (a NaN weight is off too).
@@ -759,7 +759,7 @@ impl GpuMultiViewLoss {
         ctx: &GpuContext,
         frames: &MultiViewFrames<'_>,
         settings: &MultiViewSettings,
-        rng: &mut Rng,
+        rng: &mut Xoshiro256PlusPlus,
         reference_upstream: &wgpu::Buffer,
     ) -> Result<MultiViewValues, GpuError> {
         let _span = tracing::trace_span!("gpu_multi_view_losses").entered();
@@ -1045,7 +1045,7 @@ mod tests {
         config: &TrainConfig,
         initial: &[f32],
         seed: u64,
-    ) -> (LossValues, Vec<f32>, Vec<f32>, Rng) {
+    ) -> (LossValues, Vec<f32>, Vec<f32>, Xoshiro256PlusPlus) {
         let n = r.out.width * r.out.height;
         // The single-view loss's gradients before this one (private fields: no literal).
         let mut grads = OutputGrads::default();
@@ -1054,7 +1054,7 @@ mod tests {
         grads.d_depth = initial[8 * n..9 * n].to_vec();
         let mut mv = MultiViewGrads::default();
         let mut values = LossValues::default();
-        let mut rng = Rng::new(seed);
+        let mut rng = Xoshiro256PlusPlus::new(seed);
         let inputs = MultiViewInputs {
             reference: &r.camera,
             neighbour: &nb.camera,
@@ -1136,7 +1136,7 @@ mod tests {
             sample_pixels(
                 &pixels,
                 settings.max_samples,
-                &mut Rng::new(seed),
+                &mut Xoshiro256PlusPlus::new(seed),
                 &mut cpu_samples,
             );
 
@@ -1160,7 +1160,7 @@ mod tests {
                 bytemuck::cast_slice(&vec![f32::NAN; upstream_len(nn)]),
             );
             let upstream = storage_from(&ctx, "upstream", &initial).expect("upload");
-            let mut rng = Rng::new(seed);
+            let mut rng = Xoshiro256PlusPlus::new(seed);
             let got = loss
                 .run(&ctx, &frames(&r, &nb), &settings, &mut rng, &upstream)
                 .expect("gpu multi-view losses");
@@ -1287,7 +1287,7 @@ mod tests {
                     &ctx,
                     &frames(&r, &nb),
                     &settings,
-                    &mut Rng::new(seed),
+                    &mut Xoshiro256PlusPlus::new(seed),
                     &upstream2,
                 )
                 .expect("gpu");
@@ -1339,7 +1339,7 @@ mod tests {
             bytemuck::cast_slice(&vec![f32::NAN; upstream_len(n)]),
         );
         let upstream = storage_from(&ctx, "upstream", &initial).expect("upload");
-        let mut rng = Rng::new(9);
+        let mut rng = Xoshiro256PlusPlus::new(9);
         let got = loss
             .run(&ctx, &frames(&r, &nb), &settings, &mut rng, &upstream)
             .expect("gpu");
@@ -1357,8 +1357,8 @@ mod tests {
             .all(|(a, b)| a.to_bits() == b.to_bits()));
         assert!(nb_up.iter().all(|v| *v == 0.0));
         assert!(cpu_nb.iter().all(|v| *v == 0.0));
-        assert_eq!(rng.next_u64(), Rng::new(9).next_u64());
-        assert_eq!(cpu_rng.next_u64(), Rng::new(9).next_u64());
+        assert_eq!(rng.next_u64(), Xoshiro256PlusPlus::new(9).next_u64());
+        assert_eq!(cpu_rng.next_u64(), Xoshiro256PlusPlus::new(9).next_u64());
     }
 
     /// Random packed records of `count` surfels (every slot, padding included).
@@ -1451,7 +1451,7 @@ mod tests {
         let n = (w * h) as usize;
         let settings = config(0.5, 0.5, 1.0, 10, 1.0).multi_view_settings();
         let upstream = storage_zeroed::<f32>(&ctx, "upstream", upstream_len(n)).expect("alloc");
-        let mut rng = Rng::new(1);
+        let mut rng = Xoshiro256PlusPlus::new(1);
         let mut loss = GpuMultiViewLoss::new(&ctx, (w as usize, h as usize), (w as usize, 31))
             .expect("scratch");
         let e = loss.run(&ctx, &frames(&r, &nb), &settings, &mut rng, &upstream);
@@ -1477,7 +1477,7 @@ mod tests {
         };
         let e = loss.run(&ctx, &frames(&r, &nb), &half, &mut rng, &upstream);
         assert!(matches!(e, Err(GpuError::Invalid { .. })), "{e:?}");
-        assert_eq!(rng, Rng::new(1));
+        assert_eq!(rng, Xoshiro256PlusPlus::new(1));
         // Without the NCC term the grey images are not used, as on the CPU.
         let off = MultiViewSettings {
             ncc_weight: 0.0,
@@ -1487,6 +1487,6 @@ mod tests {
             .run(&ctx, &frames(&r, &nb), &off, &mut rng, &upstream)
             .expect("geometric only");
         assert!(v.mask_pixels > 0 && v.ncc == 0.0, "{v:?}");
-        assert_eq!(rng, Rng::new(1));
+        assert_eq!(rng, Xoshiro256PlusPlus::new(1));
     }
 }

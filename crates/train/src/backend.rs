@@ -13,13 +13,13 @@
 
 use crate::error::TrainError;
 use crate::model::Model;
-use crate::rng::Rng;
 use crate::stage2::coevolution::CoTimes;
 use crate::stage2::mesh_loss::MeshLossValues;
 use crate::stage2::MeshDepthLoss;
 use crate::step::{LearningRates, LossValues};
 use crate::trainer::PhaseTimes;
 use mesh::points::{SampleMode, UnitCube};
+use scene::rng::Xoshiro256PlusPlus;
 use splat::RenderSettings;
 
 /// Stage 2's proxy chain (`train::stage2::proxy::ProxyChain::new`'s arguments).
@@ -139,7 +139,7 @@ pub trait Backend {
         &mut self,
         plan: &StepPlan<'_>,
         model: &mut Model,
-        rng: &mut Rng,
+        rng: &mut Xoshiro256PlusPlus,
     ) -> Result<StepOutcome, TrainError>;
 
     /// Per surfel, how many pixels of the view `camera` it is the largest contributor of

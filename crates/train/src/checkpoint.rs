@@ -14,8 +14,8 @@ use crate::config::TrainConfig;
 use crate::error::TrainError;
 use crate::exposure::Exposure;
 use crate::model::Model;
-use crate::rng::Rng;
 use crate::trainer::TrainerState;
+use scene::rng::Xoshiro256PlusPlus;
 use splat::{Surfels, SH_COEFFS};
 use std::path::Path;
 
@@ -173,7 +173,7 @@ pub fn decode(data: &[u8], path: &Path) -> Result<(TrainConfig, TrainerState), T
     let config: TrainConfig =
         serde_json::from_slice(&json).map_err(|e| r.fail(&format!("configuration: {e}")))?;
     let iteration = r.u64("iteration")? as usize;
-    let mut rng = Rng::new(0);
+    let mut rng = Xoshiro256PlusPlus::new(0);
     for s in &mut rng.state {
         *s = r.u64("random state")?;
     }
@@ -272,7 +272,7 @@ mod tests {
         exposure.optimiser_step(1, [0.5, -0.25], 1e-3);
         let state = TrainerState {
             model,
-            rng: Rng::new(9),
+            rng: Xoshiro256PlusPlus::new(9),
             iteration: 17,
             order: vec![3, 1, 2],
             exposure,
@@ -309,7 +309,7 @@ mod tests {
     fn version_1_checkpoints_load_without_exposure() {
         let state = TrainerState {
             model: Model::new(crate::synthetic::sphere_surfels(4)),
-            rng: Rng::new(3),
+            rng: Xoshiro256PlusPlus::new(3),
             iteration: 5,
             order: vec![0],
             exposure: Exposure::default(),

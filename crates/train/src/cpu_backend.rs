@@ -9,7 +9,6 @@ use crate::error::TrainError;
 use crate::losses::multiview::{grey_image, grey_size};
 use crate::losses::{edge_weight, psnr};
 use crate::model::Model;
-use crate::rng::Rng;
 use crate::stage2::coevolution::CoEvolution;
 use crate::stage2::orientation::Orientation;
 use crate::stage2::proxy::ProxyChain;
@@ -17,6 +16,7 @@ use crate::step::{
     accumulate_density_stats, add_parameter_grads, add_scale_loss, image_losses, multi_view_losses,
     optimiser_step, MultiViewGrads, MultiViewInputs, OutputGrads,
 };
+use scene::rng::Xoshiro256PlusPlus;
 use splat::{CameraF, RenderGrads, RenderSettings, RenderState, SurfelGrads};
 use std::time::Instant;
 
@@ -101,7 +101,7 @@ impl Backend for CpuBackend {
         &mut self,
         plan: &StepPlan<'_>,
         model: &mut Model,
-        rng: &mut Rng,
+        rng: &mut Xoshiro256PlusPlus,
     ) -> Result<StepOutcome, TrainError> {
         let iteration = plan.iteration;
         self.iteration = iteration;

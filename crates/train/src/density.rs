@@ -4,7 +4,7 @@
 
 use crate::config::TrainConfig;
 use crate::model::Model;
-use crate::rng::Rng;
+use scene::rng::Xoshiro256PlusPlus;
 use splat::surfels::{inverse_sigmoid, sigmoid};
 use splat::{Surfels, SH_COEFFS};
 
@@ -63,7 +63,7 @@ pub fn densify_and_prune(
     model: &mut Model,
     config: &TrainConfig,
     extent: f64,
-    rng: &mut Rng,
+    rng: &mut Xoshiro256PlusPlus,
 ) -> DensifyStats {
     let n = model.count();
     let big = (config.percent_dense * extent) as f32;
@@ -202,7 +202,7 @@ mod tests {
         m.denom = vec![1; 4];
         m.max_radii = vec![30.0; 4];
         let config = TrainConfig::default();
-        let mut rng = Rng::new(3);
+        let mut rng = Xoshiro256PlusPlus::new(3);
         let st = densify_and_prune(&mut m, &config, 10.0, &mut rng);
         // Surfel 0 cloned, 1 split (gradient), 2 split (AbsGS), 3 pruned (opacity).
         assert_eq!(

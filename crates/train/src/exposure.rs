@@ -133,7 +133,7 @@ pub fn backward<T: Float>(rgb: &[T], a: T, d_out: &[T], d_rgb: &mut [T]) -> [T; 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::Rng;
+    use scene::rng::Xoshiro256PlusPlus;
 
     /// A smooth objective of the compensated image: `sum(w * c) + 0.5 sum(c^2)`.
     fn objective(rgb: &[f64], a: f64, b: f64, w: &[f64]) -> f64 {
@@ -144,7 +144,7 @@ mod tests {
 
     #[test]
     fn backward_matches_finite_differences() {
-        let mut rng = Rng::new(11);
+        let mut rng = Xoshiro256PlusPlus::new(11);
         let n = 3 * 7 * 5;
         let rgb: Vec<f64> = (0..n).map(|_| rng.uniform()).collect();
         let w: Vec<f64> = (0..n).map(|_| rng.uniform() - 0.5).collect();

@@ -6,9 +6,9 @@
 //! cube around the camera centres' bounding sphere stands in when the axes have no focus; it is
 //! the wrong region for a frontal cap (DTU), where it lies between the cameras and the object.
 
-use crate::rng::Rng;
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
+use scene::rng::Xoshiro256PlusPlus;
 use scene::{Camera, PointCloud};
 use splat::surfels::{inverse_sigmoid, SH_C0};
 use splat::{Surfels, SH_COEFFS};
@@ -44,7 +44,11 @@ pub fn from_points(points: &PointCloud, opacity: f32) -> Surfels {
 
 /// `count` random points (random colours) in the region the cameras see; see the module docs.
 /// Falls back to the whole cube when the rejection sampling finds too few visible points.
-pub fn random_points(cameras: &[&Camera], count: usize, rng: &mut Rng) -> PointCloud {
+pub fn random_points(
+    cameras: &[&Camera],
+    count: usize,
+    rng: &mut Xoshiro256PlusPlus,
+) -> PointCloud {
     let (centre, radius) = match scene::camera_focus(cameras) {
         Some(focus) => {
             let reach = cameras
@@ -132,7 +136,7 @@ mod tests {
             })
             .collect();
         let refs: Vec<&Camera> = cams.iter().collect();
-        let mut rng = Rng::new(1);
+        let mut rng = Xoshiro256PlusPlus::new(1);
         let pc = random_points(&refs, 200, &mut rng);
         assert_eq!(pc.positions.len(), 200);
         for p in &pc.positions {
@@ -165,7 +169,7 @@ mod tests {
             })
             .collect();
         let refs: Vec<&Camera> = cams.iter().collect();
-        let mut rng = Rng::new(3);
+        let mut rng = Xoshiro256PlusPlus::new(3);
         let pc = random_points(&refs, 2000, &mut rng);
         assert_eq!(pc.positions.len(), 2000);
         let within = |r: f32| {

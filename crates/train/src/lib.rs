@@ -3,7 +3,6 @@
 //! the resolved configuration.
 
 pub mod losses;
-pub mod rng;
 
 pub use losses::{psnr, ssim};
 pub mod adam;

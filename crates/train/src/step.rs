@@ -13,7 +13,7 @@ use crate::losses::multiview::{
 use crate::losses::photometric::rgb_loss_exposed;
 use crate::losses::{depth_normal_loss, rgb_loss, scale_loss};
 use crate::model::Model;
-use crate::rng::Rng;
+use scene::rng::Xoshiro256PlusPlus;
 use splat::{CameraF, RenderOutput, SurfelGrads, SH_COEFFS};
 
 /// Loss values of one iteration.
@@ -190,7 +190,7 @@ pub fn multi_view_losses(
     out: &RenderOutput,
     inputs: &MultiViewInputs<'_>,
     settings: &MultiViewSettings,
-    rng: &mut Rng,
+    rng: &mut Xoshiro256PlusPlus,
     grads: &mut OutputGrads,
     mv: &mut MultiViewGrads,
     values: &mut LossValues,

@@ -3,8 +3,8 @@
 //! surfels rendered by the splat renderer from cameras on a surrounding sphere, plus sparse
 //! noisy points near the surface as the "SfM" cloud.
 
-use crate::rng::Rng;
 use glam::{DMat3, DVec3};
+use scene::rng::Xoshiro256PlusPlus;
 use scene::{Camera, ImageGray, ImageRgb, PointCloud, Scene, SceneFormat, View};
 use splat::surfels::{inverse_sigmoid, SH_C0};
 use splat::{RenderSettings, RenderState, Surfels, SH_COEFFS};
@@ -96,7 +96,7 @@ pub fn sphere_scene_sized(
     seed: u64,
 ) -> (Scene, Surfels) {
     let truth = sphere_surfels(3000);
-    let mut rng = Rng::new(seed);
+    let mut rng = Xoshiro256PlusPlus::new(seed);
     let settings = RenderSettings {
         background: [1.0; 3],
         sh_degree: 0,

@@ -13,9 +13,9 @@ use crate::error::TrainError;
 use crate::exposure::Exposure;
 use crate::init;
 use crate::model::Model;
-use crate::rng::Rng;
 use crate::stage2::coevolution::CoTimes;
 use crate::step::{LearningRates, LossValues};
+use scene::rng::Xoshiro256PlusPlus;
 use scene::Scene;
 use splat::RenderSettings;
 use std::time::Instant;
@@ -59,7 +59,7 @@ pub struct StepReport {
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrainerState {
     pub model: Model,
-    pub rng: Rng,
+    pub rng: Xoshiro256PlusPlus,
     /// Iterations completed.
     pub iteration: usize,
     /// Views still to visit in the current pass, visited from the back.
@@ -122,7 +122,7 @@ impl<'a> Trainer<'a> {
         if scene.train.is_empty() {
             return Err(TrainError::Scene("no training views".into()));
         }
-        let mut rng = Rng::new(config.seed);
+        let mut rng = Xoshiro256PlusPlus::new(config.seed);
         let points = if scene.points.positions.is_empty() {
             let cams: Vec<&scene::Camera> = scene.train.iter().map(|v| &v.camera).collect();
             init::random_points(&cams, config.random_init_count, &mut rng)

@@ -112,7 +112,7 @@ pub fn depth_normal_loss<T: Float + Send + Sync>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::Rng;
+    use scene::rng::Xoshiro256PlusPlus;
 
     #[test]
     fn edge_weight_is_zero_on_edges_and_border() {
@@ -138,7 +138,7 @@ mod tests {
     #[test]
     fn depth_normal_gradient_matches_finite_differences() {
         let n = 20;
-        let mut rng = Rng::new(9);
+        let mut rng = Xoshiro256PlusPlus::new(9);
         let a: Vec<f64> = (0..3 * n).map(|_| rng.uniform() - 0.5).collect();
         let b: Vec<f64> = (0..3 * n).map(|_| rng.uniform() - 0.5).collect();
         let w: Vec<f64> = (0..n).map(|_| rng.uniform()).collect();

@@ -40,9 +40,9 @@
 //! NCC term; the reference pixel's position in a grey image of another size follows the corner
 //! convention (`k (x + 0.5) - 0.5`, PGSR: `x / ncc_scale`).
 
-use crate::rng::Rng;
 use num_traits::Float;
 use rayon::prelude::*;
+use scene::rng::Xoshiro256PlusPlus;
 use splat::Real;
 
 /// Points of the geometric term need neighbour-camera z above this.
@@ -406,7 +406,7 @@ pub struct PixelSample<T> {
 pub fn sample_pixels<T: Real>(
     pixels: &[GeoPixel<T>],
     max: usize,
-    rng: &mut Rng,
+    rng: &mut Xoshiro256PlusPlus,
     out: &mut Vec<PixelSample<T>>,
 ) {
     out.clear();
@@ -948,7 +948,12 @@ mod tests {
         let (rg, ng) = (plane.grey(&rc), plane.grey(&nc));
         let (normal, distance) = plane.normal_distance(&rc);
         let mut samples = Vec::new();
-        sample_pixels(&pixels, DEFAULT_MAX_SAMPLES, &mut Rng::new(1), &mut samples);
+        sample_pixels(
+            &pixels,
+            DEFAULT_MAX_SAMPLES,
+            &mut Xoshiro256PlusPlus::new(1),
+            &mut samples,
+        );
         // Patches reaching over the reference border see zeros there (grid_sample padding).
         let inside = |p: u32| {
             let (x, y) = (p % 48, p / 48);
@@ -1072,13 +1077,13 @@ mod tests {
         };
         let pixels: Vec<GeoPixel<f64>> = (0..100).map(|i| px(i % 3 != 0)).collect();
         let (mut a, mut b) = (Vec::new(), Vec::new());
-        sample_pixels(&pixels, 10, &mut Rng::new(4), &mut a);
-        sample_pixels(&pixels, 10, &mut Rng::new(4), &mut b);
+        sample_pixels(&pixels, 10, &mut Xoshiro256PlusPlus::new(4), &mut a);
+        sample_pixels(&pixels, 10, &mut Xoshiro256PlusPlus::new(4), &mut b);
         assert_eq!(a, b);
         assert_eq!(a.len(), 10);
         assert!(a.windows(2).all(|w| w[0].pixel < w[1].pixel));
         assert!(a.iter().all(|s| s.pixel % 3 != 0));
-        sample_pixels(&pixels, 1000, &mut Rng::new(4), &mut a);
+        sample_pixels(&pixels, 1000, &mut Xoshiro256PlusPlus::new(4), &mut a);
         assert_eq!(a.len(), 66);
 
         let (rc, nc) = cameras(16, 12, 14.0, 14.0);

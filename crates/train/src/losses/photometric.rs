@@ -138,12 +138,12 @@ pub fn rgb_loss_exposed<T: Float + Send + Sync>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::Rng;
+    use scene::rng::Xoshiro256PlusPlus;
 
     #[test]
     fn rgb_loss_gradient_matches_finite_differences() {
         let (w, h, c) = (12, 9, 3);
-        let mut rng = Rng::new(5);
+        let mut rng = Xoshiro256PlusPlus::new(5);
         let gt: Vec<f64> = (0..w * h * c).map(|_| rng.uniform()).collect();
         let render: Vec<f64> = gt.iter().map(|v| v + 0.2 * (rng.uniform() - 0.5)).collect();
         let mut grad = vec![f64::NAN; render.len()];
@@ -170,7 +170,7 @@ mod tests {
     #[test]
     fn exposed_rgb_loss_gradient_matches_finite_differences() {
         let (w, h, c) = (10, 8, 3);
-        let mut rng = Rng::new(6);
+        let mut rng = Xoshiro256PlusPlus::new(6);
         let gt: Vec<f64> = (0..w * h * c).map(|_| rng.uniform()).collect();
         let render: Vec<f64> = gt.iter().map(|v| v + 0.2 * (rng.uniform() - 0.5)).collect();
         let n = render.len();

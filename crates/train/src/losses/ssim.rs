@@ -251,7 +251,7 @@ pub fn psnr(a: &[f32], b: &[f32]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::Rng as Lcg;
+    use scene::rng::Xoshiro256PlusPlus as Lcg;
 
     /// Direct 2-D zero-padded convolution SSIM in f64 (no separability), the reference.
     fn ssim_reference(a: &[f64], b: &[f64], w: usize, h: usize, c: usize) -> f64 {

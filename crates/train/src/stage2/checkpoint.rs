@@ -13,10 +13,10 @@ use super::Stage2Summary;
 use crate::checkpoint::{decode, encode, Reader, Writer};
 use crate::config::TrainConfig;
 use crate::error::TrainError;
-use crate::rng::Rng;
 use crate::trainer::TrainerState;
 use mesh::points::UnitCube;
 use mesh::Mesh;
+use scene::rng::Xoshiro256PlusPlus;
 use std::path::{Path, PathBuf};
 
 const MAGIC: &[u8; 8] = b"TSCKS2\0\0";
@@ -33,7 +33,7 @@ pub struct Stage2Checkpoint {
     /// The initial mesh (positions and faces only), `None` with `--no-warmup`.
     pub initial: Option<Mesh>,
     pub cube: UnitCube,
-    pub rng: Rng,
+    pub rng: Xoshiro256PlusPlus,
     pub orientation: Orientation,
     pub summary: Stage2Summary,
 }
@@ -116,7 +116,7 @@ pub fn decode_stage2(data: &[u8], path: &Path) -> Result<Stage2Checkpoint, Train
     if !(half.is_finite() && half > 0.0) || centre.iter().any(|c| !c.is_finite()) {
         return Err(r.fail("unit cube is not finite"));
     }
-    let mut rng = Rng::new(0);
+    let mut rng = Xoshiro256PlusPlus::new(0);
     for s in &mut rng.state {
         *s = r.u64("random state")?;
     }
@@ -197,7 +197,7 @@ mod tests {
             config: TrainConfig::default(),
             state: TrainerState {
                 model: Model::new(surfels),
-                rng: Rng::new(3),
+                rng: Xoshiro256PlusPlus::new(3),
                 iteration: 42,
                 order: vec![2, 0],
                 exposure: Default::default(),
@@ -211,7 +211,7 @@ mod tests {
                 centre: [0.1, 0.2, 0.3],
                 half: 1.5,
             },
-            rng: Rng::new(9),
+            rng: Xoshiro256PlusPlus::new(9),
             orientation: Orientation {
                 signs: vec![1.0, -1.0, 1.0],
                 view_acc: vec![[0.5, 0.0, 0.0]; 3],

@@ -125,7 +125,7 @@ pub fn mesh_losses<T: Float>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::Rng;
+    use scene::rng::Xoshiro256PlusPlus;
 
     fn total(i: &MeshLossInputs<'_, f64>, wd: f64, wn: f64) -> f64 {
         let v = mesh_losses(i, wd, wn, &mut MeshLossGrads::default());
@@ -134,7 +134,7 @@ mod tests {
 
     #[test]
     fn gradients_match_finite_differences_for_both_forms() {
-        let mut rng = Rng::new(3);
+        let mut rng = Xoshiro256PlusPlus::new(3);
         let n = 40;
         let mut u = || rng.uniform();
         let mut ds: Vec<f64> = (0..n).map(|_| 1.0 + u()).collect();

@@ -37,7 +37,6 @@ use crate::config::TrainConfig;
 use crate::error::TrainError;
 use crate::extract::tsdf_mesh;
 use crate::model::Model;
-use crate::rng::Rng;
 use crate::trainer::{Trainer, TrainerState};
 use crate::warmup::Progress;
 use coevolution::{proxy_inputs, CoTimes};
@@ -45,6 +44,7 @@ use mesh::points::{SampleMode, UnitCube, CUBE_PADDING};
 use mesh::Mesh;
 use orientation::{Orientation, Reference, RefreshParams};
 use proxy::ProxyChain;
+use scene::rng::Xoshiro256PlusPlus;
 use scene::Scene;
 use serde_json::json;
 use splat::surfels::sigmoid;
@@ -213,7 +213,7 @@ fn transition(warm: &Trainer, scene: &Scene, out: &Path) -> Result<Transition, T
     } else {
         let all = reinit::surfels_from_mesh(&initial, e);
         // One surfel per face, within the surfel budget (a fine TSDF voxel gives many faces).
-        let mut rng = Rng::new(config.seed ^ 0x5245_494e_4954);
+        let mut rng = Xoshiro256PlusPlus::new(config.seed ^ 0x5245_494e_4954);
         let keep = reinit::subsample(all.count(), config.max_surfels, &mut rng);
         let mut mesh_surfels = reinit::select(&all, &keep);
         summary.reinit_surfels = mesh_surfels.count();
@@ -253,7 +253,7 @@ fn transition(warm: &Trainer, scene: &Scene, out: &Path) -> Result<Transition, T
 struct Start {
     initial: Option<Mesh>,
     cube: UnitCube,
-    rng: Rng,
+    rng: Xoshiro256PlusPlus,
     orientation: Option<Orientation>,
     state: TrainerState,
     summary: Stage2Summary,
@@ -313,11 +313,11 @@ fn start(
     Ok(Start {
         initial,
         cube,
-        rng: Rng::new(config.seed ^ 0x5354_4147_4532),
+        rng: Xoshiro256PlusPlus::new(config.seed ^ 0x5354_4147_4532),
         orientation: None,
         state: TrainerState {
             model,
-            rng: Rng::new(config.seed.wrapping_add(2)),
+            rng: Xoshiro256PlusPlus::new(config.seed.wrapping_add(2)),
             iteration: 0,
             order: Vec::new(),
             exposure: warm.state.exposure.clone(),
@@ -396,7 +396,7 @@ pub fn run<'a>(
     let seconds_before = summary.seconds;
     let save = |trainer: &mut Trainer,
                 orientation: &mut Orientation,
-                rng: &Rng,
+                rng: &Xoshiro256PlusPlus,
                 summary: &Stage2Summary| {
         pull(trainer, orientation)?;
         let mut summary = summary.clone();
@@ -571,7 +571,7 @@ fn geo_step(
     reference: &Option<Reference>,
     scene: &Scene,
     proxy: Option<(Mesh, Vec<bool>)>,
-    rng: &mut Rng,
+    rng: &mut Xoshiro256PlusPlus,
     summary: &mut Stage2Summary,
 ) -> Result<(), TrainError> {
     let _span = tracing::trace_span!("stage2_geo_step").entered();

@@ -11,9 +11,9 @@
 
 use super::config::NormalFlip;
 use crate::density::rotation_matrix;
-use crate::rng::Rng;
 use glam::{DVec3, Vec3};
 use mesh::spatial::{nearest_points, FaceIndex};
+use scene::rng::Xoshiro256PlusPlus;
 use splat::Surfels;
 
 /// Per-surfel orientation state.
@@ -95,7 +95,7 @@ impl Orientation {
         surfels: &Surfels,
         reference: Option<&Reference>,
         params: &RefreshParams,
-        rng: &mut Rng,
+        rng: &mut Xoshiro256PlusPlus,
     ) {
         let RefreshParams {
             mode,
@@ -189,7 +189,7 @@ mod tests {
                 .count()
         };
         let mut o = Orientation::new(s.count());
-        let mut rng = Rng::new(1);
+        let mut rng = Xoshiro256PlusPlus::new(1);
         for k in 0..20 {
             let a = k as f64 * 0.7;
             let c = DVec3::new(3.0 * a.cos(), (k as f64 * 0.37).sin() * 2.0, 3.0 * a.sin());

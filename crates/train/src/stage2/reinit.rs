@@ -177,7 +177,7 @@ pub fn choose_background(
 
 /// At most `max` of `count` rows, drawn without replacement by `rng` (all when `count <= max`),
 /// as a keep mask.
-pub fn subsample(count: usize, max: usize, rng: &mut crate::rng::Rng) -> Vec<bool> {
+pub fn subsample(count: usize, max: usize, rng: &mut scene::rng::Xoshiro256PlusPlus) -> Vec<bool> {
     if count <= max {
         return vec![true; count];
     }
@@ -267,7 +267,7 @@ mod tests {
         assert_eq!(s.count(), 1);
         assert!((s.sh[0][0] - 0.5 / SH_C0).abs() < 1e-5);
         assert!((sigmoid(s.opacity_logits[0]) - REINIT_OPACITY).abs() < 1e-6);
-        let mut rng = crate::rng::Rng::new(1);
+        let mut rng = scene::rng::Xoshiro256PlusPlus::new(1);
         let keep = subsample(10, 4, &mut rng);
         assert_eq!(keep.iter().filter(|&&k| k).count(), 4);
         assert_eq!(subsample(3, 4, &mut rng), vec![true; 3]);
