@@ -25,7 +25,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::ShaderConst;
-use train::losses::ssim::{taps, C1, C2, RADIUS};
+use splat::ssim_window::{taps, C1, C2, RADIUS};
 
 const WORKGROUP: u32 = 256;
 /// Scalars in [`GpuRgbLoss::result`]: total, l1, ssim, dL/da, dL/db (padded to 8).
@@ -80,7 +80,7 @@ struct Params {
     taps: [f32; TAP_SLOTS],
 }
 
-/// The CPU's normalised Gaussian taps (`train::losses::ssim::taps::<f32>`), zero-padded.
+/// The CPU's normalised Gaussian taps (`splat::ssim_window::taps::<f32>`, as the CPU's SSIM), zero-padded.
 fn padded_taps() -> [f32; TAP_SLOTS] {
     let mut out = [0.0f32; TAP_SLOTS];
     out[..2 * RADIUS + 1].copy_from_slice(&taps::<f32>());

@@ -16,6 +16,7 @@ pub mod ply;
 pub mod project;
 pub mod render;
 pub mod sh;
+pub mod ssim_window;
 pub use scene::simd;
 pub mod surfels;
 pub mod tiles;
