@@ -26,8 +26,8 @@ use crate::project::image_dims;
 use crate::render::GpuFrame;
 use crate::shader_constants::{ShaderConst, TILING};
 use crate::step::GpuImage;
+use splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
 use splat::CameraF;
-use train::step::DEPTH_GRADIENT_MIN_ALPHA;
 
 const WORKGROUP: u32 = 256;
 /// f32 values of [`GpuDepthNormalLoss::result`]: `[L_sv, scale * L_sv, 0, 0]`.

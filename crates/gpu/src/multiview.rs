@@ -56,11 +56,11 @@ use crate::project::image_dims;
 use crate::render::GpuFrame;
 use crate::shader_constants::{ShaderConst, TILING};
 use scene::rng::Xoshiro256PlusPlus;
+use splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
 use train::losses::multiview::{
     grey_image, grey_size, sample_pixels, GeoPixel, Pinhole, PixelSample, ViewPair,
     MIN_NEIGHBOUR_Z, MIN_Z, NCC_EPS, NCC_KEEP_BELOW, PATCH_EDGE, PATCH_POINTS, PATCH_RADIUS,
 };
-use train::step::DEPTH_GRADIENT_MIN_ALPHA;
 
 const WORKGROUP: usize = 256;
 /// f32 values of the result at the start of [`GpuMultiViewLoss::scalars`]: `[L_geo, L_ncc,

@@ -9,6 +9,11 @@ use num_traits::Float;
 /// Added to `N . r` so a pixel without coverage (N = 0) divides by -1e-8, not 0.
 pub const EPS: f64 = 1e-8;
 
+/// Pixels with less accumulated opacity than this get no plane-depth gradient: the plane depth
+/// `D / -(N . r)` has a near-singular derivative where `N` is almost zero. Every depth loss of
+/// the trainer gates its gradient with it, on the CPU and in the wgpu kernels.
+pub const DEPTH_GRADIENT_MIN_ALPHA: f32 = 0.1;
+
 /// Plane depth from distance `d`, normal `n` and ray `(r[0], r[1], 1)`.
 pub fn depth<F: Float>(d: F, n: [F; 3], r: [F; 2]) -> F {
     let den = -(n[0] * r[0] + n[1] * r[1] + n[2] + cast(EPS));

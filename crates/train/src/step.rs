@@ -14,6 +14,7 @@ use crate::losses::photometric::rgb_loss_exposed;
 use crate::losses::{depth_normal_loss, rgb_loss, scale_loss};
 use crate::model::Model;
 use scene::rng::Xoshiro256PlusPlus;
+use splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
 use splat::{CameraF, RenderOutput, SurfelGrads, SH_COEFFS};
 
 /// Loss values of one iteration.
@@ -44,10 +45,6 @@ pub struct OutputGrads {
     /// The exposure-compensated render (empty without compensation).
     compensated: Vec<f32>,
 }
-
-/// Pixels with less accumulated opacity than this get no plane-depth gradient: the plane depth
-/// `D / -(N . r)` has a near-singular derivative where `N` is almost zero.
-pub const DEPTH_GRADIENT_MIN_ALPHA: f32 = 0.1;
 
 /// Photometric and single-view losses of `out` against the ground truth `gt` (HWC RGB), with
 /// `edge_weight` the single-view weight map of the view (see `losses::edge_weight`).

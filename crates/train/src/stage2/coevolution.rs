@@ -22,7 +22,7 @@ use std::time::Instant;
 pub const MESH_NEAR: f64 = 0.01;
 /// Surfel-side depth gradients are dropped where the render's alpha is below this (as for the
 /// other depth losses: the plane depth is near-singular there).
-pub const MIN_ALPHA: f32 = crate::step::DEPTH_GRADIENT_MIN_ALPHA;
+pub const MIN_ALPHA: f32 = splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
 
 /// Seconds spent in each part of the co-evolution terms of one iteration.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
