@@ -312,7 +312,7 @@ mod tests {
     use scene::rng::SplitMix64;
 
     /// ProxyChain's padding value.
-    const PAD: f32 = 0.5;
+    const PAD: f32 = mesh::dpsr::PAD as f32;
 
     /// `count` points on a sphere inside the unit cube with outward unit normals.
     fn sphere(rng: &mut SplitMix64, count: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {

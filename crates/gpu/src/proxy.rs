@@ -21,8 +21,8 @@ use crate::GpuContext;
 use mesh::dpsr::prior::surface_prior_keep;
 use mesh::points::{SampleMode, UnitCube};
 
-/// Value of the padding layer around the grid (outside), `ProxyChain`'s.
-const PAD: f32 = train::stage2::proxy::PAD as f32;
+/// Value of the padding layer around the grid (outside), as the CPU proxy chain's.
+const PAD: f32 = mesh::dpsr::PAD as f32;
 
 /// A built proxy: the device mesh and its world vertices.
 struct Built {

@@ -36,6 +36,11 @@ use realfft::FftNum;
 pub use reconstruct::{poisson_mesh, PoissonOptions};
 use trilinear::{mark_sampled_rows, sample, sample_grad, scatter, PlaneBuckets};
 
+/// The field's value outside the surface (the corner's +0.5 of step 3, the prior's blend
+/// target): a grid padded with a layer of it closes the zero level set where the surface leaves
+/// the grid. The value of the padding layer of every DPSR mesh (the proxy chain of `train` and
+/// its wgpu twin, [`poisson_mesh`]).
+pub const PAD: f64 = 0.5;
 /// The Laplacian regulariser of the spectral solve.
 pub const LAPLACIAN_EPS: f64 = 1e-6;
 /// Points per chunk in deterministic parallel sums.

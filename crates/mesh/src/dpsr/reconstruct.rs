@@ -92,7 +92,7 @@ pub fn poisson_mesh(
     let mut solver = DpsrSolver::<f32>::new(options.res, options.sigma)?;
     let r = options.res;
     let phi = solver.forward(&points, &vectors)?;
-    let iso = marching_cubes_padded(phi, [r; 3], 0.0, 0.5)?;
+    let iso = marching_cubes_padded(phi, [r; 3], 0.0, super::PAD as f32)?;
     if iso.triangles.is_empty() {
         tracing::warn!("the Poisson field has no sign change: empty mesh");
     }

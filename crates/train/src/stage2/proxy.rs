@@ -11,7 +11,7 @@
 //! proxy is closed. Opacities enter as logits (the sigmoid is differentiated here).
 
 use mesh::dpsr::prior::surface_prior_keep;
-use mesh::dpsr::{DpsrError, DpsrSolver};
+use mesh::dpsr::{DpsrError, DpsrSolver, PAD};
 use mesh::isosurface::{
     marching_cubes_padded, vertex_positions, vertex_positions_backward, IsoError, IsoMesh,
 };
@@ -21,9 +21,6 @@ use mesh::points::{
 };
 use num_traits::Float;
 use realfft::FftNum;
-
-/// Value of the padding layer around the DPSR grid (outside).
-pub const PAD: f64 = 0.5;
 
 /// Why the proxy mesh cannot be built or differentiated.
 #[derive(Debug, thiserror::Error, PartialEq)]
