@@ -1,9 +1,11 @@
 //! PGSR's multi-view losses on the GPU, for one (reference, neighbour) pair of device renders.
 //! Twins: `train::step::multi_view_losses` ([`GpuMultiViewLoss::run`], with its
 //! `add_where_covered` and the neighbour's alpha gate), `train::losses::multiview::{
-//! geometric_loss, sample_pixels, ncc_loss, grey_image}` ([`GpuMultiViewLoss::encode_geometric`],
-//! [`GpuMultiViewLoss::sample`], [`GpuMultiViewLoss::encode_ncc`], [`GpuGreyImage`]) and
-//! `train::step::add_parameter_grads` ([`encode_add_parameter_grads`]).
+//! geometric_loss, ncc_loss}` ([`GpuMultiViewLoss::encode_geometric`],
+//! [`GpuMultiViewLoss::encode_ncc`]) and `train::step::add_parameter_grads`
+//! ([`encode_add_parameter_grads`]). The two-view geometry, the constants of both terms, the
+//! NCC sampling ([`GpuMultiViewLoss::sample`]) and the grey images ([`GpuGreyImage`]) are
+//! `splat::multiview`'s, which the CPU terms use as well.
 //!
 //! One step, as the CPU backend's (`train::cpu_backend::CpuBackend`):
 //! 1. Geometric term (`shaders/multiview_geometric.wgsl`), one submission: per reference pixel
@@ -56,11 +58,11 @@ use crate::project::image_dims;
 use crate::render::GpuFrame;
 use crate::shader_constants::{ShaderConst, TILING};
 use scene::rng::Xoshiro256PlusPlus;
-use splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
-use train::losses::multiview::{
+use splat::multiview::{
     grey_image, grey_size, sample_pixels, GeoPixel, Pinhole, PixelSample, ViewPair,
     MIN_NEIGHBOUR_Z, MIN_Z, NCC_EPS, NCC_KEEP_BELOW, PATCH_EDGE, PATCH_POINTS, PATCH_RADIUS,
 };
+use splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
 
 const WORKGROUP: usize = 256;
 /// f32 values of the result at the start of [`GpuMultiViewLoss::scalars`]: `[L_geo, L_ncc,
@@ -281,7 +283,7 @@ fn intrinsics(p: &Pinhole<f32>) -> [f32; 4] {
     [p.fx, p.fy, p.px, p.py]
 }
 
-/// A grey image of one view on the device (`train::losses::multiview::grey_image`), made once
+/// A grey image of one view on the device (`splat::multiview::grey_image`), made once
 /// per view.
 #[derive(Debug)]
 pub struct GpuGreyImage {

@@ -6,10 +6,16 @@
 //! Entry points: [`render`] / [`render_backward`] (f32, on [`Surfels`]) and their generic twins
 //! [`render_params`] / [`render_backward_params`] (any [`Real`], on [`SurfelParams`]), plus
 //! [`depth_normal`] / [`depth_normal_backward`].
+//!
+//! Also here, below both the trainer and the wgpu kernels so that each is defined once: the
+//! two-view geometry, pixel sampling and grey images of the multi-view losses ([`multiview`]),
+//! the SSIM window ([`ssim_window`]) and the plane depth's gradient gate
+//! ([`plane_depth::DEPTH_GRADIENT_MIN_ALPHA`]).
 
 pub mod camera_f;
 mod composite;
 pub mod depth_normal;
+pub mod multiview;
 pub mod params;
 pub mod plane_depth;
 pub mod ply;

@@ -6,7 +6,6 @@
 
 use crate::backend::{Backend, MeshLoopSetup, StepOutcome, StepPlan};
 use crate::error::TrainError;
-use crate::losses::multiview::{grey_image, grey_size};
 use crate::losses::{edge_weight, psnr};
 use crate::model::Model;
 use crate::stage2::coevolution::CoEvolution;
@@ -17,6 +16,7 @@ use crate::step::{
     optimiser_step, MultiViewGrads, MultiViewInputs, OutputGrads,
 };
 use scene::rng::Xoshiro256PlusPlus;
+use splat::multiview::{grey_image, grey_size};
 use splat::{CameraF, RenderGrads, RenderSettings, RenderState, SurfelGrads};
 use std::time::Instant;
 

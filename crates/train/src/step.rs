@@ -6,14 +6,12 @@
 use crate::adam::{adam_step, log_linear_lr, AdamSettings};
 use crate::backend::MultiViewSettings;
 use crate::config::TrainConfig;
-use crate::losses::multiview::{
-    geometric_loss, grey_size, ncc_loss, sample_pixels, MultiViewError, MultiViewScratch,
-    NccInputs, ViewPair,
-};
+use crate::losses::multiview::{geometric_loss, ncc_loss, MultiViewScratch, NccInputs};
 use crate::losses::photometric::rgb_loss_exposed;
 use crate::losses::{depth_normal_loss, rgb_loss, scale_loss};
 use crate::model::Model;
 use scene::rng::Xoshiro256PlusPlus;
+use splat::multiview::{grey_size, sample_pixels, MultiViewError, ViewPair};
 use splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
 use splat::{CameraF, RenderOutput, SurfelGrads, SH_COEFFS};
 
@@ -163,7 +161,7 @@ pub struct MultiViewInputs<'a> {
     pub neighbour: &'a scene::Camera,
     /// The neighbour's render (same settings as the reference's).
     pub neighbour_out: &'a RenderOutput,
-    /// Grey images of both views at `losses::multiview::grey_size(.., settings.ncc_scale)`.
+    /// Grey images of both views at `splat::multiview::grey_size(.., settings.ncc_scale)`.
     pub reference_grey: &'a [f32],
     pub neighbour_grey: &'a [f32],
 }
