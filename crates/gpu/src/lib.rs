@@ -105,11 +105,9 @@
 //!   mesh and the evaluation (the device TSDF integration is not wired into them yet).
 
 pub mod adam;
-pub mod backend;
 pub mod backward;
 pub mod bins;
 pub mod buffers;
-pub mod coevolution;
 pub mod composite;
 pub mod context;
 pub mod depth_normal;

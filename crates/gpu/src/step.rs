@@ -75,22 +75,9 @@ impl GroupRates {
     }
 }
 
-impl From<&train::step::LearningRates> for GroupRates {
-    fn from(lr: &train::step::LearningRates) -> Self {
-        Self {
-            position: lr.position,
-            sh_dc: lr.sh_dc,
-            sh_rest: lr.sh_rest,
-            opacity: lr.opacity,
-            scaling: lr.scaling,
-            rotation: lr.rotation,
-        }
-    }
-}
-
 /// Records one Adam step of every group of `model` at `rates` from the backward's packed
 /// per-surfel records `grads`, at the model's step counter (incremented by the caller first).
-pub(crate) fn encode_adam_groups(
+pub fn encode_adam_groups(
     ctx: &GpuContext,
     encoder: &mut wgpu::CommandEncoder,
     model: &GpuModel,

@@ -45,7 +45,7 @@ fn setup(
     };
     let mut trainer = Trainer::new(scene, config)?;
     if device {
-        let dev = gpu::backend::WgpuBackend::open()?;
+        let dev = gpu_backend::WgpuBackend::open()?;
         eprintln!("{}", dev.describe());
         trainer = trainer.with_backend(dev)?;
     }

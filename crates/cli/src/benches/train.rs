@@ -43,7 +43,7 @@ fn warmup_step_sized(
     }
     let trainer = Trainer::new(scene, config).and_then(|t| match backend {
         Backend::Wgpu => {
-            let device = gpu::backend::WgpuBackend::open()?;
+            let device = gpu_backend::WgpuBackend::open()?;
             eprintln!("{}", device.describe());
             t.with_backend(device)
         }

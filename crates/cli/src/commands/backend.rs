@@ -17,7 +17,7 @@ pub enum Backend {
 
 /// The backend factory for `backend` (`None`: the CPU), after printing the choice on stderr.
 pub fn choose(backend: Backend) -> anyhow::Result<Option<BackendFactory>> {
-    let factory: BackendFactory = gpu::backend::WgpuBackend::open;
+    let factory: BackendFactory = gpu_backend::WgpuBackend::open;
     let rest = "; the final mesh and the evaluation run on the cpu";
     match backend {
         Backend::Cpu => {

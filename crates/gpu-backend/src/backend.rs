@@ -1,4 +1,4 @@
-//! The trainer's wgpu executor, [`WgpuBackend`]: `train::Backend` over this crate's kernels, so
+//! The trainer's wgpu executor, [`WgpuBackend`]: `train::Backend` over the `gpu` kernels, so
 //! `train --backend wgpu` runs every iteration of both stages on the GPU with the model, its
 //! Adam moments and the density accumulators resident there. It executes the trainer's
 //! `StepPlan` as `train::CpuBackend` does, in the same order: render; L1 (with the view's exposure) + SSIM, PGSR's
@@ -10,25 +10,27 @@
 //! refresh and the mesh-guided density stay on the host (`train` downloads and re-uploads around
 //! them).
 
-use crate::backward::render_backward_device;
-use crate::buffers::{read_back, storage_zeroed};
 use crate::coevolution::GpuCoEvolution;
-use crate::context::GpuContext;
-use crate::depth_normal::{GpuEdgeWeight, GpuImageLosses};
-use crate::error::GpuError;
-use crate::losses::RESULT_LEN;
-use crate::model::{GpuModel, GroupMoments, ModelMoments};
-use crate::multiview::{add_parameter_grads, GpuGreyImage, GpuMultiViewLoss, MultiViewFrames};
-use crate::render::render;
-use crate::step::{encode_adam_groups, GpuImage, GroupRates};
-use crate::surfel_terms::{
-    psnr_of, DensityStatsHost, GpuDensityStats, GpuImageError, GpuScaleLoss,
+use crate::convert::{
+    density_stats, group_rates, model_moments, multi_view_settings, set_density_stats,
+    set_model_moments,
 };
+use gpu::backward::render_backward_device;
+use gpu::buffers::{read_back, storage_zeroed};
+use gpu::context::GpuContext;
+use gpu::depth_normal::{GpuEdgeWeight, GpuImageLosses};
+use gpu::error::GpuError;
+use gpu::losses::RESULT_LEN;
+use gpu::model::GpuModel;
+use gpu::multiview::{add_parameter_grads, GpuGreyImage, GpuMultiViewLoss, MultiViewFrames};
+use gpu::render::render;
+use gpu::step::{encode_adam_groups, GpuImage};
+use gpu::surfel_terms::{psnr_of, GpuDensityStats, GpuImageError, GpuScaleLoss};
 use scene::rng::Xoshiro256PlusPlus;
 use splat::{CameraF, RenderSettings};
 use std::time::Instant;
-use train::adam::Moments;
 use train::backend::MeshLoopSetup;
+use train::stage2::mesh_loss::MeshLossValues;
 use train::step::LossValues;
 use train::{Backend, Model, StepOutcome, StepPlan, TrainError};
 
@@ -247,14 +249,15 @@ impl WgpuBackend {
                 reference_grey: grey(job.view)?,
                 neighbour_grey: grey(mv.view)?,
             };
-            let v = loss.run(ctx, &frames, &mv.settings, rng, upstream)?;
+            let settings = multi_view_settings(&mv.settings);
+            let v = loss.run(ctx, &frames, &settings, rng, upstream)?;
             (geometric, ncc) = (v.geometric, v.ncc);
             has_depth = true;
             neighbour = Some(nframe);
         }
 
         // Stage 2's terms after the image losses, as the CPU's hook.
-        let mut mesh = train::stage2::mesh_loss::MeshLossValues::default();
+        let mut mesh = MeshLossValues::default();
         let mut proxy_faces = 0;
         if let Some(terms) = &job.mesh {
             let co = self
@@ -314,7 +317,7 @@ impl WgpuBackend {
             &mut encoder,
             &res.model,
             &grads.grads,
-            &GroupRates::from(&job.rates),
+            &group_rates(&job.rates),
         )?;
         let f = 4u64;
         let report = &self.report;
@@ -369,17 +372,6 @@ impl WgpuBackend {
     }
 }
 
-fn to_gpu_moments(m: &Moments) -> GroupMoments {
-    GroupMoments {
-        m: m.m.clone(),
-        v: m.v.clone(),
-    }
-}
-
-fn to_host_moments(m: GroupMoments) -> Moments {
-    Moments { m: m.m, v: m.v }
-}
-
 impl Backend for WgpuBackend {
     fn describe(&self) -> String {
         format!("wgpu on {}", self.ctx.describe())
@@ -391,19 +383,8 @@ impl Backend for WgpuBackend {
                 "the model's buffers disagree on the surfel count".into(),
             ));
         }
-        let moments = ModelMoments {
-            means: to_gpu_moments(&model.means_moments),
-            rotations: to_gpu_moments(&model.rotations_moments),
-            log_scales: to_gpu_moments(&model.log_scales_moments),
-            opacity: to_gpu_moments(&model.opacity_moments),
-            sh: to_gpu_moments(&model.sh_moments),
-        };
-        let stats = DensityStatsHost {
-            grad_accum: model.grad_accum.clone(),
-            abs_grad_accum: model.abs_grad_accum.clone(),
-            denom: model.denom.clone(),
-            max_radii: model.max_radii.clone(),
-        };
+        let moments = model_moments(model);
+        let stats = density_stats(model);
         // Free the old model before allocating the new one.
         self.resident = None;
         let ctx = &self.ctx;
@@ -429,16 +410,9 @@ impl Backend for WgpuBackend {
         let m = res.model.read_moments(ctx).map_err(device_error)?;
         let stats = res.stats.download(ctx).map_err(device_error)?;
         model.surfels = surfels;
-        model.means_moments = to_host_moments(m.means);
-        model.rotations_moments = to_host_moments(m.rotations);
-        model.log_scales_moments = to_host_moments(m.log_scales);
-        model.opacity_moments = to_host_moments(m.opacity);
-        model.sh_moments = to_host_moments(m.sh);
+        set_model_moments(model, m);
         model.step = res.model.step;
-        model.grad_accum = stats.grad_accum;
-        model.abs_grad_accum = stats.abs_grad_accum;
-        model.denom = stats.denom;
-        model.max_radii = stats.max_radii;
+        set_density_stats(model, stats);
         Ok(())
     }
 

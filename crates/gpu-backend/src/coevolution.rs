@@ -8,23 +8,23 @@
 //! packed gradients and apply the rotation freeze. The orientation's refresh and the mesh-guided
 //! density control stay on the host (the trainer downloads around them).
 
-use crate::backward::GpuSurfelGrads;
-use crate::buffers::storage_zeroed;
-use crate::context::GpuContext;
-use crate::depth_normal::RenderMaps;
-use crate::error::GpuError;
-use crate::mesh_loss::{GpuMeshLoss, MeshDepthForm, MeshLossSettings};
-use crate::orientation::GpuOrientation;
-use crate::project::GpuSurfels;
-use crate::proxy::GpuProxyChain;
-use crate::raster::{rasterize_backward_device, rasterize_device, GpuRaster};
-use crate::render::GpuFrame;
-use crate::stage2_terms::{encode_masked_add, encode_zero_rotations};
+use crate::convert::{mesh_depth_form, mesh_loss_values};
+use gpu::backward::{upstream_len, GpuSurfelGrads};
+use gpu::buffers::storage_zeroed;
+use gpu::context::GpuContext;
+use gpu::depth_normal::RenderMaps;
+use gpu::error::GpuError;
+use gpu::mesh_loss::{GpuMeshLoss, MeshLossSettings};
+use gpu::orientation::GpuOrientation;
+use gpu::project::GpuSurfels;
+use gpu::proxy::GpuProxyChain;
+use gpu::raster::{rasterize_backward_device, rasterize_device, GpuRaster};
+use gpu::render::GpuFrame;
+use gpu::stage2_terms::{encode_masked_add, encode_zero_rotations};
 use splat::CameraF;
 use train::backend::{MeshLoopSetup, MeshTerms};
 use train::stage2::coevolution::{MESH_NEAR, MIN_ALPHA};
 use train::stage2::mesh_loss::MeshLossValues;
-use train::stage2::MeshDepthLoss;
 
 /// Mesh-loss scratch for one image size.
 struct LossScratch {
@@ -149,7 +149,7 @@ impl GpuCoEvolution {
                 upstream: storage_zeroed::<f32>(
                     ctx,
                     "mesh loss surfel-side grads",
-                    crate::backward::upstream_len(w * h),
+                    upstream_len(w * h),
                 )?,
             });
         }
@@ -196,10 +196,7 @@ impl GpuCoEvolution {
         let s = self.scratch.as_ref().ok_or_else(|| missing("scratch"))?;
         let settings = MeshLossSettings {
             extent: terms.extent,
-            form: match terms.form {
-                MeshDepthLoss::Code => MeshDepthForm::Code,
-                MeshDepthLoss::Paper => MeshDepthForm::Paper,
-            },
+            form: mesh_depth_form(terms.form),
             w_depth: terms.depth_weight,
             w_normal: terms.normal_weight,
         };
@@ -232,11 +229,7 @@ impl GpuCoEvolution {
             raster,
             camera: cam,
         });
-        Ok(MeshLossValues {
-            depth: f64::from(v.depth),
-            normal: f64::from(v.normal),
-            count: v.count,
-        })
+        Ok(mesh_loss_values(&v))
     }
 
     /// After the render backward: the mesh-side gradient of the last active forward through the

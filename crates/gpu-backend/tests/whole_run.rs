@@ -6,8 +6,8 @@
 //! and, step by step over short runs with `--exposure` and with the multi-view losses, of the
 //! losses and learnt exposures; and a whole run with stage 2 on the device.
 
-use gpu::backend::WgpuBackend;
 use gpu::testing::test_context;
+use gpu_backend::WgpuBackend;
 use train::stage2::Stage2Config;
 use train::synthetic::{sphere_chamfer, sphere_scene};
 use train::{warmup, RunOptions, RunSummary, TrainConfig, Trainer};
