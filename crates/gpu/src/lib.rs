@@ -133,8 +133,8 @@ pub mod sort;
 pub mod stage2_terms;
 pub mod step;
 pub mod surfel_terms;
-#[cfg(test)]
-mod test_scenes;
+#[doc(hidden)]
+pub mod test_scenes;
 pub mod tsdf;
 
 pub use backward::{render_backward, render_backward_device, GpuSurfelGrads};

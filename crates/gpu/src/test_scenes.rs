@@ -1,6 +1,7 @@
-//! Random scenes for the renderer tests: a tilted, off-centre camera looking at a cloud of
-//! surfels, most inside the view, some far outside it or behind the camera (culled), with a mix
-//! of thin and round, faint and opaque surfels and full degree-3 SH.
+//! Random scenes for the kernel tests (this crate's and `gpu-backend`'s, hence public but hidden
+//! from the docs): a tilted, off-centre camera looking at a cloud of surfels, most inside the
+//! view, some far outside it or behind the camera (culled), with a mix of thin and round, faint
+//! and opaque surfels and full degree-3 SH.
 
 use glam::{DMat3, DVec3};
 use scene::rng::SplitMix64;
