@@ -12,8 +12,8 @@
 
 use crate::coevolution::GpuCoEvolution;
 use crate::convert::{
-    density_stats, group_rates, model_moments, multi_view_settings, set_density_stats,
-    set_model_moments,
+    adam_settings, density_stats, group_rates, model_moments, multi_view_settings,
+    set_density_stats, set_model_moments,
 };
 use gpu::backward::render_backward_device;
 use gpu::buffers::{read_back, storage_zeroed};
@@ -318,6 +318,7 @@ impl WgpuBackend {
             &res.model,
             &grads.grads,
             &group_rates(&job.rates),
+            &adam_settings(&train::adam::AdamSettings::default()),
         )?;
         let f = 4u64;
         let report = &self.report;

@@ -28,6 +28,16 @@ pub fn group_rates(lr: &LearningRates) -> GroupRates {
     }
 }
 
+/// The trainer's Adam hyper-parameters (the device optimiser steps with the same ones as
+/// `train::step::optimiser_step`).
+pub fn adam_settings(s: &train::adam::AdamSettings) -> gpu::adam::AdamSettings {
+    gpu::adam::AdamSettings {
+        beta1: s.beta1,
+        beta2: s.beta2,
+        eps: s.eps,
+    }
+}
+
 /// The multi-view terms' settings of a plan.
 pub fn multi_view_settings(s: &MultiViewSettings) -> MultiViewLossSettings {
     MultiViewLossSettings {

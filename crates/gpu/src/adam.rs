@@ -54,7 +54,8 @@ impl AdamBuffers {
     }
 }
 
-/// Adam hyper-parameters (the fields of `train::adam::AdamSettings`).
+/// Adam hyper-parameters (the fields of `train::adam::AdamSettings`: the executor passes the
+/// trainer's, `gpu_backend::convert::adam_settings`; the default, 3DGS's, is for direct use).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdamSettings {
     pub beta1: f32,

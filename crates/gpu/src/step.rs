@@ -2,7 +2,8 @@
 //! device ([`GpuImage`], uploaded once per view) and one Adam step of every parameter group at
 //! the step's learning rates ([`encode_adam_groups`], reading each group's gradient straight
 //! from the backward's packed per-surfel records, [`GradLayout::packed`]). The step itself is
-//! composed in [`crate::warmup`].
+//! composed by the executor, `gpu_backend::WgpuBackend`, which fills [`GroupRates`] from the
+//! trainer's learning rates.
 
 use crate::adam::{encode_adam_step, AdamGroup, AdamLr, AdamSettings, GradLayout};
 use crate::backward::{GRAD_OFFSETS, GRAD_STRIDE};
@@ -75,17 +76,18 @@ impl GroupRates {
     }
 }
 
-/// Records one Adam step of every group of `model` at `rates` from the backward's packed
-/// per-surfel records `grads`, at the model's step counter (incremented by the caller first).
+/// Records one Adam step of every group of `model` at `rates` with the hyper-parameters `adam`
+/// from the backward's packed per-surfel records `grads`, at the model's step counter
+/// (incremented by the caller first).
 pub fn encode_adam_groups(
     ctx: &GpuContext,
     encoder: &mut wgpu::CommandEncoder,
     model: &GpuModel,
     grads: &wgpu::Buffer,
     rates: &GroupRates,
+    adam: &AdamSettings,
 ) -> Result<(), GpuError> {
     let n = model.count();
-    let adam = AdamSettings::default();
     for (g, lr) in rates.per_group().into_iter().enumerate() {
         let group = AdamGroup {
             params: model.params(GROUPS[g]),
@@ -99,7 +101,7 @@ pub fn encode_adam_groups(
             v: &model.moments[g].v,
             len: WIDTHS[g] * n,
         };
-        encode_adam_step(ctx, encoder, &group, model.step, &adam, lr)?;
+        encode_adam_step(ctx, encoder, &group, model.step, adam, lr)?;
     }
     Ok(())
 }
