@@ -452,7 +452,7 @@ impl GpuDepthNormalLoss {
 /// the view's exposure `[a, b]`, `[0, 0]` for none) + SSIM,
 /// plus the single-view term when its weight is positive, with the render backward's upstream
 /// buffer they fill. A composition of [`GpuRgbLoss`] and [`GpuDepthNormalLoss`] for the device
-/// training step ([`crate::warmup`]).
+/// training step (`gpu_backend::WgpuBackend`).
 #[derive(Debug)]
 pub struct GpuImageLosses {
     pub rgb: GpuRgbLoss,

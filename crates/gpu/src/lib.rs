@@ -1,7 +1,19 @@
-//! The wgpu backend of toposurfel: training state kept on the GPU, kernels as WGSL compute
-//! shaders, each a plain function over device buffers that matches its CPU twin in `train` or
-//! `splat` on the same inputs within a stated tolerance (see each module's tests). On machines
-//! without a GPU the same shaders run on Mesa's lavapipe.
+//! The wgpu kernels of toposurfel: WGSL compute shaders and their host wrappers, each a plain
+//! function over device buffers that matches its CPU twin in `splat`, `mesh` or `train` on the
+//! same inputs within a stated tolerance. On machines without a GPU the same shaders run on
+//! Mesa's lavapipe.
+//!
+//! This crate sits below `train` and never imports it: the kernels take `splat`/`mesh`/`scene`
+//! types, flat slices and device buffers, and their own small settings structs (e.g.
+//! [`GroupRates`], [`multiview::MultiViewLossSettings`], [`mesh_loss::MeshLossSettings`]).
+//! Constants and host helpers a kernel shares with its CPU twin are defined once in the lowest
+//! crate both can import (`splat::multiview`, `splat::ssim_window`, `splat::plane_depth`,
+//! `mesh::dpsr::PAD`, `scene::rng`) and reach the WGSL through a generated header
+//! ([`shader_constants`]). What composes the kernels into a training step, the trainer's wgpu
+//! executor (`train::Backend` for `train --backend wgpu`), is the `gpu-backend` crate above both,
+//! with the conversions from the trainer's types; so are the tests whose reference is a CPU twin
+//! in `train` (`crates/gpu-backend/tests`). The tests here compare with `splat`, `mesh` and
+//! `scene` references, or check the kernels on their own.
 //!
 //! The modules, each with its CPU twin:
 //! - [`GpuContext`]: adapter, device and queue (adapter limits), kernel cache; buffer upload and
@@ -31,7 +43,8 @@
 //!   with [`GpuSurfelGrads::read`].
 //!   [`render_backward_device`] takes the upstream gradients as a device buffer.
 //! - Training state on the device, [`model::GpuModel`]: surfel parameters and the Adam moments
-//!   of each group with the shared step counter (`train::Model`), uploaded once and downloaded
+//!   of each group with the shared step counter (the state of `train::Model`, which
+//!   `gpu_backend::convert` maps onto [`model::ModelMoments`]), uploaded once and downloaded
 //!   as `splat::Surfels`; ground truth uploaded once ([`step::GpuImage`]) and Adam per group
 //!   with SH DC / rest rates ([`step::encode_adam_groups`], as `train::step`).
 //!
@@ -87,22 +100,15 @@
 //! - PGSR's multi-view losses, [`multiview`] (`train::step::multi_view_losses`): the geometric
 //!   forward-backward reprojection term (neighbour-depth scatter by 64-bit fixed-point integer
 //!   atomics: deterministic) and the NCC term on homography-warped grey patches, the samples
-//!   drawn on the host from the trainer's generator (one mask read-back per step), and the
-//!   neighbour's parameter gradients added into the reference's.
+//!   drawn on the host from the trainer's generator (`scene::rng::Xoshiro256PlusPlus`, with
+//!   `splat::multiview::sample_pixels`: one mask read-back per step), and the neighbour's
+//!   parameter gradients added into the reference's.
 //!
 //! - Stage 2's small terms, [`stage2_terms`]: the mesh losses' surfel-side gradients added where
 //!   the render's alpha is at least 0.1, and the rotation freeze.
 //!
-//! - Stage 2's co-evolution terms, [`coevolution::GpuCoEvolution`] (`train::stage2::
-//!   coevolution::CoEvolution`): orientation statistics, proxy, raster, mesh losses and the
-//!   mesh-side backward into the surfels, rotation freeze.
-//!
-//! - The trainer's wgpu executor, [`backend::WgpuBackend`] (`train::Backend`): `train
-//!   --backend wgpu` runs every iteration of both stages here (render, L1 + SSIM with exposure,
-//!   single-view, multi-view, scale and mesh losses, backwards, density accumulators, Adam) with
-//!   the model resident; density control, the orientation refresh and the mesh-guided density
-//!   run on the host around a download and an upload, and so do the initial TSDF mesh, the final
-//!   mesh and the evaluation (the device TSDF integration is not wired into them yet).
+//! - Stage 2's co-evolution terms and the trainer's executor are composed from these in
+//!   `gpu-backend` (`gpu_backend::coevolution::GpuCoEvolution`, `gpu_backend::WgpuBackend`).
 
 pub mod adam;
 pub mod backward;

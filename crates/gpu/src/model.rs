@@ -6,7 +6,8 @@
 //!
 //! The host side is `splat::Surfels` plus plain [`ModelMoments`] mirroring the five
 //! `train::adam::Moments` of `train::Model` (same flat layouts: means 3, rotations 4,
-//! log-scales 3, opacity 1 and SH 48 values per surfel), so the kernels' tests need no trainer.
+//! log-scales 3, opacity 1 and SH 48 values per surfel), so the kernels' tests need no trainer;
+//! `gpu_backend::convert` copies a `train::Model`'s into them and back.
 
 use crate::buffers::{read_back, storage_from, storage_zeroed};
 use crate::context::GpuContext;

@@ -2,8 +2,9 @@
 //! header of `const NAME: type = value;` lines that [`crate::pipeline::ComputeKernel::new`]
 //! compiles in front of every kernel's source ([`crate::pipeline::KernelSpec::constants`]).
 //!
-//! Each value is the owner's constant itself: algorithm constants come from the CPU twin
-//! (`splat`, `mesh`, `train`), buffer layouts and workgroup sizes from the gpu module that
+//! Each value is the owner's constant itself: algorithm constants come from where the CPU twin
+//! reads them (`splat`, `mesh`, `scene`: a constant the trainer's CPU losses share with a kernel
+//! lives there too, below both), buffer layouts and workgroup sizes from the gpu module that
 //! dispatches and reads the kernel. A WGSL file declares none of them, so a shader that names a
 //! constant its kernel does not list, or one that restates it, fails to compile (and the parse
 //! test of every kernel in this module's tests).

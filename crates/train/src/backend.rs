@@ -6,10 +6,10 @@
 //! trainer then runs the density control that is due on the host.
 //!
 //! Two backends implement it: [`crate::cpu_backend::CpuBackend`] (this crate, the model is the
-//! host's `Model` itself) and the `gpu` crate's wgpu executor (the model resident on the device,
-//! moved across by [`Backend::upload`] / [`Backend::download`] only when the host needs it:
-//! density control, checkpoints, the end of a stage). A new loss term is one field of the plan
-//! and one kernel per backend.
+//! host's `Model` itself) and `gpu_backend::WgpuBackend`, the wgpu executor over the `gpu`
+//! kernels (the model resident on the device, moved across by [`Backend::upload`] /
+//! [`Backend::download`] only when the host needs it: density control, checkpoints, the end of
+//! a stage). A new loss term is one field of the plan and one kernel per backend.
 
 use crate::error::TrainError;
 use crate::model::Model;

@@ -1,6 +1,6 @@
 // Shared by multiview_geometric.wgsl and multiview_ncc.wgsl (prepended after common.wgsl and
 // workgroup_sum.wgsl): the per-pixel record of the geometric term, the layout of the scalars
-// buffer both passes write, and the pinhole helpers of `train::losses::multiview` (`Pinhole::ray`,
+// buffer both passes write, and the pinhole helpers of `splat::multiview` (`Pinhole::ray`,
 // `ViewPair::rotate`), operation for operation in f32 so GPU and CPU round alike wherever the
 // driver does not contract multiplies and adds.
 

@@ -5,7 +5,8 @@
 //! gradient into the render's upstream gradients (unless detached) and their mesh-side gradient
 //! back through the rasteriser, marching cubes, the Poisson solve and the point sampling into
 //! the surfel parameters. It also accumulates the orientation statistics and freezes the
-//! rotations for the first iterations. The wgpu twin is the `gpu` crate's `GpuCoEvolution`.
+//! rotations for the first iterations. The wgpu twin is
+//! `gpu_backend::coevolution::GpuCoEvolution`.
 
 use super::mesh_loss::{mesh_losses, MeshLossGrads, MeshLossInputs, MeshLossValues};
 use super::orientation::Orientation;
