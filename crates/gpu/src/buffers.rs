@@ -63,18 +63,18 @@ pub fn storage_zeroed<T: Pod>(
     }))
 }
 
-/// The 32-bit word every 4 bytes of a [`storage_output`] buffer hold in unit tests: a quiet NaN
-/// as f32 (it fails every tolerance, equality and finiteness check) and about 2^31 as u32 or
+/// The 32-bit word every 4 bytes of a [`storage_output`] buffer hold in kernel tests: a quiet
+/// NaN as f32 (it fails every tolerance, equality and finiteness check) and about 2^31 as u32 or
 /// i32 (no plausible index, count or offset, and not the `u32::MAX` "none" sentinel kernels
 /// write on purpose).
-#[cfg(test)]
-pub(crate) const POISON: u32 = 0x7FC0_DEAD;
+pub const POISON: u32 = 0x7FC0_DEAD;
 
 /// A storage buffer of `len` values of `T` that a kernel (or a copy) writes completely before
 /// anything reads it: an output or scratch whose initial value the algorithm never uses. Its
-/// contents are unspecified. In production they are zero (wgpu zero-initialises), but in unit
-/// tests every word is [`POISON`], so a cell a kernel forgets to write fails the test that reads
-/// it instead of passing as a plausible 0. Accumulators, counters and anything else that relies
+/// contents are unspecified. In production they are zero (wgpu zero-initialises), but on a
+/// kernel test's context (`testing::test_context`, this crate's tests and `gpu-backend`'s) every
+/// word is [`POISON`], so a cell a kernel forgets to write fails the test that reads it instead
+/// of passing as a plausible 0. Accumulators, counters and anything else that relies
 /// on starting at zero take [`storage_zeroed`].
 pub fn storage_output<T: Pod>(
     ctx: &GpuContext,
@@ -82,8 +82,7 @@ pub fn storage_output<T: Pod>(
     len: usize,
 ) -> Result<wgpu::Buffer, GpuError> {
     let buffer = storage_zeroed::<T>(ctx, what, len)?;
-    #[cfg(test)]
-    {
+    if ctx.poison_outputs {
         // Queued writes land before the next submission, so before any kernel sees the buffer.
         let words = vec![POISON; (buffer.size() / 4) as usize];
         ctx.queue

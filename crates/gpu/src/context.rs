@@ -18,6 +18,10 @@ pub struct GpuContext {
     pub info: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
     kernels: Mutex<HashMap<&'static str, Arc<ComputeKernel>>>,
+    /// Fill every [`crate::buffers::storage_output`] with [`crate::buffers::POISON`]: set by
+    /// [`testing::test_context`] only, so kernel tests (here and in `gpu-backend`) see a cell
+    /// no kernel wrote, while training gets wgpu's zeroed buffers without the extra writes.
+    pub(crate) poison_outputs: bool,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -62,6 +66,7 @@ impl GpuContext {
             info,
             limits,
             kernels: Mutex::new(HashMap::new()),
+            poison_outputs: false,
         })
     }
 
@@ -151,10 +156,12 @@ pub mod testing {
 
     /// A context on whatever adapter exists (lavapipe on machines without a GPU), or `None`
     /// after printing why the test skips. Only a missing adapter skips: any other failure
-    /// (a device request the adapter refuses) is a real error and panics.
+    /// (a device request the adapter refuses) is a real error and panics. Its output buffers
+    /// are poisoned ([`crate::buffers::storage_output`]).
     pub fn test_context() -> Option<GpuContext> {
         match GpuContext::new() {
-            Ok(ctx) => {
+            Ok(mut ctx) => {
+                ctx.poison_outputs = true;
                 eprintln!("gpu tests on {}", ctx.describe());
                 Some(ctx)
             }
