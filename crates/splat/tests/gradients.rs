@@ -262,7 +262,13 @@ fn depth_normal_into_reused_buffers_give_the_fresh_result() {
     let fresh = depth_normal(&depth, &camf).expect("dn");
     let fresh_grad = depth_normal_backward(&depth, &camf, &w).expect("backward");
     assert_eq!(normal.len(), fresh.len());
-    assert!(normal.iter().zip(&fresh).all(|(a, b)| a.to_bits() == b.to_bits()));
+    assert!(normal
+        .iter()
+        .zip(&fresh)
+        .all(|(a, b)| a.to_bits() == b.to_bits()));
     assert_eq!(grad.len(), fresh_grad.len());
-    assert!(grad.iter().zip(&fresh_grad).all(|(a, b)| a.to_bits() == b.to_bits()));
+    assert!(grad
+        .iter()
+        .zip(&fresh_grad)
+        .all(|(a, b)| a.to_bits() == b.to_bits()));
 }

@@ -6,20 +6,20 @@
 //! trainer then runs the density control that is due on the host.
 //!
 //! Two backends implement it: [`crate::cpu_backend::CpuBackend`] (this crate, the model is the
-//! host's `Model` itself) and the `gpu` crate's wgpu executor (the model resident on the device,
-//! moved across by [`Backend::upload`] / [`Backend::download`] only when the host needs it:
-//! density control, checkpoints, the end of a stage). A new loss term is one field of the plan
-//! and one kernel per backend.
+//! host's `Model` itself) and `gpu_backend::WgpuBackend`, the wgpu executor over the `gpu`
+//! kernels (the model resident on the device, moved across by [`Backend::upload`] /
+//! [`Backend::download`] only when the host needs it: density control, checkpoints, the end of
+//! a stage). A new loss term is one field of the plan and one kernel per backend.
 
 use crate::error::TrainError;
 use crate::model::Model;
-use crate::rng::Rng;
 use crate::stage2::coevolution::CoTimes;
 use crate::stage2::mesh_loss::MeshLossValues;
 use crate::stage2::MeshDepthLoss;
 use crate::step::{LearningRates, LossValues};
 use crate::trainer::PhaseTimes;
 use mesh::points::{SampleMode, UnitCube};
+use scene::rng::Xoshiro256PlusPlus;
 use splat::RenderSettings;
 
 /// Stage 2's proxy chain (`train::stage2::proxy::ProxyChain::new`'s arguments).
@@ -139,7 +139,7 @@ pub trait Backend {
         &mut self,
         plan: &StepPlan<'_>,
         model: &mut Model,
-        rng: &mut Rng,
+        rng: &mut Xoshiro256PlusPlus,
     ) -> Result<StepOutcome, TrainError>;
 
     /// Per surfel, how many pixels of the view `camera` it is the largest contributor of

@@ -6,15 +6,14 @@
 use crate::adam::{adam_step, log_linear_lr, AdamSettings};
 use crate::backend::MultiViewSettings;
 use crate::config::TrainConfig;
-use crate::losses::multiview::{
-    geometric_loss, grey_size, ncc_loss, sample_pixels, MultiViewError, MultiViewScratch,
-    NccInputs, ViewPair,
-};
+use crate::losses::multiview::{geometric_loss, ncc_loss, MultiViewScratch, NccInputs};
 use crate::losses::photometric::rgb_loss_exposed;
 use crate::losses::ssim::SsimScratch;
 use crate::losses::{depth_normal_loss, rgb_loss, scale_loss};
 use crate::model::Model;
-use crate::rng::Rng;
+use scene::rng::Xoshiro256PlusPlus;
+use splat::multiview::{grey_size, sample_pixels, MultiViewError, ViewPair};
+use splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
 use splat::{CameraF, RenderOutput, SurfelGrads, SH_COEFFS};
 
 /// Loss values of one iteration.
@@ -48,10 +47,6 @@ pub struct OutputGrads {
     /// The exposure-compensated render (empty without compensation).
     compensated: Vec<f32>,
 }
-
-/// Pixels with less accumulated opacity than this get no plane-depth gradient: the plane depth
-/// `D / -(N . r)` has a near-singular derivative where `N` is almost zero.
-pub const DEPTH_GRADIENT_MIN_ALPHA: f32 = 0.1;
 
 /// Photometric and single-view losses of `out` against the ground truth `gt` (HWC RGB), with
 /// `edge_weight` the single-view weight map of the view (see `losses::edge_weight`).
@@ -173,7 +168,7 @@ pub struct MultiViewInputs<'a> {
     pub neighbour: &'a scene::Camera,
     /// The neighbour's render (same settings as the reference's).
     pub neighbour_out: &'a RenderOutput,
-    /// Grey images of both views at `losses::multiview::grey_size(.., settings.ncc_scale)`.
+    /// Grey images of both views at `splat::multiview::grey_size(.., settings.ncc_scale)`.
     pub reference_grey: &'a [f32],
     pub neighbour_grey: &'a [f32],
 }
@@ -197,7 +192,7 @@ pub fn multi_view_losses(
     out: &RenderOutput,
     inputs: &MultiViewInputs<'_>,
     settings: &MultiViewSettings,
-    rng: &mut Rng,
+    rng: &mut Xoshiro256PlusPlus,
     grads: &mut OutputGrads,
     mv: &mut MultiViewGrads,
     values: &mut LossValues,

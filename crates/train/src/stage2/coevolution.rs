@@ -5,7 +5,8 @@
 //! gradient into the render's upstream gradients (unless detached) and their mesh-side gradient
 //! back through the rasteriser, marching cubes, the Poisson solve and the point sampling into
 //! the surfel parameters. It also accumulates the orientation statistics and freezes the
-//! rotations for the first iterations. The wgpu twin is the `gpu` crate's `GpuCoEvolution`.
+//! rotations for the first iterations. The wgpu twin is
+//! `gpu_backend::coevolution::GpuCoEvolution`.
 
 use super::mesh_loss::{mesh_losses, MeshLossGrads, MeshLossInputs, MeshLossValues};
 use super::orientation::Orientation;
@@ -22,7 +23,7 @@ use std::time::Instant;
 pub const MESH_NEAR: f64 = 0.01;
 /// Surfel-side depth gradients are dropped where the render's alpha is below this (as for the
 /// other depth losses: the plane depth is near-singular there).
-pub const MIN_ALPHA: f32 = crate::step::DEPTH_GRADIENT_MIN_ALPHA;
+pub const MIN_ALPHA: f32 = splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
 
 /// Seconds spent in each part of the co-evolution terms of one iteration.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
