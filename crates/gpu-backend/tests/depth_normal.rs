@@ -9,6 +9,7 @@ use gpu::depth_normal::*;
 use gpu::step::GpuImage;
 use gpu::test_scenes::{camera, random_surfels};
 use gpu::testing::test_context;
+use gpu::testing::{rel_err, to64};
 use scene::rng::SplitMix64;
 use splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
 use splat::CameraF;
@@ -17,22 +18,6 @@ use train::step::{image_losses, OutputGrads};
 use train::TrainConfig;
 
 const SCALE: f32 = 0.25;
-
-fn to64(v: &[f32]) -> Vec<f64> {
-    v.iter().map(|&x| f64::from(x)).collect()
-}
-
-/// `max |a - b| / max |b|`.
-fn rel_err(a: &[f32], b: &[f64]) -> f64 {
-    assert_eq!(a.len(), b.len());
-    assert!(a.iter().all(|x| x.is_finite()), "non-finite GPU values");
-    let top = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let err = a
-        .iter()
-        .zip(b)
-        .fold(0.0f64, |m, (x, y)| m.max((f64::from(*x) - y).abs()));
-    err / top.max(1e-30)
-}
 
 fn rel(a: f32, b: f64) -> f64 {
     (f64::from(a) - b).abs() / b.abs().max(1e-30)

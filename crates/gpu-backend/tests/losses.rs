@@ -4,28 +4,9 @@
 
 use gpu::context::GpuContext;
 use gpu::losses::*;
-use gpu::testing::test_context;
-use scene::rng::SplitMix64;
+use gpu::testing::{noisy_image_pair, test_context};
 
 const LAMBDA: f32 = 0.2;
-
-/// `gt` uniform in [0, 1], `render = gt + noise` (some values exactly equal, for ties).
-fn images(w: usize, h: usize, c: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
-    let mut rng = SplitMix64::new(seed);
-    let gt: Vec<f32> = (0..w * h * c).map(|_| rng.range_f32(0.0, 1.0)).collect();
-    let render = gt
-        .iter()
-        .enumerate()
-        .map(|(i, &g)| {
-            if i % 101 == 0 {
-                g
-            } else {
-                (g + rng.range_f32(-0.15, 0.15)).clamp(0.0, 1.0)
-            }
-        })
-        .collect();
-    (render, gt)
-}
 
 /// `(max |a - b| / max |b|)` over the gradient.
 fn grad_error(a: &[f32], b: &[f64]) -> f64 {
@@ -43,7 +24,7 @@ fn rel(a: f32, b: f64) -> f64 {
 
 /// Runs the GPU and both CPU precisions on one image pair, prints and checks the errors.
 fn compare(ctx: &GpuContext, w: usize, h: usize, c: usize, seed: u64, exposure: [f32; 2]) {
-    let (render, gt) = images(w, h, c, seed);
+    let (render, gt) = noisy_image_pair(w, h, c, seed);
     let n = render.len();
     let (gpu, ggrad) =
         rgb_loss_host(ctx, &render, &gt, w, h, c, LAMBDA, exposure).expect("gpu loss");

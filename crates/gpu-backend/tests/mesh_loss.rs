@@ -7,6 +7,7 @@ use gpu::buffers::storage_from;
 use gpu::depth_normal::RenderMaps;
 use gpu::mesh_loss::*;
 use gpu::testing::test_context;
+use gpu::testing::{rel_err, to64};
 use scene::rng::SplitMix64;
 use train::stage2::mesh_loss::{mesh_losses, MeshLossGrads, MeshLossInputs};
 use train::stage2::MeshDepthLoss;
@@ -56,22 +57,6 @@ fn random_case(n: usize, seed: u64) -> Case {
         mesh_depth,
         mesh_normal,
     }
-}
-
-fn to64(v: &[f32]) -> Vec<f64> {
-    v.iter().map(|&x| f64::from(x)).collect()
-}
-
-/// `max |a - b| / max |b|`.
-fn rel_err(a: &[f32], b: &[f64]) -> f64 {
-    assert_eq!(a.len(), b.len());
-    assert!(a.iter().all(|x| x.is_finite()), "non-finite GPU values");
-    let top = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let err = a
-        .iter()
-        .zip(b)
-        .fold(0.0f64, |m, (x, y)| m.max((f64::from(*x) - y).abs()));
-    err / top.max(1e-30)
 }
 
 fn cpu<T: splat::Real>(

@@ -172,4 +172,41 @@ pub mod testing {
             Err(e) => panic!("a wgpu adapter exists but the device failed: {e}"),
         }
     }
+
+    /// `v` in f64.
+    pub fn to64(v: &[f32]) -> Vec<f64> {
+        v.iter().map(|&x| f64::from(x)).collect()
+    }
+
+    /// `max |a - b| / max |b|` of a GPU result `a` against an f64 reference `b`; panics on a
+    /// length mismatch or a non-finite GPU value.
+    pub fn rel_err(a: &[f32], b: &[f64]) -> f64 {
+        assert_eq!(a.len(), b.len());
+        assert!(a.iter().all(|x| x.is_finite()), "non-finite GPU values");
+        let top = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let err = a
+            .iter()
+            .zip(b)
+            .fold(0.0f64, |m, (x, y)| m.max((f64::from(*x) - y).abs()));
+        err / top.max(1e-30)
+    }
+
+    /// An image pair `(render, gt)`: `gt` uniform in [0, 1], `render = gt + noise` clamped to
+    /// [0, 1], with every 101st value exactly equal (ties for L1's subgradient).
+    pub fn noisy_image_pair(w: usize, h: usize, c: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
+        let mut rng = scene::rng::SplitMix64::new(seed);
+        let gt: Vec<f32> = (0..w * h * c).map(|_| rng.range_f32(0.0, 1.0)).collect();
+        let render = gt
+            .iter()
+            .enumerate()
+            .map(|(i, &g)| {
+                if i % 101 == 0 {
+                    g
+                } else {
+                    (g + rng.range_f32(-0.15, 0.15)).clamp(0.0, 1.0)
+                }
+            })
+            .collect();
+        (render, gt)
+    }
 }

@@ -532,6 +532,7 @@ mod tests {
     use crate::buffers::storage_from;
     use crate::test_scenes::camera;
     use crate::testing::test_context;
+    use crate::testing::{rel_err, to64};
     use scene::rng::SplitMix64;
 
     /// [`depth_normal()`] of a host depth map (uploads, runs, reads back).
@@ -543,22 +544,6 @@ mod tests {
         let d = storage_from(ctx, "depth", depth)?;
         let out = depth_normal(ctx, &d, cam)?;
         read_back(ctx, "depth normal", &out, 3 * cam.width * cam.height)
-    }
-
-    fn to64(v: &[f32]) -> Vec<f64> {
-        v.iter().map(|&x| f64::from(x)).collect()
-    }
-
-    /// `max |a - b| / max |b|`.
-    fn rel_err(a: &[f32], b: &[f64]) -> f64 {
-        assert_eq!(a.len(), b.len());
-        assert!(a.iter().all(|x| x.is_finite()), "non-finite GPU values");
-        let top = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let err = a
-            .iter()
-            .zip(b)
-            .fold(0.0f64, |m, (x, y)| m.max((f64::from(*x) - y).abs()));
-        err / top.max(1e-30)
     }
 
     /// A random depth map: depth in [1, 3] with 10% zeros (the depth plane of `gpu-backend`'s

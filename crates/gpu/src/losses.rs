@@ -305,33 +305,14 @@ pub fn rgb_loss_host(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::test_context;
-    use scene::rng::SplitMix64;
+    use crate::testing::{noisy_image_pair, test_context};
 
     const LAMBDA: f32 = 0.2;
-
-    /// `gt` uniform in [0, 1], `render = gt + noise` (some values exactly equal, for ties).
-    fn images(w: usize, h: usize, c: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
-        let mut rng = SplitMix64::new(seed);
-        let gt: Vec<f32> = (0..w * h * c).map(|_| rng.range_f32(0.0, 1.0)).collect();
-        let render = gt
-            .iter()
-            .enumerate()
-            .map(|(i, &g)| {
-                if i % 101 == 0 {
-                    g
-                } else {
-                    (g + rng.range_f32(-0.15, 0.15)).clamp(0.0, 1.0)
-                }
-            })
-            .collect();
-        (render, gt)
-    }
 
     #[test]
     fn losses_of_identical_images_and_determinism() {
         let Some(ctx) = test_context() else { return };
-        let (render, gt) = images(40, 33, 3, 6);
+        let (render, gt) = noisy_image_pair(40, 33, 3, 6);
         let (same, _) = rgb_loss_host(&ctx, &gt, &gt, 40, 33, 3, LAMBDA, [0.0, 0.0]).expect("run");
         assert!(same.l1 == 0.0 && (same.ssim - 1.0).abs() < 1e-6 && same.total.abs() < 1e-6);
         let a = rgb_loss_host(&ctx, &render, &gt, 40, 33, 3, LAMBDA, [0.0, 0.0]).expect("run");

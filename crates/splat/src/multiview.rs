@@ -45,7 +45,8 @@ pub enum MultiViewError {
     },
 }
 
-fn check(name: &'static str, got: usize, expected: usize) -> Result<(), MultiViewError> {
+/// `Ok` when a buffer `name` has the `expected` length (the multi-view terms' size check).
+pub fn check_len(name: &'static str, got: usize, expected: usize) -> Result<(), MultiViewError> {
     if got == expected {
         Ok(())
     } else {
@@ -256,7 +257,7 @@ pub fn grey_image<T: Float + Send + Sync>(
     out_height: usize,
     out: &mut Vec<T>,
 ) -> Result<(), MultiViewError> {
-    check("rgb image", rgb.len(), 3 * width * height)?;
+    check_len("rgb image", rgb.len(), 3 * width * height)?;
     out.resize(out_width * out_height, T::zero());
     if width == 0 || height == 0 {
         return Ok(());

@@ -202,8 +202,8 @@ fn check_every_input_and_output(opacity_compensation: bool) {
     }
 }
 
-#[test]
-fn depth_normal_backward_matches_finite_differences() {
+/// The 12 x 9 camera of the depth-normal checks.
+fn depth_normal_camera() -> CameraF<f64> {
     let cam = common::look_at(
         glam::DVec3::new(0.0, -3.0, 0.5),
         glam::DVec3::ZERO,
@@ -211,7 +211,12 @@ fn depth_normal_backward_matches_finite_differences() {
         9,
         10.0,
     );
-    let camf = CameraF::<f64>::new(&cam);
+    CameraF::<f64>::new(&cam)
+}
+
+#[test]
+fn depth_normal_backward_matches_finite_differences() {
+    let camf = depth_normal_camera();
     let mut rng = SplitMix64::new(3);
     let depth: Vec<f64> = (0..12 * 9)
         .map(|p| 2.0 + 0.1 * (p % 12) as f64 + rng.range(-0.05, 0.05))
@@ -241,14 +246,7 @@ fn depth_normal_backward_matches_finite_differences() {
 
 #[test]
 fn depth_normal_into_reused_buffers_give_the_fresh_result() {
-    let cam = common::look_at(
-        glam::DVec3::new(0.0, -3.0, 0.5),
-        glam::DVec3::ZERO,
-        12,
-        9,
-        10.0,
-    );
-    let camf = CameraF::<f64>::new(&cam);
+    let camf = depth_normal_camera();
     let mut rng = SplitMix64::new(4);
     let depth: Vec<f64> = (0..12 * 9).map(|_| rng.range(1.5, 2.5)).collect();
     let w = weights(6, 3 * 12 * 9);

@@ -45,7 +45,7 @@
 use num_traits::Float;
 use rayon::prelude::*;
 use splat::multiview::{
-    GeoPixel, MultiViewError, PixelSample, ViewPair, MIN_NEIGHBOUR_Z, MIN_Z, NCC_EPS,
+    check_len, GeoPixel, MultiViewError, PixelSample, ViewPair, MIN_NEIGHBOUR_Z, MIN_Z, NCC_EPS,
     NCC_KEEP_BELOW, PATCH_EDGE, PATCH_POINTS, PATCH_RADIUS,
 };
 use splat::Real;
@@ -54,18 +54,6 @@ use splat::Real;
 pub const DEFAULT_MAX_ERROR: f64 = 1.0;
 /// PGSR's cap on the NCC samples per iteration.
 pub const DEFAULT_MAX_SAMPLES: usize = 102_400;
-
-fn check(name: &'static str, got: usize, expected: usize) -> Result<(), MultiViewError> {
-    if got == expected {
-        Ok(())
-    } else {
-        Err(MultiViewError::BufferSize {
-            name,
-            got,
-            expected,
-        })
-    }
-}
 
 fn c<T: Float>(v: f64) -> T {
     T::from(v).unwrap_or_else(T::nan)
@@ -181,10 +169,10 @@ pub fn geometric_loss<T: Real>(
 ) -> Result<GeometricLoss<T>, MultiViewError> {
     let (wr, hr) = (pair.reference.width, pair.reference.height);
     let nn = pair.neighbour.width * pair.neighbour.height;
-    check("reference depth", reference_depth.len(), wr * hr)?;
-    check("neighbour depth", neighbour_depth.len(), nn)?;
-    check("reference depth gradient", grad_reference.len(), wr * hr)?;
-    check("neighbour depth gradient", grad_neighbour.len(), nn)?;
+    check_len("reference depth", reference_depth.len(), wr * hr)?;
+    check_len("neighbour depth", neighbour_depth.len(), nn)?;
+    check_len("reference depth gradient", grad_reference.len(), wr * hr)?;
+    check_len("neighbour depth gradient", grad_neighbour.len(), nn)?;
     let _span = tracing::trace_span!("multiview_geometric").entered();
     pixels.resize(wr * hr, GeoPixel::default());
     pixels
@@ -422,20 +410,20 @@ pub fn ncc_loss<T: Real>(
     let (w, h) = (inputs.render_width, inputs.render_height);
     let pair = inputs.grey_pair;
     let (rp, np) = (&pair.reference, &pair.neighbour);
-    check(
+    check_len(
         "reference grey",
         inputs.reference_grey.len(),
         rp.width * rp.height,
     )?;
-    check(
+    check_len(
         "neighbour grey",
         inputs.neighbour_grey.len(),
         np.width * np.height,
     )?;
-    check("normal", inputs.normal.len(), 3 * w * h)?;
-    check("distance", inputs.distance.len(), w * h)?;
-    check("normal gradient", grad_normal.len(), 3 * w * h)?;
-    check("distance gradient", grad_distance.len(), w * h)?;
+    check_len("normal", inputs.normal.len(), 3 * w * h)?;
+    check_len("distance", inputs.distance.len(), w * h)?;
+    check_len("normal gradient", grad_normal.len(), 3 * w * h)?;
+    check_len("distance gradient", grad_distance.len(), w * h)?;
     if let Some(s) = samples.iter().find(|s| s.pixel as usize >= w * h) {
         return Err(MultiViewError::SampleOutOfRange {
             pixel: s.pixel as usize,
