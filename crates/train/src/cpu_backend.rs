@@ -280,15 +280,8 @@ impl Backend for CpuBackend {
     }
 
     fn start_mesh_loop(&mut self, setup: &MeshLoopSetup<'_>) -> Result<(), TrainError> {
-        let chain = ProxyChain::<f32>::new(
-            setup.res,
-            setup.sigma,
-            setup.cube,
-            setup.mode,
-            setup.min_opacity,
-            setup.prior,
-        )
-        .map_err(|e| TrainError::Mesh(format!("proxy mesh at R = {}: {e}", setup.res)))?;
+        let chain = ProxyChain::<f32>::from_setup(setup)
+            .map_err(|e| TrainError::Mesh(format!("proxy mesh at R = {}: {e}", setup.res)))?;
         self.co = Some(CoEvolution::new(chain, Orientation::new(0)));
         Ok(())
     }

@@ -413,22 +413,19 @@ pub fn ssim_backward_with<T: Float + Send + Sync>(
     // them.
     ensure(&mut scratch.partials, 3 * n);
     let [d1, d11, d12] = split::<T, 3>(&mut scratch.partials, n);
-    let rows: Vec<[&mut [T]; 3]> = d1
-        .chunks_mut(row)
-        .zip(d11.chunks_mut(row))
-        .zip(d12.chunks_mut(row))
-        .map(|((x, y), z)| [x, y, z])
-        .collect();
     scratch.row_sums.resize(height, 0.0);
     let moments = &scratch.moments[..];
     scratch
         .row_sums
         .par_iter_mut()
-        .zip(rows.into_par_iter())
+        .zip(d1.par_chunks_mut(row))
+        .zip(d11.par_chunks_mut(row))
+        .zip(d12.par_chunks_mut(row))
         .enumerate()
         .for_each_init(
             || vec![T::zero(); MOMENTS * row],
-            |m, (y, (sum, g))| {
+            |m, (y, (((sum, g1), g11), g12))| {
+                let g = [g1, g11, g12];
                 let args = (&w, moments, row, height, y, &mut m[..], (sum, g, inv_n));
                 scene::simd::run(OnLanes(args));
             },

@@ -527,15 +527,8 @@ pub fn run<'a>(
             s2.dpsr_res
         };
         let fin = setup(res);
-        let mut chain = ProxyChain::<f32>::new(
-            fin.res,
-            fin.sigma,
-            fin.cube,
-            fin.mode,
-            fin.min_opacity,
-            fin.prior,
-        )
-        .map_err(|err| TrainError::Mesh(format!("proxy mesh at R = {res}: {err}")))?;
+        let mut chain = ProxyChain::<f32>::from_setup(&fin)
+            .map_err(|err| TrainError::Mesh(format!("proxy mesh at R = {res}: {err}")))?;
         let built = chain
             .build(&proxy_inputs(trainer.model(), &orientation.signs))
             .map_err(|err| TrainError::Mesh(format!("final proxy mesh: {err}")))?;

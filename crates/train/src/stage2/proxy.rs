@@ -10,6 +10,7 @@
 //! in the unit cube (the solver's convention); the grid is padded with +0.5 (outside) so the
 //! proxy is closed. Opacities enter as logits (the sigmoid is differentiated here).
 
+use crate::backend::MeshLoopSetup;
 use mesh::dpsr::prior::surface_prior_keep;
 use mesh::dpsr::{DpsrError, DpsrSolver, PAD};
 use mesh::isosurface::{
@@ -82,6 +83,19 @@ fn sigmoid<T: Float>(x: T) -> T {
 impl<T: FftNum + Float> ProxyChain<T> {
     /// A chain at grid resolution `res` normalising with `cube`; `prior_vertices` (world, e.g.
     /// the initial mesh's) switch the surface prior on.
+    /// The chain a backend's mesh loop is set up with ([`MeshLoopSetup`]'s fields, as
+    /// [`Self::new`]).
+    pub fn from_setup(setup: &MeshLoopSetup<'_>) -> Result<Self, ProxyError> {
+        Self::new(
+            setup.res,
+            setup.sigma,
+            setup.cube,
+            setup.mode,
+            setup.min_opacity,
+            setup.prior,
+        )
+    }
+
     pub fn new(
         res: usize,
         sigma: f64,
