@@ -11,10 +11,7 @@
 //! them).
 
 use crate::coevolution::GpuCoEvolution;
-use crate::convert::{
-    adam_settings, density_stats, group_rates, model_moments, multi_view_settings,
-    set_density_stats, set_model_moments,
-};
+use crate::convert::{density_stats, model_moments, set_density_stats, set_model_moments};
 use gpu::backward::render_backward_device;
 use gpu::buffers::{read_back, storage_zeroed};
 use gpu::context::GpuContext;
@@ -26,11 +23,11 @@ use gpu::multiview::{add_parameter_grads, GpuGreyImage, GpuMultiViewLoss, MultiV
 use gpu::render::render;
 use gpu::step::{encode_adam_groups, GpuImage};
 use gpu::surfel_terms::{psnr_of, GpuDensityStats, GpuImageError, GpuScaleLoss};
+use mesh::supervision::MeshLossValues;
 use scene::rng::Xoshiro256PlusPlus;
 use splat::{CameraF, RenderSettings};
 use std::time::Instant;
 use train::backend::MeshLoopSetup;
-use train::stage2::mesh_loss::MeshLossValues;
 use train::step::LossValues;
 use train::{Backend, Model, StepOutcome, StepPlan, TrainError};
 
@@ -249,7 +246,7 @@ impl WgpuBackend {
                 reference_grey: grey(job.view)?,
                 neighbour_grey: grey(mv.view)?,
             };
-            let settings = multi_view_settings(&mv.settings);
+            let settings = mv.settings;
             let v = loss.run(ctx, &frames, &settings, rng, upstream)?;
             (geometric, ncc) = (v.geometric, v.ncc);
             has_depth = true;
@@ -317,8 +314,8 @@ impl WgpuBackend {
             &mut encoder,
             &res.model,
             &grads.grads,
-            &group_rates(&job.rates),
-            &adam_settings(&train::adam::AdamSettings::default()),
+            &job.rates.groups,
+            &splat::adam::AdamSettings::default(),
         )?;
         let f = 4u64;
         let report = &self.report;

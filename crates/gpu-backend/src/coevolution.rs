@@ -8,7 +8,6 @@
 //! packed gradients and apply the rotation freeze. The orientation's refresh and the mesh-guided
 //! density control stay on the host (the trainer downloads around them).
 
-use crate::convert::{mesh_depth_form, mesh_loss_values};
 use gpu::backward::{upstream_len, GpuSurfelGrads};
 use gpu::buffers::storage_zeroed;
 use gpu::context::GpuContext;
@@ -21,10 +20,10 @@ use gpu::proxy::GpuProxyChain;
 use gpu::raster::{rasterize_backward_device, rasterize_device, GpuRaster};
 use gpu::render::GpuFrame;
 use gpu::stage2_terms::{encode_masked_add, encode_zero_rotations};
+use mesh::supervision::MeshLossValues;
 use splat::CameraF;
 use train::backend::{MeshLoopSetup, MeshTerms};
 use train::stage2::coevolution::{MESH_NEAR, MIN_ALPHA};
-use train::stage2::mesh_loss::MeshLossValues;
 
 /// Mesh-loss scratch for one image size.
 struct LossScratch {
@@ -196,7 +195,7 @@ impl GpuCoEvolution {
         let s = self.scratch.as_ref().ok_or_else(|| missing("scratch"))?;
         let settings = MeshLossSettings {
             extent: terms.extent,
-            form: mesh_depth_form(terms.form),
+            form: terms.form,
             w_depth: terms.depth_weight,
             w_normal: terms.normal_weight,
         };
@@ -229,7 +228,7 @@ impl GpuCoEvolution {
             raster,
             camera: cam,
         });
-        Ok(mesh_loss_values(&v))
+        Ok(v)
     }
 
     /// After the render backward: the mesh-side gradient of the last active forward through the

@@ -11,11 +11,10 @@ use gpu::project::GpuSurfels;
 use gpu::testing::test_context;
 use gpu::GpuError;
 use gpu::{GpuContext, GpuFrame, GpuSurfelGrads};
-use gpu_backend::convert::multi_view_settings;
 use scene::rng::SplitMix64;
 use scene::rng::Xoshiro256PlusPlus;
 use scene::Camera;
-use splat::multiview::{grey_image, grey_size, sample_pixels, ViewPair};
+use splat::multiview::{grey_image, grey_size, sample_pixels, MultiViewSettings, ViewPair};
 use splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
 use splat::{CameraF, RenderOutput, RenderSettings, RenderState, SurfelGrads, Surfels};
 use train::losses::multiview::geometric_loss;
@@ -149,7 +148,7 @@ fn rel_err_where(a: &[f32], b: &[f64], keep: impl Fn(usize) -> bool) -> f64 {
 
 /// The geometric term of the trainer in f64 on the renders of `r` and `nb`: mask count,
 /// gated reference and neighbour depth gradients.
-fn geometric_f64(r: &View, nb: &View, s: &MultiViewLossSettings) -> (usize, Vec<f64>, Vec<f64>) {
+fn geometric_f64(r: &View, nb: &View, s: &MultiViewSettings) -> (usize, Vec<f64>, Vec<f64>) {
     let pair = ViewPair::<f64>::new(&r.camera, &nb.camera);
     let mut depth = vec![0.0; r.out.depth.len()];
     let mut neighbour = vec![0.0; nb.out.depth.len()];
@@ -252,7 +251,7 @@ fn multi_view_losses_match_the_trainer() {
         ),
     ];
     for (ref_size, nb_size, nb_centre, config, seed) in cases {
-        let settings = multi_view_settings(&config.multi_view_settings());
+        let settings = config.multi_view_settings();
         let ref_cam = look_at(
             "reference",
             DVec3::new(0.3, 0.2, 3.4),
@@ -472,7 +471,7 @@ fn views_without_overlap_give_zero_losses_and_leave_the_upstream_alone() {
     );
     let n = 64 * 48;
     let config = config(0.5, 0.5, 1.0, 10, 1.0);
-    let settings = multi_view_settings(&config.multi_view_settings());
+    let settings = config.multi_view_settings();
     let mut init_rng = SplitMix64::new(3);
     let initial: Vec<f32> = (0..upstream_len(n))
         .map(|_| init_rng.range_f32(-1.0, 1.0))
@@ -593,7 +592,7 @@ fn bad_inputs_are_errors_and_leave_the_generator_alone() {
         1.0,
     );
     let n = (w * h) as usize;
-    let settings = multi_view_settings(&config(0.5, 0.5, 1.0, 10, 1.0).multi_view_settings());
+    let settings = config(0.5, 0.5, 1.0, 10, 1.0).multi_view_settings();
     let upstream = storage_zeroed::<f32>(&ctx, "upstream", upstream_len(n)).expect("alloc");
     let mut rng = Xoshiro256PlusPlus::new(1);
     let mut loss =
@@ -614,7 +613,7 @@ fn bad_inputs_are_errors_and_leave_the_generator_alone() {
     );
     assert!(matches!(e, Err(GpuError::Invalid { .. })), "{e:?}");
     // Grey images of another scale than the settings'.
-    let half = MultiViewLossSettings {
+    let half = MultiViewSettings {
         ncc_scale: 0.5,
         ..settings
     };
@@ -622,7 +621,7 @@ fn bad_inputs_are_errors_and_leave_the_generator_alone() {
     assert!(matches!(e, Err(GpuError::Invalid { .. })), "{e:?}");
     assert_eq!(rng, Xoshiro256PlusPlus::new(1));
     // Without the NCC term the grey images are not used, as on the CPU.
-    let off = MultiViewLossSettings {
+    let off = MultiViewSettings {
         ncc_weight: 0.0,
         ..half
     };

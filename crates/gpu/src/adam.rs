@@ -1,4 +1,4 @@
-//! Adam on the GPU: the same step as `train::adam::adam_step` (torch semantics, bias correction
+//! Adam on the GPU: the same step as `splat::adam::adam_step` (torch semantics, bias correction
 //! computed on the host in f64, eps 1e-15 by default) over device buffers, so parameters and
 //! moments can stay on the device for the whole of training.
 
@@ -7,6 +7,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::ShaderConst;
+use splat::adam::AdamSettings;
 
 const WORKGROUP: u32 = 256;
 
@@ -51,25 +52,6 @@ impl AdamBuffers {
             v: crate::buffers::storage_zeroed::<f32>(ctx, "adam v", params.len())?,
             len: params.len(),
         })
-    }
-}
-
-/// Adam hyper-parameters (the fields of `train::adam::AdamSettings`: the executor passes the
-/// trainer's, `gpu_backend::convert::adam_settings`; the default, 3DGS's, is for direct use).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct AdamSettings {
-    pub beta1: f32,
-    pub beta2: f32,
-    pub eps: f32,
-}
-
-impl Default for AdamSettings {
-    fn default() -> Self {
-        Self {
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-15,
-        }
     }
 }
 

@@ -4,10 +4,11 @@
 //! Mesa's lavapipe.
 //!
 //! This crate sits below `train` and never imports it: the kernels take `splat`/`mesh`/`scene`
-//! types, flat slices and device buffers, and their own small settings structs (e.g.
-//! [`GroupRates`], [`multiview::MultiViewLossSettings`], [`mesh_loss::MeshLossSettings`]).
-//! Constants and host helpers a kernel shares with its CPU twin are defined once in the lowest
-//! crate both can import (`splat::multiview`, `splat::ssim_window`, `splat::plane_depth`,
+//! types, flat slices and device buffers, and the settings the trainer plans with, which live
+//! below both (`splat::adam::{AdamSettings, GroupRates}`, `splat::multiview::MultiViewSettings`,
+//! `mesh::supervision::MeshDepthLoss`). Constants and host helpers a kernel shares with its CPU
+//! twin are defined once in the lowest crate both can import (`splat::adam`,
+//! `splat::multiview`, `splat::ssim_window`, `splat::plane_depth`, `mesh::supervision`,
 //! `mesh::dpsr::PAD`, `scene::rng`) and reach the WGSL through a generated header
 //! ([`shader_constants`]). What composes the kernels into a training step, the trainer's wgpu
 //! executor (`train::Backend` for `train --backend wgpu`), is the `gpu-backend` crate above both,
@@ -19,7 +20,7 @@
 //! - [`GpuContext`]: adapter, device and queue (adapter limits), kernel cache; buffer upload and
 //!   read-back ([`buffers`]); compute pipelines with explicit layouts ([`pipeline`]), compiled
 //!   behind a header of the Rust constants they share ([`shader_constants`]).
-//! - [`adam::adam_step`]: `train::adam::adam_step`, with per-value learning-rate groups.
+//! - [`adam::adam_step`]: `splat::adam::adam_step`, with per-value learning-rate groups.
 //! - [`sort::sort_pairs`]: stable LSD radix sort (6-bit digits, O(1) ranking per pair) of (u32
 //!   or u64 key, u32 value) pairs, the (tile, depth) sort of `splat`'s tile binning;
 //!   [`scan::Scan`]: exclusive prefix sum.
@@ -73,7 +74,7 @@
 //!   visibility, and the backward to vertex positions summed in a fixed order (no float
 //!   atomics); the mesh can come straight from [`isosurface`] on the device.
 //!
-//! - The stage-2 mesh losses, [`mesh_loss`] (`train::stage2::mesh_loss`): depth (both forms)
+//! - The stage-2 mesh losses, [`mesh_loss`] (`mesh::supervision`): depth (both forms)
 //!   and normal terms over pixels where both depths are positive, gradients added into the
 //!   render backward's upstream planes and written for [`raster`]'s backward.
 //!
@@ -148,4 +149,4 @@ pub use context::{testing, GpuContext};
 pub use error::GpuError;
 pub use model::GpuModel;
 pub use render::{render, GpuFrame};
-pub use step::{GpuImage, GroupRates};
+pub use step::GpuImage;

@@ -1,7 +1,7 @@
-//! The mesh losses of stage 2 on the GPU, twin of `train::stage2::mesh_loss::mesh_losses`:
+//! The mesh losses of stage 2 on the GPU, twin of `mesh::supervision::mesh_losses`:
 //! between the surfel render and the proxy mesh rendered in the same view, on the pixels where
 //! both depths are positive,
-//! - depth, [`MeshDepthForm::Code`] `log(1 + |D_m - D_s| / E)` or [`MeshDepthForm::Paper`]
+//! - depth, [`MeshDepthLoss::Code`] `log(1 + |D_m - D_s| / E)` or [`MeshDepthLoss::Paper`]
 //!   `|log D_s - log D_m|`,
 //! - normal `1 - |<n_m, n_s / |n_s|>|` (camera space; pixels with a zero or non-finite surfel
 //!   normal count but add no normal term),
@@ -30,6 +30,7 @@ use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::raster::GpuRaster;
 use crate::shader_constants::ShaderConst;
+use mesh::supervision::{MeshDepthLoss, MeshLossValues};
 
 const WORKGROUP: u32 = 256;
 /// The `form` of the uniform.
@@ -70,32 +71,15 @@ pub(crate) static MESH_LOSS: KernelSpec = KernelSpec {
     ],
 };
 
-/// The form of the mesh depth loss (`train::stage2::MeshDepthLoss`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MeshDepthForm {
-    /// The authors' code: `log(1 + |D_m - D_s| / E)`.
-    Code,
-    /// The paper: `|log D_s - log D_m|`.
-    Paper,
-}
-
 /// The settings of one mesh-loss evaluation.
 #[derive(Clone, Copy, Debug)]
 pub struct MeshLossSettings {
     /// Scene extent E (code form).
     pub extent: f32,
-    pub form: MeshDepthForm,
+    pub form: MeshDepthLoss,
     /// Weights of the depth and normal terms in the gradients.
     pub w_depth: f32,
     pub w_normal: f32,
-}
-
-/// Values read back from [`GpuMeshLoss::result`] (unweighted, as the CPU's `MeshLossValues`).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct GpuMeshLossValues {
-    pub depth: f32,
-    pub normal: f32,
-    pub count: usize,
 }
 
 #[repr(C)]
@@ -196,8 +180,8 @@ impl GpuMeshLoss {
             grad_normal_at: at(NORMAL_PLANE * n)?,
             grad_depth_at: at(DEPTH_PLANE * n)?,
             form: match settings.form {
-                MeshDepthForm::Code => FORM_CODE,
-                MeshDepthForm::Paper => FORM_PAPER,
+                MeshDepthLoss::Code => FORM_CODE,
+                MeshDepthLoss::Paper => FORM_PAPER,
             },
             _pad0: 0,
             extent: settings.extent,
@@ -278,12 +262,13 @@ impl GpuMeshLoss {
         self.run(ctx, maps, &raster.depth, &raster.normal, settings, upstream)
     }
 
-    /// Reads the values of the last run back.
-    pub fn read(&self, ctx: &GpuContext) -> Result<GpuMeshLossValues, GpuError> {
+    /// Reads the values of the last run back: unweighted, with the count, as the CPU's
+    /// `mesh_losses` returns them.
+    pub fn read(&self, ctx: &GpuContext) -> Result<MeshLossValues, GpuError> {
         let r: Vec<f32> = read_back(ctx, "mesh loss result", &self.result, RESULT_LEN)?;
-        Ok(GpuMeshLossValues {
-            depth: r[0],
-            normal: r[1],
+        Ok(MeshLossValues {
+            depth: f64::from(r[0]),
+            normal: f64::from(r[1]),
             count: r[2] as usize,
         })
     }
@@ -316,14 +301,14 @@ mod tests {
         let loss = GpuMeshLoss::new(&ctx, 5, 2).expect("alloc");
         let settings = MeshLossSettings {
             extent: 1.0,
-            form: MeshDepthForm::Code,
+            form: MeshDepthLoss::Code,
             w_depth: 1.0,
             w_normal: 1.0,
         };
         let maps = RenderMaps::render_layout(&maps_buf, n);
         loss.run(&ctx, &maps, &md, &mn, &settings, &up)
             .expect("run");
-        assert_eq!(loss.read(&ctx).expect("read"), GpuMeshLossValues::default());
+        assert_eq!(loss.read(&ctx).expect("read"), MeshLossValues::default());
         let up1: Vec<f32> = read_back(&ctx, "upstream", &up, upstream_len(n)).expect("read");
         assert!(up1.iter().all(|&x| x == 0.0));
     }
@@ -346,7 +331,7 @@ mod tests {
         let maps = RenderMaps::render_layout(&planes, n);
         let settings = MeshLossSettings {
             extent: 1.0,
-            form: MeshDepthForm::Paper,
+            form: MeshDepthLoss::Paper,
             w_depth: 1.0,
             w_normal: 1.0,
         };

@@ -4,15 +4,16 @@
 //! `train::Model::step`. [`GpuModel::download`] and [`GpuModel::read_moments`] bring the state
 //! back.
 //!
-//! The host side is `splat::Surfels` plus plain [`ModelMoments`] mirroring the five
-//! `train::adam::Moments` of `train::Model` (same flat layouts: means 3, rotations 4,
-//! log-scales 3, opacity 1 and SH 48 values per surfel), so the kernels' tests need no trainer;
-//! `gpu_backend::convert` copies a `train::Model`'s into them and back.
+//! The host side is `splat::Surfels` plus [`ModelMoments`], the five `splat::adam::Moments` of
+//! `train::Model` (same flat layouts: means 3, rotations 4, log-scales 3, opacity 1 and SH 48
+//! values per surfel), so the kernels' tests need no trainer; `gpu_backend::convert` copies a
+//! `train::Model`'s into them and back.
 
 use crate::buffers::{read_back, storage_from, storage_zeroed};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::project::GpuSurfels;
+use splat::adam::Moments;
 use splat::{Surfels, SH_COEFFS};
 
 /// Values per surfel of each group, in [`GROUPS`] order.
@@ -37,37 +38,20 @@ pub const GROUPS: [Group; 5] = [
     Group::Sh,
 ];
 
-/// First and second Adam moments of one group (`train::adam::Moments`).
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct GroupMoments {
-    pub m: Vec<f32>,
-    pub v: Vec<f32>,
-}
-
-impl GroupMoments {
-    /// `len` zeros in both.
-    pub fn zeros(len: usize) -> Self {
-        Self {
-            m: vec![0.0; len],
-            v: vec![0.0; len],
-        }
-    }
-}
-
 /// The Adam moments of every group (the `*_moments` fields of `train::Model`).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ModelMoments {
-    pub means: GroupMoments,
-    pub rotations: GroupMoments,
-    pub log_scales: GroupMoments,
-    pub opacity: GroupMoments,
-    pub sh: GroupMoments,
+    pub means: Moments,
+    pub rotations: Moments,
+    pub log_scales: Moments,
+    pub opacity: Moments,
+    pub sh: Moments,
 }
 
 impl ModelMoments {
     /// Zero moments for `count` surfels.
     pub fn zeros(count: usize) -> Self {
-        let [a, b, c, d, e] = WIDTHS.map(|w| GroupMoments::zeros(w * count));
+        let [a, b, c, d, e] = WIDTHS.map(|w| Moments::zeros(w * count));
         Self {
             means: a,
             rotations: b,
@@ -77,7 +61,7 @@ impl ModelMoments {
         }
     }
 
-    fn groups(&self) -> [&GroupMoments; 5] {
+    fn groups(&self) -> [&Moments; 5] {
         [
             &self.means,
             &self.rotations,
@@ -190,7 +174,7 @@ impl GpuModel {
         let n = self.count();
         let mut out = Vec::with_capacity(GROUPS.len());
         for (width, d) in WIDTHS.iter().zip(&self.moments) {
-            out.push(GroupMoments {
+            out.push(Moments {
                 m: read_back(ctx, "adam m", &d.m, width * n)?,
                 v: read_back(ctx, "adam v", &d.v, width * n)?,
             });

@@ -59,8 +59,9 @@ use crate::render::GpuFrame;
 use crate::shader_constants::{ShaderConst, TILING};
 use scene::rng::Xoshiro256PlusPlus;
 use splat::multiview::{
-    grey_image, grey_size, sample_pixels, GeoPixel, Pinhole, PixelSample, ViewPair,
-    MIN_NEIGHBOUR_Z, MIN_Z, NCC_EPS, NCC_KEEP_BELOW, PATCH_EDGE, PATCH_POINTS, PATCH_RADIUS,
+    grey_image, grey_size, sample_pixels, GeoPixel, MultiViewSettings, Pinhole, PixelSample,
+    ViewPair, MIN_NEIGHBOUR_Z, MIN_Z, NCC_EPS, NCC_KEEP_BELOW, PATCH_EDGE, PATCH_POINTS,
+    PATCH_RADIUS,
 };
 use splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
 
@@ -335,24 +336,8 @@ impl GpuGreyImage {
     }
 }
 
-/// The settings of the multi-view losses for one step (the executor fills them from the
-/// trainer's plan, `gpu_backend::convert::multi_view_settings`).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct MultiViewLossSettings {
-    /// Weight of the geometric term (0: off).
-    pub geo_weight: f32,
-    /// Weight of the NCC term (0: off, no samples drawn).
-    pub ncc_weight: f32,
-    /// Forward-backward reprojection errors above this (pixels) are masked out.
-    pub max_error: f32,
-    /// NCC patches sampled per step.
-    pub max_samples: usize,
-    /// Scale of the grey images the NCC term compares (`splat::multiview::grey_size`).
-    pub ncc_scale: f64,
-}
-
 /// The two device renders of a step, their scene cameras (the renders' cameras) and the grey
-/// images of both views at [`MultiViewLossSettings::ncc_scale`].
+/// images of both views at [`MultiViewSettings::ncc_scale`].
 #[derive(Clone, Copy, Debug)]
 pub struct MultiViewFrames<'a> {
     pub reference: &'a GpuFrame,
@@ -526,7 +511,7 @@ impl GpuMultiViewLoss {
         &self,
         frames: &MultiViewFrames<'_>,
         pair: &ViewPair<f32>,
-        settings: &MultiViewLossSettings,
+        settings: &MultiViewSettings,
     ) -> Result<ViewPair<f32>, GpuError> {
         let (rw, rh) = self.reference_size;
         let (nw, nh) = self.neighbour_size;
@@ -561,7 +546,7 @@ impl GpuMultiViewLoss {
         ctx: &GpuContext,
         encoder: &mut wgpu::CommandEncoder,
         frames: &MultiViewFrames<'_>,
-        settings: &MultiViewLossSettings,
+        settings: &MultiViewSettings,
         reference_upstream: &wgpu::Buffer,
     ) -> Result<(), GpuError> {
         let pair = self.check_frames(frames, reference_upstream)?;
@@ -638,7 +623,7 @@ impl GpuMultiViewLoss {
     pub fn sample(
         &mut self,
         ctx: &GpuContext,
-        settings: &MultiViewLossSettings,
+        settings: &MultiViewSettings,
         rng: &mut Xoshiro256PlusPlus,
     ) -> Result<usize, GpuError> {
         self.chosen.clear();
@@ -696,7 +681,7 @@ impl GpuMultiViewLoss {
         ctx: &GpuContext,
         encoder: &mut wgpu::CommandEncoder,
         frames: &MultiViewFrames<'_>,
-        settings: &MultiViewLossSettings,
+        settings: &MultiViewSettings,
         reference_upstream: &wgpu::Buffer,
     ) -> Result<(), GpuError> {
         let pair = self.check_frames(frames, reference_upstream)?;
@@ -773,7 +758,7 @@ impl GpuMultiViewLoss {
         &mut self,
         ctx: &GpuContext,
         frames: &MultiViewFrames<'_>,
-        settings: &MultiViewLossSettings,
+        settings: &MultiViewSettings,
         rng: &mut Xoshiro256PlusPlus,
         reference_upstream: &wgpu::Buffer,
     ) -> Result<MultiViewValues, GpuError> {

@@ -2,15 +2,16 @@
 //! device ([`GpuImage`], uploaded once per view) and one Adam step of every parameter group at
 //! the step's learning rates ([`encode_adam_groups`], reading each group's gradient straight
 //! from the backward's packed per-surfel records, [`GradLayout::packed`]). The step itself is
-//! composed by the executor, `gpu_backend::WgpuBackend`, which fills [`GroupRates`] from the
-//! trainer's learning rates.
+//! composed by the executor, `gpu_backend::WgpuBackend`, which passes the trainer's
+//! `splat::adam::GroupRates`.
 
-use crate::adam::{encode_adam_step, AdamGroup, AdamLr, AdamSettings, GradLayout};
+use crate::adam::{encode_adam_step, AdamGroup, AdamLr, GradLayout};
 use crate::backward::{GRAD_OFFSETS, GRAD_STRIDE};
 use crate::buffers::storage_from;
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::model::{GpuModel, GROUPS, WIDTHS};
+use splat::adam::{AdamSettings, GroupRates};
 use splat::SH_COEFFS;
 
 /// A ground-truth image on the device: HWC RGB f32, uploaded once per view.
@@ -45,35 +46,21 @@ impl GpuImage {
     }
 }
 
-/// The learning rate of each parameter group for one step (`train::step::LearningRates`
-/// without the exposure rate).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct GroupRates {
-    pub position: f32,
-    pub sh_dc: f32,
-    pub sh_rest: f32,
-    pub opacity: f32,
-    pub scaling: f32,
-    pub rotation: f32,
-}
-
-impl GroupRates {
-    /// The rates of each group in [`GROUPS`] order, SH split into DC (the first 3 of each
-    /// surfel's 48 values) and rest, as `train::step::optimiser_step`.
-    fn per_group(&self) -> [AdamLr; 5] {
-        [
-            AdamLr::uniform(self.position),
-            AdamLr::uniform(self.rotation),
-            AdamLr::uniform(self.scaling),
-            AdamLr::uniform(self.opacity),
-            AdamLr {
-                head: self.sh_dc,
-                tail: self.sh_rest,
-                period: (3 * SH_COEFFS) as u32,
-                head_len: 3,
-            },
-        ]
-    }
+/// The rates of each group in [`GROUPS`] order, SH split into DC (the first 3 of each surfel's
+/// 48 values) and rest, as `train::step::optimiser_step`.
+fn per_group(rates: &GroupRates) -> [AdamLr; 5] {
+    [
+        AdamLr::uniform(rates.position),
+        AdamLr::uniform(rates.rotation),
+        AdamLr::uniform(rates.scaling),
+        AdamLr::uniform(rates.opacity),
+        AdamLr {
+            head: rates.sh_dc,
+            tail: rates.sh_rest,
+            period: (3 * SH_COEFFS) as u32,
+            head_len: 3,
+        },
+    ]
 }
 
 /// Records one Adam step of every group of `model` at `rates` with the hyper-parameters `adam`
@@ -88,7 +75,7 @@ pub fn encode_adam_groups(
     adam: &AdamSettings,
 ) -> Result<(), GpuError> {
     let n = model.count();
-    for (g, lr) in rates.per_group().into_iter().enumerate() {
+    for (g, lr) in per_group(rates).into_iter().enumerate() {
         let group = AdamGroup {
             params: model.params(GROUPS[g]),
             grads,

@@ -8,10 +8,12 @@
 //! [`depth_normal`] / [`depth_normal_backward`].
 //!
 //! Also here, below both the trainer and the wgpu kernels so that each is defined once: the
-//! two-view geometry, pixel sampling and grey images of the multi-view losses ([`multiview`]),
+//! optimiser's settings, rates and moments with its CPU step ([`adam`]), the two-view geometry,
+//! pixel sampling, grey images and settings of the multi-view losses ([`multiview`]),
 //! the SSIM window ([`ssim_window`]) and the plane depth's gradient gate
 //! ([`plane_depth::DEPTH_GRADIENT_MIN_ALPHA`]).
 
+pub mod adam;
 pub mod camera_f;
 mod composite;
 pub mod depth_normal;

@@ -3,7 +3,7 @@
 //! the renderer's pixel-index coordinates ([`Pinhole`], [`ViewPair`]), the per-pixel state of the
 //! geometric term that the NCC term samples from ([`GeoPixel`], [`sample_pixels`] with the
 //! trainer's generator), the grey images the NCC term compares ([`grey_size`], [`grey_image`]),
-//! and the constants of both terms. See `train::losses::multiview` for the terms themselves and
+//! the terms' settings ([`MultiViewSettings`]) and the constants of both terms. See `train::losses::multiview` for the terms themselves and
 //! their conventions.
 
 use crate::Real;
@@ -24,6 +24,22 @@ pub const PATCH_POINTS: usize = PATCH_EDGE * PATCH_EDGE;
 pub const NCC_EPS: f64 = 1e-8;
 /// Reprojections and warps with a camera z at or below this are rejected.
 pub const MIN_Z: f64 = 1e-6;
+
+/// The multi-view losses' weights and sampling for one step, as the trainer plans them and either
+/// executor evaluates them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MultiViewSettings {
+    /// Weight of the geometric term (0: off).
+    pub geo_weight: f32,
+    /// Weight of the NCC term (0: off, no samples drawn).
+    pub ncc_weight: f32,
+    /// Forward-backward reprojection errors above this (pixels) are masked out.
+    pub max_error: f32,
+    /// NCC patches sampled per step.
+    pub max_samples: usize,
+    /// Scale of the grey images the NCC term compares ([`grey_size`]).
+    pub ncc_scale: f64,
+}
 
 /// ITU-R 601 luma weights, as PIL's `convert('L')` that PGSR uses.
 const LUMA: [f64; 3] = [0.299, 0.587, 0.114];

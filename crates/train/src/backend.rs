@@ -14,12 +14,13 @@
 use crate::error::TrainError;
 use crate::model::Model;
 use crate::stage2::coevolution::CoTimes;
-use crate::stage2::mesh_loss::MeshLossValues;
-use crate::stage2::MeshDepthLoss;
 use crate::step::{LearningRates, LossValues};
 use crate::trainer::PhaseTimes;
 use mesh::points::{SampleMode, UnitCube};
+use mesh::supervision::MeshDepthLoss;
+use mesh::supervision::MeshLossValues;
 use scene::rng::Xoshiro256PlusPlus;
+use splat::multiview::MultiViewSettings;
 use splat::RenderSettings;
 
 /// Stage 2's proxy chain (`train::stage2::proxy::ProxyChain::new`'s arguments).
@@ -59,19 +60,6 @@ pub struct MultiViewPlan<'a> {
     pub camera: &'a scene::Camera,
     pub image: &'a [f32],
     pub settings: MultiViewSettings,
-}
-
-/// The multi-view losses' weights and sampling (PGSR's geometric and NCC terms).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct MultiViewSettings {
-    pub geo_weight: f32,
-    pub ncc_weight: f32,
-    /// Forward-backward reprojection errors above this (pixels) are masked out.
-    pub max_error: f32,
-    /// NCC patches sampled per step.
-    pub max_samples: usize,
-    /// Scale of the grey images the NCC term compares.
-    pub ncc_scale: f64,
 }
 
 /// One iteration, decided by the trainer for any backend.

@@ -9,13 +9,13 @@
 //! moments, each length-prefixed; empty with `--exposure` off). Version 1 files (no exposure)
 //! are still read, with an empty exposure.
 
-use crate::adam::Moments;
 use crate::config::TrainConfig;
 use crate::error::TrainError;
 use crate::exposure::Exposure;
 use crate::model::Model;
 use crate::trainer::TrainerState;
 use scene::rng::Xoshiro256PlusPlus;
+use splat::adam::Moments;
 use splat::{Surfels, SH_COEFFS};
 use std::path::Path;
 

@@ -498,8 +498,8 @@ impl Preset {
 
 impl TrainConfig {
     /// The multi-view losses' weights and sampling.
-    pub fn multi_view_settings(&self) -> crate::backend::MultiViewSettings {
-        crate::backend::MultiViewSettings {
+    pub fn multi_view_settings(&self) -> splat::multiview::MultiViewSettings {
+        splat::multiview::MultiViewSettings {
             geo_weight: self.multi_view_geo_weight as f32,
             ncc_weight: self.multi_view_ncc_weight as f32,
             max_error: self.multi_view_max_error as f32,

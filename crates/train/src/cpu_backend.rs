@@ -258,7 +258,7 @@ impl Backend for CpuBackend {
         }
 
         let t = Instant::now();
-        optimiser_step(model, grads, &plan.rates);
+        optimiser_step(model, grads, &plan.rates.groups);
         times.optimiser = t.elapsed().as_secs_f64();
         if plan.accumulate_density {
             accumulate_density_stats(model, &out, grads);

@@ -14,8 +14,8 @@
 //! Test views (the eval split) and the reported train PSNR are rendered without compensation:
 //! the exposure of an unseen image is unknown, and the metrics measure the surfels.
 
-use crate::adam::{adam_step, AdamSettings, Moments};
 use num_traits::Float;
+use splat::adam::{adam_step, AdamSettings, Moments};
 
 /// Learnt exposure of every training image, with its Adam state.
 #[derive(Clone, Debug, Default, PartialEq)]

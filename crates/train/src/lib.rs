@@ -5,7 +5,6 @@
 pub mod losses;
 
 pub use losses::{psnr, ssim};
-pub mod adam;
 pub mod backend;
 pub mod checkpoint;
 pub mod config;

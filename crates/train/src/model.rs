@@ -2,8 +2,8 @@
 //! densification accumulators. Rows are added and removed in every buffer at once, so the
 //! parameters, the moments and the accumulators can never disagree on the surfel count.
 
-use crate::adam::{retain_rows, Moments};
 use crate::error::TrainError;
+use splat::adam::{retain_rows, Moments};
 use splat::{Surfels, SH_COEFFS};
 
 /// Surfels plus everything the optimiser and the density control keep per surfel.

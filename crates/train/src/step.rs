@@ -1,10 +1,8 @@
 //! The pieces of one training iteration as plain functions, so the trainer, the benchmarks and
-//! a future GPU backend compose the same steps: losses of a rendered view with their gradients
+//! the CPU backend compose the same steps: losses of a rendered view with their gradients
 //! with respect to the render's outputs (and the view's exposure, when compensated), and the
 //! Adam update of every parameter group.
 
-use crate::adam::{adam_step, log_linear_lr, AdamSettings};
-use crate::backend::MultiViewSettings;
 use crate::config::TrainConfig;
 use crate::losses::multiview::{geometric_loss, ncc_loss, MultiViewScratch, NccInputs};
 use crate::losses::photometric::rgb_loss_exposed;
@@ -12,6 +10,8 @@ use crate::losses::ssim::SsimScratch;
 use crate::losses::{depth_normal_loss, rgb_loss, scale_loss};
 use crate::model::Model;
 use scene::rng::Xoshiro256PlusPlus;
+use splat::adam::{adam_step, log_linear_lr, AdamSettings, GroupRates};
+use splat::multiview::MultiViewSettings;
 use splat::multiview::{grey_size, sample_pixels, MultiViewError, ViewPair};
 use splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
 use splat::{CameraF, RenderOutput, SurfelGrads, SH_COEFFS};
@@ -307,15 +307,10 @@ pub fn add_scale_loss(
     ))
 }
 
-/// The learning rates of one iteration.
+/// The learning rates of one iteration: the surfel groups' and the per-image exposure's.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LearningRates {
-    pub position: f32,
-    pub sh_dc: f32,
-    pub sh_rest: f32,
-    pub opacity: f32,
-    pub scaling: f32,
-    pub rotation: f32,
+    pub groups: GroupRates,
     /// Per-image exposure `a`, `b`.
     pub exposure: f32,
 }
@@ -330,19 +325,21 @@ impl LearningRates {
             config.iterations,
         );
         Self {
-            position: position as f32,
-            sh_dc: config.sh_dc_lr as f32,
-            sh_rest: config.sh_rest_lr as f32,
-            opacity: config.opacity_lr as f32,
-            scaling: config.scaling_lr as f32,
-            rotation: config.rotation_lr as f32,
+            groups: GroupRates {
+                position: position as f32,
+                sh_dc: config.sh_dc_lr as f32,
+                sh_rest: config.sh_rest_lr as f32,
+                opacity: config.opacity_lr as f32,
+                scaling: config.scaling_lr as f32,
+                rotation: config.rotation_lr as f32,
+            },
             exposure: config.exposure_lr as f32,
         }
     }
 }
 
 /// One Adam step of every parameter group.
-pub fn optimiser_step(model: &mut Model, grads: &SurfelGrads, lr: &LearningRates) {
+pub fn optimiser_step(model: &mut Model, grads: &SurfelGrads, lr: &GroupRates) {
     model.step += 1;
     let step = model.step;
     let a = AdamSettings::default();

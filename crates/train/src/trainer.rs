@@ -44,7 +44,7 @@ pub struct StepReport {
     pub trimmed: usize,
     pub times: PhaseTimes,
     /// Stage 2's mesh losses (zero count when inactive or without a proxy).
-    pub mesh: crate::stage2::mesh_loss::MeshLossValues,
+    pub mesh: mesh::supervision::MeshLossValues,
     /// Seconds per part of stage 2's mesh terms (zero where the backend does not measure them).
     pub mesh_times: CoTimes,
     /// Faces of the proxy built in this step (0: none built).

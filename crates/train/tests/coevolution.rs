@@ -4,10 +4,11 @@
 
 use mesh::points::{SampleMode, UnitCube};
 use mesh::raster::{rasterize, shade, shade_backward, NO_FACE};
+use mesh::supervision::MeshDepthLoss;
+use mesh::supervision::{mesh_losses, MeshLossGrads, MeshLossInputs};
 use scene::rng::SplitMix64;
-use train::stage2::mesh_loss::{mesh_losses, MeshLossGrads, MeshLossInputs};
 use train::stage2::proxy::{ProxyChain, ProxyInputs};
-use train::stage2::{MeshDepthLoss, Stage2Config};
+use train::stage2::Stage2Config;
 use train::synthetic::{look_at, quaternion_from_z, sphere_chamfer, sphere_scene};
 use train::{warmup, RunOptions, TrainConfig};
 

@@ -8,7 +8,6 @@
 //! rotations for the first iterations. The wgpu twin is
 //! `gpu_backend::coevolution::GpuCoEvolution`.
 
-use super::mesh_loss::{mesh_losses, MeshLossGrads, MeshLossInputs, MeshLossValues};
 use super::orientation::Orientation;
 use super::proxy::{ProxyChain, ProxyGrads, ProxyInputs};
 use crate::backend::MeshTerms;
@@ -16,6 +15,7 @@ use crate::error::TrainError;
 use crate::model::Model;
 use crate::step::{LossValues, OutputGrads};
 use mesh::raster::{rasterize, rasterize_backward, RasterOutput};
+use mesh::supervision::{mesh_losses, MeshLossGrads, MeshLossInputs, MeshLossValues};
 use splat::RenderOutput;
 use std::time::Instant;
 

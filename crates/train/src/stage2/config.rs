@@ -5,16 +5,15 @@
 //! flags of `toposurfel train`, is written to `config.json` and is read back by `--resume`.
 //! Iterations here count from the start of stage 2.
 
+use mesh::supervision::MeshDepthLoss;
 use serde::{Deserialize, Serialize};
 
-/// The mesh depth loss form (ALGORITHM.md section 2).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum MeshDepthLoss {
-    /// The authors' code: `log(1 + |D_mesh - D_surfel| / E)`.
-    Code,
-    /// The paper: `|log D_surfel - log D_mesh|`.
-    Paper,
+/// `--mesh-depth-loss`: the forms' names with their descriptions in `--help` (the type lives in
+/// `mesh`, below the command line, so clap's derive cannot reach it).
+fn mesh_depth_loss_parser() -> impl clap::builder::TypedValueParser<Value = MeshDepthLoss> {
+    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+    let values = MeshDepthLoss::NAMES.map(|(_, name, help)| PossibleValue::new(name).help(help));
+    PossibleValuesParser::new(values).try_map(|name| name.parse::<MeshDepthLoss>())
 }
 
 /// Where the sign of each surfel normal used by DPSR comes from (section 6).
@@ -73,7 +72,7 @@ pub struct Stage2Config {
     #[arg(long, default_value_t = 0.05, help_heading = "Stage 2")]
     pub mesh_normal_weight: f64,
     /// Form of the mesh depth loss.
-    #[arg(long, value_enum, default_value_t = MeshDepthLoss::Code, help_heading = "Stage 2")]
+    #[arg(long, default_value_t = MeshDepthLoss::Code, value_parser = mesh_depth_loss_parser(), help_heading = "Stage 2")]
     pub mesh_depth_loss: MeshDepthLoss,
     /// The mesh losses reach the surfels only through the proxy mesh (not through their render).
     #[arg(long, help_heading = "Stage 2")]

@@ -25,12 +25,11 @@ pub mod checkpoint;
 pub mod coevolution;
 pub mod config;
 pub mod geo_density;
-pub mod mesh_loss;
 pub mod orientation;
 pub mod proxy;
 pub mod reinit;
 
-pub use config::{FinalMesh, Hybrid, MeshDepthLoss, NormalFlip, Stage2Config};
+pub use config::{FinalMesh, Hybrid, NormalFlip, Stage2Config};
 
 use crate::backend::{Backend, MeshLoopSetup, MeshTerms};
 use crate::config::TrainConfig;

@@ -141,8 +141,8 @@ impl Orientation {
 
     /// Keeps the rows with `keep[i]`.
     pub fn retain(&mut self, keep: &[bool]) {
-        crate::adam::retain_rows(&mut self.signs, 1, keep);
-        crate::adam::retain_rows(&mut self.view_acc, 1, keep);
+        splat::adam::retain_rows(&mut self.signs, 1, keep);
+        splat::adam::retain_rows(&mut self.view_acc, 1, keep);
     }
 
     /// Appends `k` rows with sign +1 and zero statistics.

@@ -1,10 +1,11 @@
-//! `gpu::adam::adam_step` against `train::adam::adam_step`, on lavapipe or the local GPU (moved
-//! from `gpu`'s unit tests: the references are `train`'s).
+//! `gpu::adam::adam_step` against its CPU twin `splat::adam::adam_step`, on lavapipe or the
+//! local GPU.
 
 use gpu::adam::*;
 use gpu::buffers::read_back;
 use gpu::testing::test_context;
 use scene::rng::SplitMix64;
+use splat::adam::{AdamSettings, Moments};
 
 fn max_rel(a: &[f32], b: &[f32]) -> f64 {
     a.iter()
@@ -22,12 +23,7 @@ fn adam_matches_the_cpu_step_on_random_values() {
     let n = 100_003;
     let mut rng = SplitMix64::new(7);
     let mut p: Vec<f32> = (0..n).map(|_| rng.range_f32(-2.0, 2.0)).collect();
-    let settings = train::adam::AdamSettings::default();
-    let gpu_settings = AdamSettings {
-        beta1: settings.beta1,
-        beta2: settings.beta2,
-        eps: settings.eps,
-    };
+    let settings = AdamSettings::default();
     // SH-like grouping: 3 of every 48 values at one rate, the rest at a twentieth of it.
     let lr = AdamLr {
         head: 2.5e-3,
@@ -37,7 +33,7 @@ fn adam_matches_the_cpu_step_on_random_values() {
     };
     let grads0: Vec<f32> = (0..n).map(|_| rng.range_f32(-1.0, 1.0)).collect();
     let bufs = AdamBuffers::new(&ctx, &p, &grads0).expect("upload");
-    let mut moments = train::adam::Moments::zeros(n);
+    let mut moments = Moments::zeros(n);
     let (mut worst_p, mut worst_m, mut worst_v) = (0.0f64, 0.0f64, 0.0f64);
     for step in 1..=5u64 {
         // Fresh gradients every step, some exactly zero (v = 0 exercises eps).
@@ -56,14 +52,14 @@ fn adam_matches_the_cpu_step_on_random_values() {
         };
         ctx.queue
             .write_buffer(&bufs.grads, 0, bytemuck::cast_slice(&g));
-        train::adam::adam_step(&mut p, &g, &mut moments, step, &settings, |i| {
+        splat::adam::adam_step(&mut p, &g, &mut moments, step, &settings, |i| {
             if i % 48 < 3 {
                 lr.head
             } else {
                 lr.tail
             }
         });
-        adam_step(&ctx, &bufs, step, &gpu_settings, lr).expect("gpu adam");
+        adam_step(&ctx, &bufs, step, &settings, lr).expect("gpu adam");
         let gp: Vec<f32> = read_back(&ctx, "p", &bufs.params, n).expect("read p");
         let gm: Vec<f32> = read_back(&ctx, "m", &bufs.m, n).expect("read m");
         let gv: Vec<f32> = read_back(&ctx, "v", &bufs.v, n).expect("read v");

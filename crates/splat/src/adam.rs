@@ -1,6 +1,9 @@
 //! Adam over flat parameter buffers (torch semantics, eps 1e-15 as 3DGS uses), with one step
 //! counter per parameter group for the bias correction. Rows appended by densification start
 //! with zero moments while the group's step counter continues, as 3DGS's optimiser surgery does.
+//!
+//! Here, below the trainer and the wgpu kernels, so that both step with the same settings,
+//! rates and moment types, and the device's Adam has its CPU twin ([`adam_step`]) in reach.
 
 use rayon::prelude::*;
 
@@ -55,6 +58,18 @@ pub fn retain_rows<T: Copy>(values: &mut Vec<T>, row: usize, keep: &[bool]) {
         }
     }
     values.truncate(w * row);
+}
+
+/// The learning rate of each surfel parameter group for one step (the trainer's per-image
+/// exposure rate is not a surfel group and stays beside it).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GroupRates {
+    pub position: f32,
+    pub sh_dc: f32,
+    pub sh_rest: f32,
+    pub opacity: f32,
+    pub scaling: f32,
+    pub rotation: f32,
 }
 
 /// Adam hyper-parameters shared by every group.

@@ -1,6 +1,8 @@
 //! The mesh losses of stage 2 (ALGORITHM.md section 2) between the surfel render and the proxy
 //! mesh rendered in the same view, with gradients for both sides, as plain kernels over per-pixel
 //! buffers, generic over the float type (f32 in training, f64 in the finite-difference tests).
+//! Here, below the trainer and the wgpu kernels, so that the CPU step and the device's twin
+//! (`gpu::mesh_loss`) share the form ([`MeshDepthLoss`]) and the value type they report.
 //!
 //! On pixels where both depths are positive (the mesh covers the pixel and the surfels have a
 //! depth there):
@@ -12,8 +14,66 @@
 //!
 //! `|x|` has derivative `sign(x)` with `sign(0) = 0`.
 
-use super::config::MeshDepthLoss;
 use num_traits::Float;
+use serde::{Deserialize, Serialize};
+
+/// The mesh depth loss form (ALGORITHM.md section 2). Written and read by its kebab-case name
+/// (`code`, `paper`: [`MeshDepthLoss::NAMES`]), in configurations and on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MeshDepthLoss {
+    /// The authors' code: `log(1 + |D_mesh - D_surfel| / E)`.
+    Code,
+    /// The paper: `|log D_surfel - log D_mesh|`.
+    Paper,
+}
+
+impl MeshDepthLoss {
+    /// Every form with its name and a one-line description, in declaration order.
+    pub const NAMES: [(MeshDepthLoss, &'static str, &'static str); 2] = [
+        (
+            MeshDepthLoss::Code,
+            "code",
+            "the authors' code: log(1 + |D_mesh - D_surfel| / E)",
+        ),
+        (
+            MeshDepthLoss::Paper,
+            "paper",
+            "the paper: |log D_surfel - log D_mesh|",
+        ),
+    ];
+
+    /// The form's name.
+    pub fn name(self) -> &'static str {
+        Self::NAMES
+            .iter()
+            .find(|(f, _, _)| *f == self)
+            .map_or("", |(_, n, _)| n)
+    }
+}
+
+impl std::fmt::Display for MeshDepthLoss {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A name that is no [`MeshDepthLoss`].
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[error("unknown mesh depth loss {0:?} (expected code or paper)")]
+pub struct UnknownMeshDepthLoss(pub String);
+
+impl std::str::FromStr for MeshDepthLoss {
+    type Err = UnknownMeshDepthLoss;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::NAMES
+            .iter()
+            .find(|(_, n, _)| *n == s)
+            .map(|(f, _, _)| *f)
+            .ok_or_else(|| UnknownMeshDepthLoss(s.to_string()))
+    }
+}
 
 /// Per-pixel inputs of the mesh losses (row-major, one entry per pixel).
 #[derive(Clone, Copy, Debug)]
@@ -126,6 +186,18 @@ pub fn mesh_losses<T: Float>(
 mod tests {
     use super::*;
     use scene::rng::Xoshiro256PlusPlus;
+
+    #[test]
+    fn depth_forms_parse_their_names_and_reject_others() {
+        for (form, name, _) in MeshDepthLoss::NAMES {
+            assert_eq!(form.to_string(), name);
+            assert_eq!(name.parse::<MeshDepthLoss>(), Ok(form));
+        }
+        assert_eq!(
+            "Paper".parse::<MeshDepthLoss>(),
+            Err(UnknownMeshDepthLoss("Paper".into()))
+        );
+    }
 
     fn total(i: &MeshLossInputs<'_, f64>, wd: f64, wn: f64) -> f64 {
         let v = mesh_losses(i, wd, wn, &mut MeshLossGrads::default());

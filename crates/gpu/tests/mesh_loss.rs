@@ -1,5 +1,5 @@
-//! `gpu::mesh_loss::GpuMeshLoss` against `train::stage2::mesh_loss::mesh_losses`, both depth forms,
-//! on lavapipe or the local GPU (moved from `gpu`'s unit tests: the references are `train`'s).
+//! `gpu::mesh_loss::GpuMeshLoss` against `mesh::supervision::mesh_losses`, both depth forms,
+//! on lavapipe or the local GPU.
 
 use gpu::backward::upstream_len;
 use gpu::buffers::read_back;
@@ -8,9 +8,8 @@ use gpu::depth_normal::RenderMaps;
 use gpu::mesh_loss::*;
 use gpu::testing::test_context;
 use gpu::testing::{rel_err, to64};
+use mesh::supervision::{mesh_losses, MeshDepthLoss, MeshLossGrads, MeshLossInputs};
 use scene::rng::SplitMix64;
-use train::stage2::mesh_loss::{mesh_losses, MeshLossGrads, MeshLossInputs};
-use train::stage2::MeshDepthLoss;
 
 /// Random maps of one view in the render's layout: surfel depth in [1, 3] and mesh depth
 /// in [1, 3] each with ~10% zeros, surfel normals in [-1, 1]^3 with a few zero, unit mesh
@@ -65,7 +64,7 @@ fn cpu<T: splat::Real>(
     extent: f32,
     form: MeshDepthLoss,
     w: (f32, f32),
-) -> (train::stage2::mesh_loss::MeshLossValues, MeshLossGrads<T>) {
+) -> (mesh::supervision::MeshLossValues, MeshLossGrads<T>) {
     let n = c.n;
     let v = |s: &[f32]| s.iter().map(|&x| conv(x)).collect::<Vec<T>>();
     let (ds, ns, dm) = (
@@ -88,11 +87,11 @@ fn cpu<T: splat::Real>(
 }
 
 #[test]
-fn mesh_losses_match_train_for_both_forms() {
+fn mesh_losses_match_the_cpu_for_both_forms() {
     let Some(ctx) = test_context() else { return };
     let (w, h) = (37usize, 23usize);
     let n = w * h;
-    for (form, seed) in [(MeshDepthForm::Code, 1u64), (MeshDepthForm::Paper, 2)] {
+    for (form, seed) in [(MeshDepthLoss::Code, 1u64), (MeshDepthLoss::Paper, 2)] {
         let c = random_case(n, seed);
         let settings = MeshLossSettings {
             extent: 2.5,
@@ -100,13 +99,9 @@ fn mesh_losses_match_train_for_both_forms() {
             w_depth: 0.7,
             w_normal: 0.3,
         };
-        let cpu_form = match form {
-            MeshDepthForm::Code => MeshDepthLoss::Code,
-            MeshDepthForm::Paper => MeshDepthLoss::Paper,
-        };
         let wts = (settings.w_depth, settings.w_normal);
-        let (v32, g32) = cpu(&c, |x| x, settings.extent, cpu_form, wts);
-        let (v64, g64) = cpu(&c, f64::from, settings.extent, cpu_form, wts);
+        let (v32, g32) = cpu(&c, |x| x, settings.extent, form, wts);
+        let (v64, g64) = cpu(&c, f64::from, settings.extent, form, wts);
         assert_eq!(v32.count, v64.count);
 
         let maps_buf = storage_from(&ctx, "planes", &c.planes).expect("upload");
@@ -127,7 +122,7 @@ fn mesh_losses_match_train_for_both_forms() {
         let up1: Vec<f32> = read_back(&ctx, "upstream", &up, upstream_len(n)).expect("read");
 
         assert_eq!(gv.count, v64.count, "{form:?} count");
-        let rel = |a: f32, b: f64| (f64::from(a) - b).abs() / b.abs().max(1e-30);
+        let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-30);
         let (ed, en) = (rel(gv.depth, v64.depth), rel(gv.normal, v64.normal));
         let (ed32, en32) = (rel(gv.depth, v32.depth), rel(gv.normal, v32.normal));
         // Other planes untouched, bit for bit.
