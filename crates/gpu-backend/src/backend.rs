@@ -1,23 +1,24 @@
 //! The trainer's wgpu executor, [`WgpuBackend`]: `train::Backend` over the `gpu` kernels, so
 //! `train --backend wgpu` runs every iteration of both stages on the GPU with the model, its
 //! Adam moments and the density accumulators resident there. It executes the trainer's
-//! `StepPlan` as `train::CpuBackend` does, in the same order: render; L1 (with the view's exposure) + SSIM, PGSR's
-//! single-view term; the multi-view losses against a neighbour render; stage 2's co-evolution
+//! `StepPlan` as `train::CpuBackend` does, in the same order: render; L1 (with the view's
+//! exposure) + SSIM, PGSR's single-view term, the mask loss; the multi-view losses against a neighbour render; stage 2's co-evolution
 //! terms ([`crate::coevolution`]); the render backward(s), the mesh-side chain, the scale loss,
 //! the density accumulators, Adam per group. Per step one small read-back of the loss values and
 //! PSNR (plus the multi-view mask and the mesh-loss values when those run). Ground truth, its
-//! edge weight and its grey image are uploaded once per view. Density control, the orientation
+//! edge weight, its grey image and its object mask are uploaded once per view. Density control, the orientation
 //! refresh and the mesh-guided density stay on the host (`train` downloads and re-uploads around
 //! them).
 
 use crate::coevolution::GpuCoEvolution;
 use crate::convert::{density_stats, model_moments, set_density_stats, set_model_moments};
 use gpu::backward::render_backward_device;
-use gpu::buffers::{read_back, storage_zeroed};
+use gpu::buffers::{read_back, storage_from, storage_zeroed};
 use gpu::context::GpuContext;
 use gpu::depth_normal::{GpuEdgeWeight, GpuImageLosses};
 use gpu::error::GpuError;
 use gpu::losses::RESULT_LEN;
+use gpu::mask_loss::GpuMaskLoss;
 use gpu::model::GpuModel;
 use gpu::multiview::{add_parameter_grads, GpuGreyImage, GpuMultiViewLoss, MultiViewFrames};
 use gpu::render::render;
@@ -32,10 +33,11 @@ use train::step::LossValues;
 use train::{Backend, Model, StepOutcome, StepPlan, TrainError};
 
 /// Offsets in the per-step report buffer: the RGB loss record, then the single-view loss, the
-/// scale loss and the image's summed squared error.
+/// scale loss, the image's summed squared error and the mask loss.
 const REPORT_SV: usize = RESULT_LEN;
 const REPORT_SCALE: usize = RESULT_LEN + 1;
 const REPORT_ERROR: usize = RESULT_LEN + 2;
+const REPORT_MASK: usize = RESULT_LEN + 3;
 const REPORT_LEN: usize = RESULT_LEN + 4;
 
 fn device_error(e: GpuError) -> TrainError {
@@ -49,6 +51,8 @@ struct DeviceView {
     /// Its grey image for the NCC term, at `grey_scale` (made on first use).
     grey: Option<GpuGreyImage>,
     grey_scale: f64,
+    /// Its object mask for the mask loss (uploaded on first use).
+    mask: Option<wgpu::Buffer>,
 }
 
 /// Scratch for one image size.
@@ -57,6 +61,7 @@ struct Sized {
     height: usize,
     losses: GpuImageLosses,
     error: GpuImageError,
+    mask: GpuMaskLoss,
 }
 
 /// The model on the device with what its steps need.
@@ -120,6 +125,7 @@ impl WgpuBackend {
                 weight,
                 grey: None,
                 grey_scale: 0.0,
+                mask: None,
             });
         }
         Ok(())
@@ -139,6 +145,16 @@ impl WgpuBackend {
             if d.grey.is_none() || d.grey_scale != scale {
                 d.grey = Some(GpuGreyImage::from_rgb(&self.ctx, image, w, h, scale)?);
                 d.grey_scale = scale;
+            }
+        }
+        Ok(())
+    }
+
+    /// Uploads view `v`'s mask on its first use (its image uploaded by [`Self::ensure_view`]).
+    fn ensure_mask(&mut self, v: usize, mask: &[f32]) -> Result<(), GpuError> {
+        if let Some(d) = self.views.get_mut(v).and_then(|d| d.as_mut()) {
+            if d.mask.is_none() {
+                d.mask = Some(storage_from(&self.ctx, "view mask", mask)?);
             }
         }
         Ok(())
@@ -172,6 +188,7 @@ impl WgpuBackend {
                 height: h,
                 losses: GpuImageLosses::new(&self.ctx, w, h)?,
                 error: GpuImageError::new(&self.ctx, 3 * w * h)?,
+                mask: GpuMaskLoss::new(&self.ctx, w * h)?,
             });
         }
         Ok(())
@@ -185,6 +202,9 @@ impl WgpuBackend {
         let camera = CameraF::<f32>::new(job.camera);
         let (w, h) = (camera.width, camera.height);
         self.ensure_view(job.view, job.image, w, h)?;
+        if let Some(m) = &job.mask {
+            self.ensure_mask(job.view, m.mask)?;
+        }
         self.ensure_sized(w, h)?;
         let neighbour_camera = job.multi_view.map(|mv| CameraF::<f32>::new(mv.camera));
         if let (Some(mv), Some(nc)) = (&job.multi_view, &neighbour_camera) {
@@ -217,6 +237,13 @@ impl WgpuBackend {
             job.exposure.unwrap_or([0.0; 2]),
             job.single_view_weight,
         )?;
+        if let Some(m) = &job.mask {
+            let mask = view.mask.as_ref().ok_or_else(|| missing("view mask"))?;
+            let planes = &frame.images.pixels;
+            sized
+                .mask
+                .encode(ctx, &mut encoder, planes, mask, m.weight, upstream)?;
+        }
         sized
             .error
             .encode(ctx, &mut encoder, &frame.images.pixels, &view.image.buffer)?;
@@ -332,13 +359,19 @@ impl WgpuBackend {
         }
         let at = REPORT_ERROR as u64 * f;
         encoder.copy_buffer_to_buffer(&sized.error.result, 0, report, at, f);
+        if job.mask.is_some() {
+            let at = REPORT_MASK as u64 * f;
+            encoder.copy_buffer_to_buffer(&sized.mask.result, 0, report, at, f);
+        }
         ctx.submit_and_wait("optimiser step", encoder)?;
 
         let r: Vec<f32> = read_back(ctx, "step report", report, REPORT_LEN)?;
         let (sv, scale) = (f64::from(r[REPORT_SV]), f64::from(r[REPORT_SCALE]));
+        let mask = f64::from(r[REPORT_MASK]);
         let mut total = f64::from(r[0])
             + f64::from(job.single_view_weight * r[REPORT_SV])
-            + f64::from(job.scale_loss_weight) * scale;
+            + f64::from(job.scale_loss_weight) * scale
+            + job.mask.map_or(0.0, |m| f64::from(m.weight) * mask);
         if let Some(mv) = &job.multi_view {
             total += f64::from(mv.settings.geo_weight) * geometric
                 + f64::from(mv.settings.ncc_weight) * ncc;
@@ -356,6 +389,7 @@ impl WgpuBackend {
                 single_view: sv,
                 geometric,
                 ncc,
+                mask,
             },
             psnr: psnr_of(r[REPORT_ERROR], 3 * w * h),
             d_exposure: if job.exposure.is_some() {

@@ -162,6 +162,53 @@ fn device_steps_with_the_multi_view_losses_follow_the_cpu_steps() {
 }
 
 #[test]
+fn device_steps_with_the_mask_loss_follow_the_cpu_steps() {
+    let Some(ctx) = test_context() else { return };
+    drop(ctx);
+    let (scene, _) = sphere_scene(8, 32, 300, 6);
+    assert!(scene.train.iter().all(|v| v.mask.is_some()));
+    // A heavy weight, so the mask's gradient moves the surfels visibly: a device step that
+    // dropped it would leave the later steps' losses apart from the CPU's.
+    let config = TrainConfig {
+        iterations: 16,
+        mask_loss_weight: 2.0,
+        densify_from: 100,
+        trim_interval: 0,
+        ..config()
+    };
+    let mut cpu = Trainer::new(&scene, config.clone()).expect("cpu trainer");
+    let device = WgpuBackend::open().expect("device");
+    let mut gpu = Trainer::new(&scene, config)
+        .expect("trainer")
+        .with_backend(device)
+        .expect("device trainer");
+    let (mut mask, mut total) = (0.0f64, 0.0f64);
+    let (mut first, mut last) = (0.0, 0.0);
+    while !cpu.finished() {
+        let a = cpu.step().expect("cpu step");
+        let b = gpu.step().expect("gpu step");
+        assert_eq!(a.view, b.view);
+        assert!(a.losses.mask > 0.0 && b.losses.mask > 0.0, "{a:?} {b:?}");
+        let rel = |x: f64, y: f64| (x - y).abs() / x.abs().max(1e-12);
+        mask = mask.max(rel(a.losses.mask, b.losses.mask));
+        total = total.max(rel(a.losses.total, b.losses.total));
+        if a.iteration == 1 {
+            first = a.losses.mask;
+        }
+        last = a.losses.mask;
+    }
+    eprintln!(
+        "mask loss {first:.4} -> {last:.4} over 16 steps; worst relative difference cpu/gpu: \
+         mask {mask:.2e}, total {total:.2e}"
+    );
+    assert!(
+        last < first,
+        "the mask loss did not fall: {first} -> {last}"
+    );
+    assert!(mask < 1e-4 && total < 1e-4, "{mask} {total}");
+}
+
+#[test]
 fn device_steps_with_exposure_follow_the_cpu_steps() {
     let Some(ctx) = test_context() else { return };
     drop(ctx);

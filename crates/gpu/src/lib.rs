@@ -74,6 +74,8 @@
 //!   visibility, and the backward to vertex positions summed in a fixed order (no float
 //!   atomics); the mesh can come straight from [`isosurface`] on the device.
 //!
+//! - The mask loss, [`mask_loss`] (`splat::mask_loss`): the cross-entropy of the render's
+//!   alpha against the view's mask, its gradient added into the upstream alpha plane.
 //! - The stage-2 mesh losses, [`mesh_loss`] (`mesh::supervision`): depth (both forms)
 //!   and normal terms over pixels where both depths are positive, gradients added into the
 //!   render backward's upstream planes and written for [`raster`]'s backward.
@@ -123,6 +125,7 @@ pub mod error;
 pub mod isosurface;
 pub mod isosurface_backward;
 pub mod losses;
+pub mod mask_loss;
 pub mod mesh_loss;
 pub mod model;
 pub mod multiview;

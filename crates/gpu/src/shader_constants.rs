@@ -184,6 +184,7 @@ mod tests {
             &crate::isosurface_backward::WORLD,
             &crate::isosurface_backward::FIELD,
             &crate::losses::SSIM_LOSS,
+            &crate::mask_loss::MASK_LOSS,
             &crate::mesh_loss::MESH_LOSS,
             &crate::multiview::GEOMETRIC,
             &crate::multiview::NCC,

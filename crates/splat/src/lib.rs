@@ -8,7 +8,8 @@
 //! [`depth_normal`] / [`depth_normal_backward`].
 //!
 //! Also here, below both the trainer and the wgpu kernels so that each is defined once: the
-//! optimiser's settings, rates and moments with its CPU step ([`adam`]), the two-view geometry,
+//! optimiser's settings, rates and moments with its CPU step ([`adam`]), the mask loss on the
+//! render's alpha ([`mask_loss`]), the two-view geometry,
 //! pixel sampling, grey images and settings of the multi-view losses ([`multiview`]),
 //! the SSIM window ([`ssim_window`]) and the plane depth's gradient gate
 //! ([`plane_depth::DEPTH_GRADIENT_MIN_ALPHA`]).
@@ -17,6 +18,7 @@ pub mod adam;
 pub mod camera_f;
 mod composite;
 pub mod depth_normal;
+pub mod mask_loss;
 pub mod multiview;
 pub mod params;
 pub mod plane_depth;

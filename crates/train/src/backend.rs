@@ -62,6 +62,14 @@ pub struct MultiViewPlan<'a> {
     pub settings: MultiViewSettings,
 }
 
+/// The mask loss of one step (`losses::mask`): the view's mask, one value in [0, 1] per pixel,
+/// and the term's weight.
+#[derive(Clone, Copy, Debug)]
+pub struct MaskTerm<'a> {
+    pub mask: &'a [f32],
+    pub weight: f32,
+}
+
 /// One iteration, decided by the trainer for any backend.
 #[derive(Clone, Copy, Debug)]
 pub struct StepPlan<'a> {
@@ -79,6 +87,8 @@ pub struct StepPlan<'a> {
     /// Weight of PGSR's single-view term, 0 when it is off at this iteration.
     pub single_view_weight: f32,
     pub scale_loss_weight: f32,
+    /// The mask loss against the view's object mask (`None`: off).
+    pub mask: Option<MaskTerm<'a>>,
     pub rates: LearningRates,
     /// Add this view's mean2D / AbsGS gradients and radii into the density accumulators.
     pub accumulate_density: bool,

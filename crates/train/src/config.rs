@@ -237,6 +237,11 @@ pub struct TrainConfig {
     /// Weight of the scale (flattening) loss.
     #[arg(long, default_value_t = 100.0, help_heading = "Losses")]
     pub scale_loss_weight: f64,
+    /// Weight of the mask loss (binary cross-entropy of the render's alpha against each view's
+    /// object mask; 0: off, as the paper trains). Needs a mask for every training view
+    /// (Blender alpha, DTU `mask/`).
+    #[arg(long, default_value_t = 0.0, help_heading = "Losses")]
+    pub mask_loss_weight: f64,
     /// Weight of the single-view depth-normal consistency loss.
     #[arg(long, default_value_t = 0.015, help_heading = "Losses")]
     pub single_view_weight: f64,
@@ -366,6 +371,7 @@ impl Default for TrainConfig {
             opacity_compensation: splat::RenderSettings::default().opacity_compensation,
             lambda_dssim: 0.2,
             scale_loss_weight: 100.0,
+            mask_loss_weight: 0.0,
             single_view_weight: 0.015,
             single_view_from: 7000,
             multi_view_geo_weight: 0.03,
@@ -574,6 +580,7 @@ impl TrainConfig {
             ("exposure-lr", self.exposure_lr),
             ("lambda-dssim", self.lambda_dssim),
             ("scale-loss-weight", self.scale_loss_weight),
+            ("mask-loss-weight", self.mask_loss_weight),
             ("single-view-weight", self.single_view_weight),
             ("multi-view-geo-weight", self.multi_view_geo_weight),
             ("multi-view-ncc-weight", self.multi_view_ncc_weight),

@@ -12,8 +12,8 @@ use crate::stage2::coevolution::CoEvolution;
 use crate::stage2::orientation::Orientation;
 use crate::stage2::proxy::ProxyChain;
 use crate::step::{
-    accumulate_density_stats, add_parameter_grads, add_scale_loss, image_losses, multi_view_losses,
-    optimiser_step, MultiViewGrads, MultiViewInputs, OutputGrads,
+    accumulate_density_stats, add_mask_loss, add_parameter_grads, add_scale_loss, image_losses,
+    multi_view_losses, optimiser_step, MultiViewGrads, MultiViewInputs, OutputGrads,
 };
 use scene::rng::Xoshiro256PlusPlus;
 use splat::multiview::{grey_image, grey_size};
@@ -136,6 +136,13 @@ impl Backend for CpuBackend {
             plan.exposure,
             &mut self.grads,
         )?;
+        add_mask_loss(
+            &out,
+            plan.mask.as_ref(),
+            &camera.name,
+            &mut self.grads,
+            &mut losses,
+        )?;
         outcome.psnr = psnr(&out.rgb, plan.image);
         times.losses = t.elapsed().as_secs_f64();
 
@@ -196,7 +203,7 @@ impl Backend for CpuBackend {
             d_normal: &self.grads.d_normal,
             d_depth: &self.grads.d_depth,
             d_distance: &self.grads.d_distance,
-            ..RenderGrads::default()
+            d_alpha: &self.grads.d_alpha,
         };
         let grads = &mut self.surfel_grads;
         splat::render_backward_into(

@@ -3,7 +3,9 @@
 //! with respect to the render's outputs (and the view's exposure, when compensated), and the
 //! Adam update of every parameter group.
 
+use crate::backend::MaskTerm;
 use crate::config::TrainConfig;
+use crate::error::TrainError;
 use crate::losses::multiview::{geometric_loss, ncc_loss, MultiViewScratch, NccInputs};
 use crate::losses::photometric::rgb_loss_exposed;
 use crate::losses::ssim::SsimScratch;
@@ -11,6 +13,7 @@ use crate::losses::{depth_normal_loss, rgb_loss, scale_loss};
 use crate::model::Model;
 use scene::rng::Xoshiro256PlusPlus;
 use splat::adam::{adam_step, log_linear_lr, AdamSettings, GroupRates};
+use splat::mask_loss::mask_loss;
 use splat::multiview::MultiViewSettings;
 use splat::multiview::{grey_size, sample_pixels, MultiViewError, ViewPair};
 use splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
@@ -28,6 +31,8 @@ pub struct LossValues {
     pub geometric: f64,
     /// Multi-view NCC loss (0 when off or without a neighbour).
     pub ncc: f64,
+    /// Mask loss (0 when off).
+    pub mask: f64,
 }
 
 /// Upstream gradients of the render outputs (empty = none), reused between iterations.
@@ -37,6 +42,8 @@ pub struct OutputGrads {
     pub d_normal: Vec<f32>,
     pub d_depth: Vec<f32>,
     pub d_distance: Vec<f32>,
+    /// Written by the mask loss only (empty when it is off).
+    pub d_alpha: Vec<f32>,
     /// Gradient of the view's exposure `[a, b]` (zero without exposure compensation).
     pub d_exposure: [f32; 2],
     ssim: SsimScratch<f32>,
@@ -305,6 +312,38 @@ pub fn add_scale_loss(
         weight as f32,
         &mut grads.log_scales,
     ))
+}
+
+/// The mask loss of `out` against `term`'s mask (`None`: off, `grads.d_alpha` left empty):
+/// `grads.d_alpha` gets `weight dL_mask/d alpha`, `losses` the value and its weighted share of the
+/// total. A mask of another size than the render is an error naming the view.
+pub fn add_mask_loss(
+    out: &RenderOutput,
+    term: Option<&MaskTerm<'_>>,
+    view: &str,
+    grads: &mut OutputGrads,
+    losses: &mut LossValues,
+) -> Result<(), TrainError> {
+    grads.d_alpha.clear();
+    let Some(term) = term else {
+        return Ok(());
+    };
+    if term.mask.len() != out.alpha.len() {
+        return Err(TrainError::Scene(format!(
+            "view '{view}': its mask has {} pixels, the render {}",
+            term.mask.len(),
+            out.alpha.len()
+        )));
+    }
+    let value = f64::from(mask_loss(
+        &out.alpha,
+        term.mask,
+        term.weight,
+        &mut grads.d_alpha,
+    ));
+    losses.mask = value;
+    losses.total += f64::from(term.weight) * value;
+    Ok(())
 }
 
 /// The learning rates of one iteration: the surfel groups' and the per-image exposure's.

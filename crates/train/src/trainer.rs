@@ -5,7 +5,7 @@
 //! [`StepPlan`], let the backend execute it, then step the view's learnt exposure (see
 //! [`crate::exposure`]) and run the density control that is due, on the host.
 
-use crate::backend::{Backend, MeshLoopSetup, MeshTerms, MultiViewPlan, StepPlan};
+use crate::backend::{Backend, MaskTerm, MeshLoopSetup, MeshTerms, MultiViewPlan, StepPlan};
 use crate::config::TrainConfig;
 use crate::cpu_backend::CpuBackend;
 use crate::density::{densify_and_prune, reset_opacity, trim_by_views, DensifyStats};
@@ -121,6 +121,18 @@ impl<'a> Trainer<'a> {
         config.validate()?;
         if scene.train.is_empty() {
             return Err(TrainError::Scene("no training views".into()));
+        }
+        if config.mask_loss_weight > 0.0 {
+            let unmasked = scene.train.iter().filter(|v| v.mask.is_none()).count();
+            if let Some(v) = scene.train.iter().find(|v| v.mask.is_none()) {
+                return Err(TrainError::Scene(format!(
+                    "--mask-loss-weight {} needs a mask for every training view; {unmasked} of {} \
+                     have none (the first: '{}')",
+                    config.mask_loss_weight,
+                    scene.train.len(),
+                    v.camera.name
+                )));
+            }
         }
         let mut rng = Xoshiro256PlusPlus::new(config.seed);
         let points = if scene.points.positions.is_empty() {
@@ -308,6 +320,20 @@ impl<'a> Trainer<'a> {
             None
         };
         let rates = LearningRates::at(c, iteration, extent);
+        let mask = if c.mask_loss_weight > 0.0 {
+            let m = view.mask.as_ref().ok_or_else(|| {
+                TrainError::Scene(format!(
+                    "view '{}' has no mask for --mask-loss-weight",
+                    view.camera.name
+                ))
+            })?;
+            Some(MaskTerm {
+                mask: &m.data,
+                weight: c.mask_loss_weight as f32,
+            })
+        } else {
+            None
+        };
         // The neighbour is drawn after the view, before the backend draws the NCC samples.
         let multi_view_on = iteration >= c.multi_view_from
             && (c.multi_view_geo_weight > 0.0 || c.multi_view_ncc_weight > 0.0)
@@ -339,6 +365,7 @@ impl<'a> Trainer<'a> {
                 0.0
             },
             scale_loss_weight: c.scale_loss_weight as f32,
+            mask,
             rates,
             accumulate_density: iteration < c.densify_until,
             mesh,

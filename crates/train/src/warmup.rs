@@ -274,7 +274,7 @@ fn run<'a>(
                 "iteration": r.iteration, "view": r.view, "loss": r.losses.total,
                 "l1": r.losses.l1, "ssim": r.losses.ssim, "scale": r.losses.scale,
                 "single_view": r.losses.single_view, "multi_view_geo": r.losses.geometric,
-                "multi_view_ncc": r.losses.ncc, "psnr": r.psnr, "surfels": r.surfels,
+                "multi_view_ncc": r.losses.ncc, "mask": r.losses.mask, "psnr": r.psnr, "surfels": r.surfels,
                 "densify": r.densify.map(|d| json!({"cloned": d.cloned, "split": d.split, "pruned": d.pruned})),
                 "trimmed": r.trimmed, "seconds": r.times,
             });

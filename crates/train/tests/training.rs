@@ -147,3 +147,47 @@ fn scenes_without_points_start_from_random_surfels() {
     let (scene, _) = sphere_scene(4, 16, 10, 3);
     assert!(Trainer::new(&scene, bad).is_err());
 }
+
+#[test]
+fn the_mask_loss_needs_masks_and_fits_the_alpha_to_them() {
+    let (scene, _) = sphere_scene(6, 32, 300, 4);
+    let config = TrainConfig {
+        mask_loss_weight: 1.0,
+        ..tiny_config(30)
+    };
+    let mut unmasked = scene.clone();
+    unmasked.train[2].mask = None;
+    let err = Trainer::new(&unmasked, config.clone())
+        .err()
+        .expect("a view without a mask is refused");
+    let text = err.to_string();
+    assert!(
+        text.contains("--mask-loss-weight") && text.contains("1 of 6"),
+        "{text}"
+    );
+
+    // With masks the term is reported and weighted into the total, and its gradient fits the
+    // alpha to the masks: against the same run with a negligible weight, its loss ends lower.
+    let scale_weight = config.scale_loss_weight;
+    let run = |weight: f64| {
+        let config = TrainConfig {
+            mask_loss_weight: weight,
+            ..config.clone()
+        };
+        let mut trainer = Trainer::new(&scene, config).expect("trainer");
+        (0..30)
+            .map(|_| trainer.step().expect("step").losses)
+            .collect::<Vec<_>>()
+    };
+    let (fitted, ignored) = (run(1.0), run(1e-9));
+    let first = &fitted[0];
+    let parts = first.l1 * 0.8 + (1.0 - first.ssim) * 0.2 + scale_weight * first.scale + first.mask;
+    assert!(
+        (first.total - parts).abs() < 1e-6 * first.total,
+        "{first:?}"
+    );
+    let tail = |r: &[train::step::LossValues]| r[20..].iter().map(|l| l.mask).sum::<f64>() / 10.0;
+    let (with, without) = (tail(&fitted), tail(&ignored));
+    eprintln!("mask loss over the last 10 steps: {with:.4} (weight 1) against {without:.4}");
+    assert!(with < 0.95 * without, "{with} vs {without}");
+}

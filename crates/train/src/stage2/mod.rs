@@ -484,7 +484,7 @@ pub fn run<'a>(
                 "stage": 2, "iteration": k, "view": r.view, "loss": r.losses.total,
                 "l1": r.losses.l1, "ssim": r.losses.ssim, "scale": r.losses.scale,
                 "single_view": r.losses.single_view, "multi_view_geo": r.losses.geometric,
-                "multi_view_ncc": r.losses.ncc, "mesh_depth": r.mesh.depth,
+                "multi_view_ncc": r.losses.ncc, "mask": r.losses.mask, "mesh_depth": r.mesh.depth,
                 "mesh_normal": r.mesh.normal, "mesh_pixels": r.mesh.count, "psnr": r.psnr,
                 "surfels": r.surfels, "proxy_faces": proxy_faces,
                 "densify": r.densify.map(|d| json!({"cloned": d.cloned, "split": d.split, "pruned": d.pruned})),
