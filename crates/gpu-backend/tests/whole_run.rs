@@ -63,6 +63,17 @@ fn run(
     (s, 0.5 * (acc + comp), seconds, dir)
 }
 
+/// Trainers of `config` on the CPU and on the device, for step-by-step comparisons.
+fn trainer_pair(scene: &scene::Scene, config: TrainConfig) -> (Trainer<'_>, Trainer<'_>) {
+    let cpu = Trainer::new(scene, config.clone()).expect("cpu trainer");
+    let device = WgpuBackend::open().expect("device");
+    let gpu = Trainer::new(scene, config)
+        .expect("trainer")
+        .with_backend(device)
+        .expect("device trainer");
+    (cpu, gpu)
+}
+
 #[test]
 fn a_warmup_on_wgpu_matches_the_cpu_run() {
     let Some(ctx) = test_context() else { return };
@@ -115,12 +126,7 @@ fn device_steps_with_the_multi_view_losses_follow_the_cpu_steps() {
         single_view_from: 0,
         ..config()
     };
-    let mut cpu = Trainer::new(&scene, config.clone()).expect("cpu trainer");
-    let device = WgpuBackend::open().expect("device");
-    let mut gpu = Trainer::new(&scene, config)
-        .expect("trainer")
-        .with_backend(device)
-        .expect("device trainer");
+    let (mut cpu, mut gpu) = trainer_pair(&scene, config);
     let (mut geo, mut ncc, mut total) = (Vec::new(), Vec::new(), 0.0f64);
     while !cpu.finished() {
         let a = cpu.step().expect("cpu step");
@@ -176,12 +182,7 @@ fn device_steps_with_the_mask_loss_follow_the_cpu_steps() {
         trim_interval: 0,
         ..config()
     };
-    let mut cpu = Trainer::new(&scene, config.clone()).expect("cpu trainer");
-    let device = WgpuBackend::open().expect("device");
-    let mut gpu = Trainer::new(&scene, config)
-        .expect("trainer")
-        .with_backend(device)
-        .expect("device trainer");
+    let (mut cpu, mut gpu) = trainer_pair(&scene, config);
     let (mut mask, mut total) = (0.0f64, 0.0f64);
     let (mut first, mut last) = (0.0, 0.0);
     while !cpu.finished() {
@@ -222,12 +223,7 @@ fn device_steps_with_exposure_follow_the_cpu_steps() {
         single_view_from: 10,
         ..config()
     };
-    let mut cpu = Trainer::new(&scene, config.clone()).expect("cpu trainer");
-    let device = WgpuBackend::open().expect("device");
-    let mut gpu = Trainer::new(&scene, config)
-        .expect("trainer")
-        .with_backend(device)
-        .expect("device trainer");
+    let (mut cpu, mut gpu) = trainer_pair(&scene, config);
     let mut worst = 0.0f64;
     while !cpu.finished() {
         let a = cpu.step().expect("cpu step");
