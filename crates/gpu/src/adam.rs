@@ -7,6 +7,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::ShaderConst;
+use crate::wgsl_types::shader_struct;
 
 const WORKGROUP: u32 = 256;
 
@@ -16,7 +17,7 @@ pub(crate) static ADAM: KernelSpec = KernelSpec {
     source: include_str!("shaders/adam.wgsl"),
     entry_points: &["adam_step"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageReadWrite,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -132,25 +133,22 @@ impl GradLayout {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    len: u32,
-    period: u32,
-    head_len: u32,
-    _pad: u32,
-    lr_head: f32,
-    lr_tail: f32,
-    step_scale: f32,
-    sqrt_bc2: f32,
-    beta1: f32,
-    beta2: f32,
-    eps: f32,
-    _pad2: f32,
-    g_width: u32,
-    g_stride: u32,
-    g_offset: u32,
-    _pad3: u32,
+shader_struct! {
+    pub(crate) struct Params {
+        len: u32,
+        period: u32,
+        head_len: u32,
+        lr_head: f32,
+        lr_tail: f32,
+        step_scale: f32,
+        sqrt_bc2: f32,
+        beta1: f32,
+        beta2: f32,
+        eps: f32,
+        g_width: u32,
+        g_stride: u32,
+        g_offset: u32,
+    }
 }
 
 /// The device buffers of one Adam update: `len` values with their moments, and the gradients
@@ -231,7 +229,6 @@ pub fn encode_adam_step(
         len,
         period: lr.period,
         head_len: lr.head_len,
-        _pad: 0,
         lr_head: lr.head,
         lr_tail: lr.tail,
         step_scale: (1.0 / bc1) as f32,
@@ -239,14 +236,12 @@ pub fn encode_adam_step(
         beta1: settings.beta1,
         beta2: settings.beta2,
         eps: settings.eps,
-        _pad2: 0.0,
         g_width: layout.width,
         g_stride: layout.stride,
         g_offset: layout.offset,
-        _pad3: 0,
     };
     let kernel = ctx.kernel(&ADAM)?;
-    let uniform = uniform_from(ctx, "adam params", &params);
+    let uniform = uniform_from(ctx, "adam params", &params)?;
     let bind = kernel.bind(
         ctx,
         &[&uniform, group.params, group.grads, group.m, group.v],

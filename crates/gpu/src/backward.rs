@@ -27,11 +27,12 @@ use crate::composite::{ALPHA_PLANE, DEPTH_PLANE, DISTANCE_PLANE, NORMAL_PLANE};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
-use crate::project::{camera_params, image_dims, GpuSurfels};
+use crate::project::{camera_params, image_dims, CameraParams, GpuSurfels};
 use crate::render::GpuFrame;
 use crate::shader_constants::{
     ShaderConst, COMPOSITING, GRAD_LAYOUT, IMAGE_PLANES, SH_BASIS, TILING,
 };
+use crate::wgsl_types::{shader_struct, Vec4};
 use splat::{RenderGrads, SurfelGrads, SH_COEFFS};
 
 const WORKGROUP: u32 = 256;
@@ -61,7 +62,7 @@ pub(crate) static COMPOSITE_BACKWARD: KernelSpec = KernelSpec {
     ),
     entry_points: &["composite_backward"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<CompositeParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -81,7 +82,7 @@ pub(crate) static SURFEL_REDUCE: KernelSpec = KernelSpec {
     source: include_str!("shaders/surfel_reduce.wgsl"),
     entry_points: &["reduce"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<ReduceParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -109,7 +110,7 @@ pub(crate) static PROJECT_BACKWARD: KernelSpec = KernelSpec {
     ),
     entry_points: &["project_backward"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<CameraParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -121,31 +122,30 @@ pub(crate) static PROJECT_BACKWARD: KernelSpec = KernelSpec {
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct CompositeParams {
-    background: [f32; 4],
-    fx: f32,
-    fy: f32,
-    px: f32,
-    py: f32,
-    width: u32,
-    height: u32,
-    tiles_x: u32,
-    tiles_y: u32,
-    has_depth: u32,
-    tile_begin: u32,
-    tile_end: u32,
-    isect_begin: u32,
+shader_struct! {
+    pub(crate) struct CompositeParams {
+        background: Vec4,
+        fx: f32,
+        fy: f32,
+        px: f32,
+        py: f32,
+        width: u32,
+        height: u32,
+        tiles_x: u32,
+        tiles_y: u32,
+        has_depth: u32,
+        tile_begin: u32,
+        tile_end: u32,
+        isect_begin: u32,
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct ReduceParams {
-    count: u32,
-    isect_begin: u32,
-    isect_end: u32,
-    _pad: u32,
+shader_struct! {
+    pub(crate) struct ReduceParams {
+        count: u32,
+        isect_begin: u32,
+        isect_end: u32,
+    }
 }
 
 /// Parameter gradients of one backward pass, on the device.
@@ -373,7 +373,7 @@ pub(crate) fn render_backward_chunked(
             ctx,
             "composite_backward params",
             &CompositeParams {
-                background: [bg[0], bg[1], bg[2], 0.0],
+                background: Vec4([bg[0], bg[1], bg[2], 0.0]),
                 fx: cam.fx,
                 fy: cam.fy,
                 px: cam.px,
@@ -387,7 +387,7 @@ pub(crate) fn render_backward_chunked(
                 tile_end: chunk.tiles.1,
                 isect_begin: chunk.isects.0,
             },
-        );
+        )?;
         let composite_bind = composite.bind(
             ctx,
             &[
@@ -408,9 +408,8 @@ pub(crate) fn render_backward_chunked(
                 count,
                 isect_begin: chunk.isects.0,
                 isect_end: chunk.isects.1,
-                _pad: 0,
             },
-        );
+        )?;
         let reduce_bind = reduce.bind(
             ctx,
             &[
@@ -429,7 +428,7 @@ pub(crate) fn render_backward_chunked(
         ctx,
         "project_backward params",
         &camera_params(cam, settings, count)?,
-    );
+    )?;
     let project_bind = project.bind(
         ctx,
         &[

@@ -18,6 +18,7 @@ use crate::project::GpuSplats;
 use crate::scan::Scan;
 use crate::shader_constants::{ShaderConst, TILING};
 use crate::sort::{sort_pairs, tile_depth_key};
+use crate::wgsl_types::shader_struct;
 use splat::project::Splat;
 use splat::tiles::TileBins;
 use splat::TILE;
@@ -33,7 +34,7 @@ pub(crate) static BINS: KernelSpec = KernelSpec {
     ),
     entry_points: &["count_tiles", "emit", "tile_ranges", "gather"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageReadWrite,
         Binding::StorageRead,
@@ -44,15 +45,14 @@ pub(crate) static BINS: KernelSpec = KernelSpec {
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    count: u32,
-    tiles_x: u32,
-    tiles_y: u32,
-    total: u32,
-    n_tiles: u32,
-    _pad: [u32; 3],
+shader_struct! {
+    pub(crate) struct Params {
+        count: u32,
+        tiles_x: u32,
+        tiles_y: u32,
+        total: u32,
+        n_tiles: u32,
+    }
 }
 
 /// The sorted (tile, surfel) intersection list on the device, [`TileBins`]' layout.
@@ -188,7 +188,6 @@ pub fn bin_splats(
         tiles_y,
         total,
         n_tiles,
-        _pad: [0; 3],
     };
     let counts = storage_output::<u32>(ctx, "tile counts", splats.count)?;
     let offsets = storage_output::<u32>(ctx, "isect offsets", splats.count)?;
@@ -201,7 +200,7 @@ pub fn bin_splats(
         storage_zeroed::<u32>(ctx, "bins placeholder", 1)?,
         storage_zeroed::<u32>(ctx, "bins placeholder", 1)?,
     ];
-    let uniform = uniform_from(ctx, "bins params", &params(0));
+    let uniform = uniform_from(ctx, "bins params", &params(0))?;
     let bind = kernel.bind(
         ctx,
         &[
@@ -243,7 +242,7 @@ pub fn bin_splats(
         storage_output::<u32>(ctx, "isect_from_tile", n_tiles as usize + 1)?
     };
     let isect_from_slot = storage_output::<u32>(ctx, "isect_from_slot", total as usize)?;
-    let uniform = uniform_from(ctx, "bins params", &params(total));
+    let uniform = uniform_from(ctx, "bins params", &params(total))?;
     let bind = kernel.bind(
         ctx,
         &[

@@ -8,6 +8,8 @@
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use bytemuck::Pod;
+use encase::internal::WriteInto;
+use encase::{ShaderSize, ShaderType};
 
 /// Usage of every storage buffer made here.
 pub const STORAGE_USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
@@ -91,17 +93,39 @@ pub fn storage_output<T: Pod>(
     Ok(buffer)
 }
 
-/// A uniform buffer holding one `value` (a `#[repr(C)]` struct laid out as the WGSL struct).
-pub fn uniform_from<T: Pod>(ctx: &GpuContext, what: &'static str, value: &T) -> wgpu::Buffer {
-    let bytes = bytemuck::bytes_of(value);
-    let buffer = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+/// `value` laid out as its WGSL struct, by WGSL's uniform layout rules (encase's), for a
+/// uniform buffer: [`uniform_from`], or a `queue.write_buffer` into one made earlier.
+pub fn uniform_bytes<T: ShaderType + WriteInto>(value: &T) -> Result<Vec<u8>, GpuError> {
+    let mut bytes = encase::UniformBuffer::new(Vec::<u8>::new());
+    bytes.write(value)?;
+    Ok(bytes.into_inner())
+}
+
+/// A uniform buffer holding one `value` (the host twin of the shader's uniform struct).
+pub fn uniform_from<T: ShaderSize + WriteInto>(
+    ctx: &GpuContext,
+    what: &'static str,
+    value: &T,
+) -> Result<wgpu::Buffer, GpuError> {
+    let buffer = uniform_for::<T>(ctx, what);
+    ctx.queue.write_buffer(&buffer, 0, &uniform_bytes(value)?);
+    Ok(buffer)
+}
+
+/// A zeroed uniform buffer for one `T`, for a value written later ([`uniform_bytes`] through
+/// `queue.write_buffer`).
+pub fn uniform_for<T: ShaderSize>(ctx: &GpuContext, what: &'static str) -> wgpu::Buffer {
+    ctx.device.create_buffer(&wgpu::BufferDescriptor {
         label: Some(what),
-        size: (bytes.len() as u64).max(16).next_multiple_of(16),
+        size: (stride::<T>() as u64).max(16).next_multiple_of(16),
         usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
         mapped_at_creation: false,
-    });
-    ctx.queue.write_buffer(&buffer, 0, bytes);
-    buffer
+    })
+}
+
+/// Bytes of one `T` in a WGSL storage array (its array stride), for sizing a buffer of records.
+pub const fn stride<T: ShaderSize>() -> usize {
+    T::SHADER_SIZE.get() as usize
 }
 
 /// Reads the first `len` values of `T` back from `buffer` (which needs `COPY_SRC`), through a

@@ -11,6 +11,7 @@ use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::project::{image_dims, GpuSplats};
 use crate::shader_constants::{ShaderConst, COMPOSITING, IMAGE_PLANES, TILING};
+use crate::wgsl_types::{shader_struct, Vec4};
 use splat::{CameraF, RenderOutput, RenderSettings};
 
 pub(crate) static COMPOSITE: KernelSpec = KernelSpec {
@@ -27,7 +28,7 @@ pub(crate) static COMPOSITE: KernelSpec = KernelSpec {
     ),
     entry_points: &["composite"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -48,18 +49,18 @@ pub const T_FINAL_PLANE: usize = 9;
 /// Planes of [`GpuImages::pixels`], each `width * height` values (rgb and normal three each).
 const PLANES: usize = T_FINAL_PLANE + 1;
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    background: [f32; 4],
-    fx: f32,
-    fy: f32,
-    px: f32,
-    py: f32,
-    width: u32,
-    height: u32,
-    tiles_x: u32,
-    tiles_y: u32,
+shader_struct! {
+    pub(crate) struct Params {
+        background: Vec4,
+        fx: f32,
+        fy: f32,
+        px: f32,
+        py: f32,
+        width: u32,
+        height: u32,
+        tiles_x: u32,
+        tiles_y: u32,
+    }
 }
 
 /// The composited images of one render, on the device.
@@ -150,7 +151,7 @@ pub fn composite(
         ctx,
         "composite params",
         &Params {
-            background: [bg[0], bg[1], bg[2], 0.0],
+            background: Vec4([bg[0], bg[1], bg[2], 0.0]),
             fx: cam.fx,
             fy: cam.fy,
             px: cam.px,
@@ -160,7 +161,7 @@ pub fn composite(
             tiles_x,
             tiles_y,
         },
-    );
+    )?;
     let kernel = ctx.kernel(&COMPOSITE)?;
     let bind = kernel.bind(
         ctx,

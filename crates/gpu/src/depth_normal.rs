@@ -26,6 +26,7 @@ use crate::project::image_dims;
 use crate::render::GpuFrame;
 use crate::shader_constants::{ShaderConst, TILING};
 use crate::step::GpuImage;
+use crate::wgsl_types::shader_struct;
 use splat::plane_depth::DEPTH_GRADIENT_MIN_ALPHA;
 use splat::CameraF;
 
@@ -66,7 +67,7 @@ pub(crate) static DEPTH_NORMAL: KernelSpec = KernelSpec {
         "edge_weight",
     ],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -75,30 +76,29 @@ pub(crate) static DEPTH_NORMAL: KernelSpec = KernelSpec {
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    width: u32,
-    height: u32,
-    channels: u32,
-    len: u32,
-    n_partials: u32,
-    normal_at: u32,
-    depth_at: u32,
-    alpha_at: u32,
-    grad_normal_at: u32,
-    grad_depth_at: u32,
-    _pad0: [u32; 2],
-    fx: f32,
-    fy: f32,
-    px: f32,
-    py: f32,
-    k: f32,
-    inv_n: f32,
-    inv_c: f32,
-    scale: f32,
-    min_alpha: f32,
-    _pad1: [f32; 3],
+shader_struct! {
+    #[derive(Default)]
+    pub(crate) struct Params {
+        width: u32,
+        height: u32,
+        channels: u32,
+        len: u32,
+        n_partials: u32,
+        normal_at: u32,
+        depth_at: u32,
+        alpha_at: u32,
+        grad_normal_at: u32,
+        grad_depth_at: u32,
+        fx: f32,
+        fy: f32,
+        px: f32,
+        py: f32,
+        k: f32,
+        inv_n: f32,
+        inv_c: f32,
+        scale: f32,
+        min_alpha: f32,
+    }
 }
 
 impl Params {
@@ -109,7 +109,7 @@ impl Params {
             height,
             len,
             n_partials: len.div_ceil(WORKGROUP),
-            ..bytemuck::Zeroable::zeroed()
+            ..Self::default()
         }
     }
 
@@ -228,7 +228,7 @@ impl GpuEdgeWeight {
             params.n_partials as usize,
         )?;
         let minmax = storage_output::<f32>(ctx, "edge weight min max", 4)?;
-        let uniform = uniform_from(ctx, "edge weight params", &params);
+        let uniform = uniform_from(ctx, "edge weight params", &params)?;
         let kernel = ctx.kernel(&DEPTH_NORMAL)?;
         let bind = kernel.bind(ctx, &[&uniform, gt, gt, &out.weight, &partials, &minmax])?;
         let mut encoder = ctx.encoder("edge weight");
@@ -290,7 +290,7 @@ fn run_map(
     out: &wgpu::Buffer,
 ) -> Result<(), GpuError> {
     let kernel = ctx.kernel(&DEPTH_NORMAL)?;
-    let uniform = uniform_from(ctx, "depth normal params", params);
+    let uniform = uniform_from(ctx, "depth normal params", params)?;
     let (partials, result) = (unused(ctx)?, unused(ctx)?);
     let bind = kernel.bind(ctx, &[&uniform, maps, aux, out, &partials, &result])?;
     let mut encoder = ctx.encoder("depth normal");
@@ -406,7 +406,7 @@ impl GpuDepthNormalLoss {
         };
         let kernel = ctx.kernel(&DEPTH_NORMAL)?;
         // A fresh uniform per call, so two encodes before one submit keep their own settings.
-        let uniform = uniform_from(ctx, "depth normal loss params", &params);
+        let uniform = uniform_from(ctx, "depth normal loss params", &params)?;
         let bind = kernel.bind(
             ctx,
             &[

@@ -21,12 +21,15 @@
 pub(crate) mod backward;
 pub(crate) mod fft;
 
-use crate::buffers::{read_back, storage_from, storage_output, storage_zeroed, uniform_from};
+use crate::buffers::{
+    read_back, storage_from, storage_output, storage_zeroed, uniform_bytes, uniform_for,
+    uniform_from,
+};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::ShaderConst;
-use bytemuck::Zeroable;
+use crate::wgsl_types::shader_struct;
 use fft::{radices, Fft3, FftBindings, SUPPORTED_FACTORS};
 use mesh::dpsr::DpsrError;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -48,7 +51,7 @@ pub(crate) static SCATTER: KernelSpec = KernelSpec {
     source: include_str!("shaders/dpsr_scatter.wgsl"),
     entry_points: &["scatter", "to_complex"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<ScatterParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -68,7 +71,7 @@ pub(crate) static SPECTRAL: KernelSpec = KernelSpec {
     source: include_str!("shaders/dpsr_spectral.wgsl"),
     entry_points: &["multiply"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<SpectralParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -81,7 +84,7 @@ pub(crate) static NORMALISE: KernelSpec = KernelSpec {
     source: include_str!("shaders/dpsr_normalise.wgsl"),
     entry_points: &["sample_partials", "reduce_stats", "normalise"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<NormaliseParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -91,38 +94,36 @@ pub(crate) static NORMALISE: KernelSpec = KernelSpec {
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct ScatterParams {
-    res: u32,
-    n_points: u32,
-    channel: u32,
-    n_nodes: u32,
-    scale: f32,
-    inv_scale: f32,
-    res_f: f32,
-    _pad: u32,
+shader_struct! {
+    pub(crate) struct ScatterParams {
+        res: u32,
+        n_points: u32,
+        channel: u32,
+        n_nodes: u32,
+        scale: f32,
+        inv_scale: f32,
+        res_f: f32,
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct SpectralParams {
-    res: u32,
-    channel: u32,
-    accumulate: u32,
-    n_nodes: u32,
+shader_struct! {
+    pub(crate) struct SpectralParams {
+        res: u32,
+        channel: u32,
+        accumulate: u32,
+        n_nodes: u32,
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct NormaliseParams {
-    res: u32,
-    n_points: u32,
-    has_prior: u32,
-    n_nodes: u32,
-    res_f: f32,
-    n_partials: u32,
-    _pad: [u32; 2],
+shader_struct! {
+    pub(crate) struct NormaliseParams {
+        res: u32,
+        n_points: u32,
+        has_prior: u32,
+        n_nodes: u32,
+        res_f: f32,
+        n_partials: u32,
+    }
 }
 
 /// A CPU-side DPSR error as this crate's error (same message).
@@ -271,15 +272,14 @@ impl GpuDpsr {
                         accumulate: u32::from(d > 0),
                         n_nodes: n32,
                     },
-                );
+                )?;
                 spectral.bind(ctx, &[&params, &tables, spectrum, &spec])
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let zero_scatter = ScatterParams::zeroed();
+        // Written by each forward.
         let scatter_params =
-            [0, 1, 2].map(|_| uniform_from(ctx, "dpsr scatter params", &zero_scatter));
-        let normalise_params =
-            uniform_from(ctx, "dpsr normalise params", &NormaliseParams::zeroed());
+            [0, 1, 2].map(|_| uniform_for::<ScatterParams>(ctx, "dpsr scatter params"));
+        let normalise_params = uniform_for::<NormaliseParams>(ctx, "dpsr normalise params");
         Ok(Self {
             res,
             sigma,
@@ -541,9 +541,8 @@ impl GpuDpsr {
                 scale: scale as f32,
                 inv_scale: (1.0 / scale) as f32,
                 res_f,
-                _pad: 0,
             };
-            ctx.queue.write_buffer(params, 0, bytemuck::bytes_of(&p));
+            ctx.queue.write_buffer(params, 0, &uniform_bytes(&p)?);
         }
         let n_partials = count.div_ceil(WORKGROUP as usize) as u32;
         let np = NormaliseParams {
@@ -553,10 +552,9 @@ impl GpuDpsr {
             n_nodes: n32,
             res_f,
             n_partials,
-            _pad: [0; 2],
         };
         ctx.queue
-            .write_buffer(&self.normalise_params, 0, bytemuck::bytes_of(&np));
+            .write_buffer(&self.normalise_params, 0, &uniform_bytes(&np)?);
 
         let scatter = ctx.kernel(&SCATTER)?;
         let spectral = ctx.kernel(&SPECTRAL)?;

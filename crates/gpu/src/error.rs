@@ -24,6 +24,8 @@ pub enum GpuError {
         bytes: u64,
         limit: u64,
     },
+    #[error("laying out a shader struct: {0}")]
+    Layout(#[from] encase::internal::Error),
     #[error("{what}: {reason}")]
     Invalid { what: &'static str, reason: String },
     #[error("wgpu validation failed in {what}: {message}")]

@@ -19,6 +19,7 @@ use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::scan::Scan;
 use crate::shader_constants::ShaderConst;
+use crate::wgsl_types::shader_struct;
 use mesh::isosurface::{
     case_table_triangles, EdgeCrossing, IsoMesh, CASE_MAX_TRIANGLES, CUBE_EDGE_CORNERS, NO_NODE,
 };
@@ -49,7 +50,7 @@ pub(crate) static COUNT: KernelSpec = KernelSpec {
     ),
     entry_points: &["classify_cells", "mark_edges"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -69,7 +70,7 @@ pub(crate) static VERTICES: KernelSpec = KernelSpec {
     ),
     entry_points: &["emit_vertices"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -87,7 +88,7 @@ pub(crate) static TRIANGLES: KernelSpec = KernelSpec {
     ),
     entry_points: &["emit_triangles"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -97,16 +98,19 @@ pub(crate) static TRIANGLES: KernelSpec = KernelSpec {
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    lattice: [u32; 3],
-    nodes: u32,
-    grid: [u32; 3],
-    padded: u32,
-    iso: f32,
-    pad: f32,
-    _pad: [u32; 2],
+shader_struct! {
+    pub(crate) struct Params {
+        lx: u32,
+        ly: u32,
+        lz: u32,
+        nodes: u32,
+        nx: u32,
+        ny: u32,
+        nz: u32,
+        padded: u32,
+        iso: f32,
+        pad: f32,
+    }
 }
 
 /// The lattice the cubes walk: the grid, or the grid inside one virtual layer of `pad` nodes.
@@ -396,15 +400,18 @@ pub fn marching_cubes_device(
         ctx,
         "marching cubes params",
         &Params {
-            lattice: [lx, ly, lz],
+            lx,
+            ly,
+            lz,
             nodes,
-            grid: [nx, ny, nz],
+            nx,
+            ny,
+            nz,
             padded: u32::from(pad.is_some()),
             iso,
             pad: pad.unwrap_or(0.0),
-            _pad: [0; 2],
         },
-    );
+    )?;
     let table = storage_from(ctx, "marching cubes table", &table_rows())?;
     let cell_case = storage_output::<u32>(ctx, "marching cubes cell cases", len)?;
     let tri_count = storage_output::<u32>(ctx, "marching cubes triangle counts", len)?;

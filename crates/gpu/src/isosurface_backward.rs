@@ -27,6 +27,7 @@ use crate::isosurface::GpuIsoMesh;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::raster::MeshBuffers;
 use crate::shader_constants::ShaderConst;
+use crate::wgsl_types::shader_struct;
 use mesh::points::UnitCube;
 
 const WORKGROUP: u32 = 256;
@@ -40,7 +41,7 @@ pub(crate) static WORLD: KernelSpec = KernelSpec {
     ),
     entry_points: &["world_vertices"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageReadWrite,
     ],
@@ -55,7 +56,7 @@ pub(crate) static FIELD: KernelSpec = KernelSpec {
     ),
     entry_points: &["field_gradient"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -63,20 +64,26 @@ pub(crate) static FIELD: KernelSpec = KernelSpec {
     ],
 };
 
-/// The uniform of both shaders (`Params` in `isosurface_backward_common.wgsl`).
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    lattice: [u32; 3],
-    padded: u32,
-    grid: [u32; 3],
-    vertices: u32,
-    iso: f32,
-    pad: f32,
-    inv_res: f32,
-    grad_scale: f32,
-    centre: [f32; 3],
-    world_scale: f32,
+shader_struct! {
+    /// The uniform of both shaders (`Params` in `isosurface_backward_common.wgsl`).
+    pub(crate) struct Params {
+        lx: u32,
+        ly: u32,
+        lz: u32,
+        padded: u32,
+        nx: u32,
+        ny: u32,
+        nz: u32,
+        vertices: u32,
+        iso: f32,
+        pad: f32,
+        inv_res: f32,
+        grad_scale: f32,
+        centre_x: f32,
+        centre_y: f32,
+        centre_z: f32,
+        world_scale: f32,
+    }
 }
 
 /// The vertex step of the proxy chain for one grid resolution and normalisation cube, with the
@@ -158,16 +165,23 @@ impl GpuProxyVertices {
         // The CPU's constants in f32, computed as ProxyChain (T = f32) computes them: 1 / R in
         // f32, and 2 half / R, 2 half and the centre in f64 then rounded.
         let res_f = self.res as f64;
+        let [centre_x, centre_y, centre_z] = self.cube.centre.map(|c| c as f32);
         Ok(Params {
-            lattice: [r + 2 * p; 3],
+            lx: r + 2 * p,
+            ly: r + 2 * p,
+            lz: r + 2 * p,
             padded: p,
-            grid: [r; 3],
+            nx: r,
+            ny: r,
+            nz: r,
             vertices: mesh.vertex_count as u32,
             iso: self.iso,
             pad: pad.unwrap_or(0.0),
             inv_res: 1.0 / (res_f as f32),
             grad_scale: (2.0 * self.cube.half / res_f) as f32,
-            centre: self.cube.centre.map(|c| c as f32),
+            centre_x,
+            centre_y,
+            centre_z,
             world_scale: (2.0 * self.cube.half) as f32,
         })
     }
@@ -186,7 +200,7 @@ impl GpuProxyVertices {
             return Ok(());
         }
         let kernel = ctx.kernel(&WORLD)?;
-        let uniform = uniform_from(ctx, "proxy vertices params", &params);
+        let uniform = uniform_from(ctx, "proxy vertices params", &params)?;
         let bind = kernel.bind(ctx, &[&uniform, &mesh.positions, world])?;
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some("proxy world vertices"),
@@ -239,7 +253,7 @@ impl GpuProxyVertices {
             return Ok(());
         }
         let kernel = ctx.kernel(&FIELD)?;
-        let uniform = uniform_from(ctx, "proxy vertices params", &params);
+        let uniform = uniform_from(ctx, "proxy vertices params", &params)?;
         let bind = kernel.bind(
             ctx,
             &[

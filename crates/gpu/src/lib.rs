@@ -18,7 +18,8 @@
 //! The modules, each with its CPU twin:
 //! - [`GpuContext`]: adapter, device and queue (adapter limits), kernel cache; buffer upload and
 //!   read-back ([`buffers`]); compute pipelines with explicit layouts ([`pipeline`]), compiled
-//!   behind a header of the Rust constants they share ([`shader_constants`]).
+//!   behind a header of the Rust constants they share ([`shader_constants`]); the structs they
+//!   share are laid out by WGSL's rules on both sides (`wgsl_types`, with encase).
 //! - [`adam::adam_step`]: `train::adam::adam_step`, with per-value learning-rate groups.
 //! - [`sort::sort_pairs`]: stable LSD radix sort (6-bit digits, O(1) ranking per pair) of (u32
 //!   or u64 key, u32 value) pairs, the (tile, depth) sort of `splat`'s tile binning;
@@ -142,6 +143,7 @@ pub mod surfel_terms;
 #[doc(hidden)]
 pub mod test_scenes;
 pub mod tsdf;
+mod wgsl_types;
 
 pub use backward::{render_backward, render_backward_device, GpuSurfelGrads};
 pub use context::{testing, GpuContext};

@@ -25,20 +25,22 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::ShaderConst;
+use crate::wgsl_types::{shader_struct, Vec4};
 use splat::ssim_window::{taps, C1, C2, RADIUS};
 
 const WORKGROUP: u32 = 256;
 /// Scalars in [`GpuRgbLoss::result`]: total, l1, ssim, dL/da, dL/db (padded to 8).
 pub const RESULT_LEN: usize = 8;
-/// The `2 RADIUS + 1` window taps in the uniform, zero-padded to whole vec4s.
-const TAP_SLOTS: usize = (2 * RADIUS + 1).next_multiple_of(4);
+/// vec4s of the `2 RADIUS + 1` window taps in the uniform (zero-padded: a uniform array's
+/// elements are 16 bytes apart).
+const TAP_VEC4S: usize = (2 * RADIUS + 1).div_ceil(4);
 
 pub(crate) static SSIM_LOSS: KernelSpec = KernelSpec {
     label: "ssim_loss",
     constants: &[&[
         ShaderConst::u32("WG", WORKGROUP),
         ShaderConst::signed_count("RADIUS", RADIUS),
-        ShaderConst::count("TAP_VEC4S", TAP_SLOTS / 4),
+        ShaderConst::count("TAP_VEC4S", TAP_VEC4S),
     ]],
     source: include_str!("shaders/ssim_loss.wgsl"),
     entry_points: &[
@@ -49,7 +51,7 @@ pub(crate) static SSIM_LOSS: KernelSpec = KernelSpec {
         "blur_v_grad",
     ],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -60,30 +62,30 @@ pub(crate) static SSIM_LOSS: KernelSpec = KernelSpec {
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    width: u32,
-    height: u32,
-    channels: u32,
-    len: u32,
-    n_partials: u32,
-    _pad: [u32; 3],
-    lambda: f32,
-    inv_n: f32,
-    k_l1: f32,
-    exp_a: f32,
-    exp_b: f32,
-    c1: f32,
-    c2: f32,
-    _pad2: f32,
-    taps: [f32; TAP_SLOTS],
+shader_struct! {
+    pub(crate) struct Params {
+        width: u32,
+        height: u32,
+        channels: u32,
+        len: u32,
+        n_partials: u32,
+        lambda: f32,
+        inv_n: f32,
+        k_l1: f32,
+        exp_a: f32,
+        exp_b: f32,
+        c1: f32,
+        c2: f32,
+        taps: [Vec4; TAP_VEC4S],
+    }
 }
 
 /// The CPU's normalised Gaussian taps (`splat::ssim_window::taps::<f32>`, as the CPU's SSIM), zero-padded.
-fn padded_taps() -> [f32; TAP_SLOTS] {
-    let mut out = [0.0f32; TAP_SLOTS];
-    out[..2 * RADIUS + 1].copy_from_slice(&taps::<f32>());
+fn padded_taps() -> [Vec4; TAP_VEC4S] {
+    let mut out = [Vec4::default(); TAP_VEC4S];
+    for (i, t) in taps::<f32>().into_iter().enumerate() {
+        out[i / 4].0[i % 4] = t;
+    }
     out
 }
 
@@ -203,7 +205,6 @@ impl GpuRgbLoss {
             channels: dims(self.channels),
             len: self.len,
             n_partials: self.n_partials,
-            _pad: [0; 3],
             lambda: lambda_dssim,
             inv_n: (1.0 / f64::from(self.len)) as f32,
             k_l1: (1.0 - lambda_dssim) / n_f32,
@@ -211,12 +212,11 @@ impl GpuRgbLoss {
             exp_b: exposure[1],
             c1: C1 as f32,
             c2: C2 as f32,
-            _pad2: 0.0,
             taps: padded_taps(),
         };
         let kernel = ctx.kernel(&SSIM_LOSS)?;
         // A fresh uniform per call, so two encodes before one submit keep their own settings.
-        let uniform = uniform_from(ctx, "rgb loss params", &params);
+        let uniform = uniform_from(ctx, "rgb loss params", &params)?;
         let bind = kernel.bind(
             ctx,
             &[

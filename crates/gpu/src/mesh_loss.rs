@@ -30,6 +30,7 @@ use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::raster::GpuRaster;
 use crate::shader_constants::ShaderConst;
+use crate::wgsl_types::shader_struct;
 
 const WORKGROUP: u32 = 256;
 /// The `form` of the uniform.
@@ -58,7 +59,7 @@ pub(crate) static MESH_LOSS: KernelSpec = KernelSpec {
     ),
     entry_points: &["count", "count_finish", "loss", "loss_finish"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -98,21 +99,19 @@ pub struct GpuMeshLossValues {
     pub count: usize,
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    len: u32,
-    n_partials: u32,
-    normal_at: u32,
-    depth_at: u32,
-    grad_normal_at: u32,
-    grad_depth_at: u32,
-    form: u32,
-    _pad0: u32,
-    extent: f32,
-    w_depth: f32,
-    w_normal: f32,
-    _pad1: f32,
+shader_struct! {
+    pub(crate) struct Params {
+        len: u32,
+        n_partials: u32,
+        normal_at: u32,
+        depth_at: u32,
+        grad_normal_at: u32,
+        grad_depth_at: u32,
+        form: u32,
+        extent: f32,
+        w_depth: f32,
+        w_normal: f32,
+    }
 }
 
 /// Device scratch, mesh-side gradients and result of the mesh losses for one image size,
@@ -199,15 +198,13 @@ impl GpuMeshLoss {
                 MeshDepthForm::Code => FORM_CODE,
                 MeshDepthForm::Paper => FORM_PAPER,
             },
-            _pad0: 0,
             extent: settings.extent,
             w_depth: settings.w_depth,
             w_normal: settings.w_normal,
-            _pad1: 0.0,
         };
         let kernel = ctx.kernel(&MESH_LOSS)?;
         // A fresh uniform per call, so two encodes before one submit keep their own settings.
-        let uniform = uniform_from(ctx, "mesh loss params", &params);
+        let uniform = uniform_from(ctx, "mesh loss params", &params)?;
         let bind = kernel.bind(
             ctx,
             &[

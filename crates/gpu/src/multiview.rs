@@ -57,6 +57,7 @@ use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::project::image_dims;
 use crate::render::GpuFrame;
 use crate::shader_constants::{ShaderConst, TILING};
+use crate::wgsl_types::{shader_struct, Vec4};
 use scene::rng::Xoshiro256PlusPlus;
 use splat::multiview::{
     grey_image, grey_size, sample_pixels, GeoPixel, Pinhole, PixelSample, ViewPair,
@@ -106,7 +107,7 @@ pub(crate) static GEOMETRIC: KernelSpec = KernelSpec {
     ),
     entry_points: &["geo_forward", "geo_finish", "geo_grads", "geo_neighbour"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<GeoParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -137,7 +138,7 @@ pub(crate) static NCC: KernelSpec = KernelSpec {
     ),
     entry_points: &["ncc_forward", "ncc_finish", "ncc_grads"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<NccParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -158,80 +159,80 @@ pub(crate) static ADD: KernelSpec = KernelSpec {
     ),
     entry_points: &["add_parameter_grads"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<AddParams>(),
         Binding::StorageRead,
         Binding::StorageReadWrite,
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct GeoParams {
-    rot: [[f32; 4]; 3],
-    trans: [f32; 4],
-    ref_cam: [f32; 4],
-    nb_cam: [f32; 4],
-    ref_width: u32,
-    ref_height: u32,
-    nb_width: u32,
-    nb_height: u32,
-    ref_len: u32,
-    nb_len: u32,
-    n_groups: u32,
-    n_words: u32,
-    ref_alpha_at: u32,
-    ref_depth_at: u32,
-    nb_alpha_at: u32,
-    nb_depth_at: u32,
-    up_depth_at: u32,
-    nb_up_depth_at: u32,
-    _pad0: [u32; 2],
-    max_error: f32,
-    scale: f32,
-    min_alpha: f32,
-    min_neighbour_z: f32,
-    min_z: f32,
-    _pad1: [f32; 3],
+shader_struct! {
+    pub(crate) struct GeoParams {
+        rot0: Vec4,
+        rot1: Vec4,
+        rot2: Vec4,
+        trans: Vec4,
+        ref_cam: Vec4,
+        nb_cam: Vec4,
+        ref_width: u32,
+        ref_height: u32,
+        nb_width: u32,
+        nb_height: u32,
+        ref_len: u32,
+        nb_len: u32,
+        n_groups: u32,
+        n_words: u32,
+        ref_alpha_at: u32,
+        ref_depth_at: u32,
+        nb_alpha_at: u32,
+        nb_depth_at: u32,
+        up_depth_at: u32,
+        nb_up_depth_at: u32,
+        max_error: f32,
+        scale: f32,
+        min_alpha: f32,
+        min_neighbour_z: f32,
+        min_z: f32,
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct NccParams {
-    rot: [[f32; 4]; 3],
-    trans: [f32; 4],
-    ref_cam: [f32; 4],
-    nb_cam: [f32; 4],
-    render_width: u32,
-    render_height: u32,
-    ref_grey_width: u32,
-    ref_grey_height: u32,
-    nb_grey_width: u32,
-    nb_grey_height: u32,
-    n_samples: u32,
-    n_groups: u32,
-    normal_at: u32,
-    distance_at: u32,
-    alpha_at: u32,
-    up_normal_at: u32,
-    up_distance_at: u32,
-    _pad0: [u32; 3],
-    sx: f32,
-    sy: f32,
-    scale: f32,
-    min_alpha: f32,
-    keep_below: f32,
-    min_z: f32,
-    eps: f32,
-    _pad1: f32,
+shader_struct! {
+    pub(crate) struct NccParams {
+        rot0: Vec4,
+        rot1: Vec4,
+        rot2: Vec4,
+        trans: Vec4,
+        ref_cam: Vec4,
+        nb_cam: Vec4,
+        render_width: u32,
+        render_height: u32,
+        ref_grey_width: u32,
+        ref_grey_height: u32,
+        nb_grey_width: u32,
+        nb_grey_height: u32,
+        n_samples: u32,
+        n_groups: u32,
+        normal_at: u32,
+        distance_at: u32,
+        alpha_at: u32,
+        up_normal_at: u32,
+        up_distance_at: u32,
+        sx: f32,
+        sy: f32,
+        scale: f32,
+        min_alpha: f32,
+        keep_below: f32,
+        min_z: f32,
+        eps: f32,
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct AddParams {
-    len: u32,
-    stride: u32,
-    skip_from: u32,
-    skip_to: u32,
+shader_struct! {
+    pub(crate) struct AddParams {
+        len: u32,
+        stride: u32,
+        skip_from: u32,
+        skip_to: u32,
+    }
 }
 
 fn pass<'e>(encoder: &'e mut wgpu::CommandEncoder, label: &str) -> wgpu::ComputePass<'e> {
@@ -270,17 +271,14 @@ fn pixels_of(what: &'static str, (width, height): (usize, usize)) -> Result<usiz
     Ok(n)
 }
 
-/// The relative pose as the shaders take it: rotation rows and translation, padded to vec4.
-fn pose(pair: &ViewPair<f32>) -> ([[f32; 4]; 3], [f32; 4]) {
-    let t = pair.translation;
-    (
-        pair.rotation.map(|r| [r[0], r[1], r[2], 0.0]),
-        [t[0], t[1], t[2], 0.0],
-    )
+/// The relative pose as the shaders take it: rotation rows and translation, in vec4s (w unused).
+fn pose(pair: &ViewPair<f32>) -> ([Vec4; 3], Vec4) {
+    let xyz0 = |[x, y, z]: [f32; 3]| Vec4([x, y, z, 0.0]);
+    (pair.rotation.map(xyz0), xyz0(pair.translation))
 }
 
-fn intrinsics(p: &Pinhole<f32>) -> [f32; 4] {
-    [p.fx, p.fy, p.px, p.py]
+fn intrinsics(p: &Pinhole<f32>) -> Vec4 {
+    Vec4([p.fx, p.fy, p.px, p.py])
 }
 
 /// A grey image of one view on the device (`splat::multiview::grey_image`), made once
@@ -566,11 +564,13 @@ impl GpuMultiViewLoss {
     ) -> Result<(), GpuError> {
         let pair = self.check_frames(frames, reference_upstream)?;
         let (n, nn) = (self.reference_pixels(), self.neighbour_pixels());
-        let (rot, trans) = pose(&pair);
+        let ([rot0, rot1, rot2], trans) = pose(&pair);
         let what = "multiview geometric";
         let n_groups = groups(what, n)?;
         let params = GeoParams {
-            rot,
+            rot0,
+            rot1,
+            rot2,
             trans,
             ref_cam: intrinsics(&pair.reference),
             nb_cam: intrinsics(&pair.neighbour),
@@ -588,17 +588,15 @@ impl GpuMultiViewLoss {
             nb_depth_at: to_u32(what, DEPTH_PLANE * nn)?,
             up_depth_at: to_u32(what, DEPTH_PLANE * n)?,
             nb_up_depth_at: to_u32(what, DEPTH_PLANE * nn)?,
-            _pad0: [0; 2],
             max_error: settings.max_error,
             scale: settings.geo_weight,
             min_alpha: DEPTH_GRADIENT_MIN_ALPHA,
             min_neighbour_z: MIN_NEIGHBOUR_Z as f32,
             min_z: MIN_Z as f32,
-            _pad1: [0.0; 3],
         };
         let kernel = ctx.kernel(&GEOMETRIC)?;
         // A fresh uniform per call, so two encodes before one submit keep their own settings.
-        let uniform = uniform_from(ctx, "multiview geometric params", &params);
+        let uniform = uniform_from(ctx, "multiview geometric params", &params)?;
         let bind = kernel.bind(
             ctx,
             &[
@@ -708,11 +706,13 @@ impl GpuMultiViewLoss {
         let n = self.reference_pixels();
         let (rw, rh) = self.reference_size;
         let (rp, np) = (&grey_pair.reference, &grey_pair.neighbour);
-        let (rot, trans) = pose(&grey_pair);
+        let ([rot0, rot1, rot2], trans) = pose(&grey_pair);
         let what = "multiview ncc";
         let n_groups = groups(what, count)?;
         let params = NccParams {
-            rot,
+            rot0,
+            rot1,
+            rot2,
             trans,
             ref_cam: intrinsics(rp),
             nb_cam: intrinsics(np),
@@ -729,7 +729,6 @@ impl GpuMultiViewLoss {
             alpha_at: to_u32(what, ALPHA_PLANE * n)?,
             up_normal_at: to_u32(what, NORMAL_PLANE * n)?,
             up_distance_at: to_u32(what, DISTANCE_PLANE * n)?,
-            _pad0: [0; 3],
             // The CPU's f32 ratio of the grey size to the render size.
             sx: rp.width as f32 / rw as f32,
             sy: rp.height as f32 / rh as f32,
@@ -738,10 +737,9 @@ impl GpuMultiViewLoss {
             keep_below: NCC_KEEP_BELOW as f32,
             min_z: MIN_Z as f32,
             eps: NCC_EPS as f32,
-            _pad1: 0.0,
         };
         let kernel = ctx.kernel(&NCC)?;
-        let uniform = uniform_from(ctx, "multiview ncc params", &params);
+        let uniform = uniform_from(ctx, "multiview ncc params", &params)?;
         let bind = kernel.bind(
             ctx,
             &[
@@ -856,7 +854,7 @@ pub fn encode_add_parameter_grads(
         skip_to: to_u32(what, GRAD_OFFSETS[4])?,
     };
     let kernel = ctx.kernel(&ADD)?;
-    let uniform = uniform_from(ctx, "add parameter grads params", &params);
+    let uniform = uniform_from(ctx, "add parameter grads params", &params)?;
     let bind = kernel.bind(ctx, &[&uniform, &src.grads, &dst.grads])?;
     let mut pass = pass(encoder, what);
     dispatch(ctx, &mut pass, &kernel, 0, &bind, groups(what, len)?);

@@ -16,6 +16,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::ShaderConst;
+use crate::wgsl_types::shader_struct;
 
 const WORKGROUP: u32 = 256;
 
@@ -25,18 +26,20 @@ pub(crate) static ACCUMULATE: KernelSpec = KernelSpec {
     source: include_str!("shaders/orientation_accumulate.wgsl"),
     entry_points: &["accumulate"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    count: u32,
-    centre: [f32; 3],
+shader_struct! {
+    pub(crate) struct Params {
+        count: u32,
+        centre_x: f32,
+        centre_y: f32,
+        centre_z: f32,
+    }
 }
 
 /// Fails unless a host slice has `count` rows.
@@ -145,13 +148,16 @@ impl GpuOrientation {
         }
         // Fits: `upload` checked 3 count against u32.
         let count = self.count as u32;
+        let [centre_x, centre_y, centre_z] = camera_centre.map(|c| c as f32);
         let params = Params {
             count,
-            centre: camera_centre.map(|c| c as f32),
+            centre_x,
+            centre_y,
+            centre_z,
         };
         let kernel = ctx.kernel(&ACCUMULATE)?;
         // A fresh uniform per call, so views encoded before one submit keep their own centre.
-        let uniform = uniform_from(ctx, "orientation params", &params);
+        let uniform = uniform_from(ctx, "orientation params", &params)?;
         let bind = kernel.bind(ctx, &[&uniform, means, radii, &self.view_acc])?;
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some("orientation accumulate"),

@@ -9,13 +9,25 @@
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::shader_constants::{header, ShaderConst};
+use encase::ShaderSize;
+use std::num::NonZeroU64;
 
 /// How a shader binding is used, in `@binding` order starting at 0.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Binding {
-    Uniform,
+    /// A uniform of the given byte size ([`Binding::uniform`]), the layout's `min_binding_size`:
+    /// wgpu then checks the shader's struct against it once, at pipeline creation, instead of
+    /// the buffer size at every dispatch.
+    Uniform(NonZeroU64),
     StorageRead,
     StorageReadWrite,
+}
+
+impl Binding {
+    /// The uniform binding of `T`, the host twin of the shader's uniform struct.
+    pub const fn uniform<T: ShaderSize>() -> Self {
+        Self::Uniform(T::SHADER_SIZE)
+    }
 }
 
 /// A shader, its entry points and its bindings (all in group 0).
@@ -67,18 +79,15 @@ impl ComputeKernel {
             .map(|(i, b)| wgpu::BindGroupLayoutEntry {
                 binding: i as u32,
                 visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer {
-                    ty: match b {
-                        Binding::Uniform => wgpu::BufferBindingType::Uniform,
-                        Binding::StorageRead => {
-                            wgpu::BufferBindingType::Storage { read_only: true }
-                        }
-                        Binding::StorageReadWrite => {
-                            wgpu::BufferBindingType::Storage { read_only: false }
-                        }
-                    },
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
+                ty: match *b {
+                    Binding::Uniform(size) => buffer(wgpu::BufferBindingType::Uniform, Some(size)),
+                    // Sized by the run (runtime-sized arrays): wgpu checks them per dispatch.
+                    Binding::StorageRead => {
+                        buffer(wgpu::BufferBindingType::Storage { read_only: true }, None)
+                    }
+                    Binding::StorageReadWrite => {
+                        buffer(wgpu::BufferBindingType::Storage { read_only: false }, None)
+                    }
                 },
                 count: None,
             })
@@ -151,6 +160,14 @@ impl ComputeKernel {
             layout: &self.layout,
             entries: &entries,
         }))
+    }
+}
+
+fn buffer(ty: wgpu::BufferBindingType, min_binding_size: Option<NonZeroU64>) -> wgpu::BindingType {
+    wgpu::BindingType::Buffer {
+        ty,
+        has_dynamic_offset: false,
+        min_binding_size,
     }
 }
 

@@ -63,6 +63,7 @@ use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::project::GpuSurfels;
 use crate::scan::Scan;
 use crate::shader_constants::{ShaderConst, GRAD_LAYOUT};
+use crate::wgsl_types::shader_struct;
 use mesh::points::{SampleMode, UnitCube, CLAMP};
 
 pub use mesh::points::MIN_OPACITY;
@@ -113,7 +114,7 @@ pub(crate) static CLASSIFY: KernelSpec = KernelSpec {
     ),
     entry_points: &["classify"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -140,7 +141,7 @@ pub(crate) static EMIT: KernelSpec = KernelSpec {
     ),
     entry_points: &["finish_max", "emit", "finish_sums"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -166,7 +167,7 @@ pub(crate) static BACKWARD: KernelSpec = KernelSpec {
     ),
     entry_points: &["cross_partials", "cross_finish", "gather"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -177,20 +178,20 @@ pub(crate) static BACKWARD: KernelSpec = KernelSpec {
     ],
 };
 
-/// The uniform of the three shaders (`Params` in `shaders/points_common.wgsl`).
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    count: u32,
-    mode: u32,
-    n_partials: u32,
-    _pad0: u32,
-    min_opacity: f32,
-    clamp_lo: f32,
-    clamp_hi: f32,
-    cube_scale: f32,
-    centre: [f32; 3],
-    _pad1: f32,
+shader_struct! {
+    /// The uniform of the three shaders (`Params` in `shaders/points_common.wgsl`).
+    pub(crate) struct Params {
+        count: u32,
+        mode: u32,
+        n_partials: u32,
+        min_opacity: f32,
+        clamp_lo: f32,
+        clamp_hi: f32,
+        cube_scale: f32,
+        centre_x: f32,
+        centre_y: f32,
+        centre_z: f32,
+    }
 }
 
 /// Points per kept surfel.
@@ -310,15 +311,15 @@ impl GpuPointSampler {
                 SampleMode::CentreOnly => MODE_CENTRE,
             },
             n_partials,
-            _pad0: 0,
             min_opacity: min_opacity as f32,
             clamp_lo: CLAMP as f32,
             clamp_hi: (1.0 - CLAMP) as f32,
             cube_scale,
-            centre,
-            _pad1: 0.0,
+            centre_x: centre[0],
+            centre_y: centre[1],
+            centre_z: centre[2],
         };
-        let uniform = uniform_from(ctx, "points params", &params);
+        let uniform = uniform_from(ctx, "points params", &params)?;
         let records = storage_output::<u32>(ctx, "points surfel records", RECORD * count)?;
         let point_counts = storage_output::<u32>(ctx, "points per surfel", count)?;
         let first_point = storage_output::<u32>(ctx, "points first point", count)?;

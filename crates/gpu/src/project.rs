@@ -13,6 +13,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::{ShaderConst, SH_BASIS, TILING};
+use crate::wgsl_types::{shader_struct, Vec4};
 use splat::project::Splat;
 use splat::{CameraF, RenderSettings, SurfelParams, SH_COEFFS, TILE};
 
@@ -29,7 +30,7 @@ pub(crate) static PROJECT: KernelSpec = KernelSpec {
     ),
     entry_points: &["project"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<CameraParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -158,29 +159,30 @@ impl GpuSplats {
     }
 }
 
-/// The WGSL `Camera` uniform of the projection shaders (forward and backward).
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-pub(crate) struct CameraParams {
-    rot: [[f32; 4]; 3],
-    trans: [f32; 4],
-    centre: [f32; 4],
-    fx: f32,
-    fy: f32,
-    px: f32,
-    py: f32,
-    tan_x: f32,
-    tan_y: f32,
-    near: f32,
-    dilation: f32,
-    width: u32,
-    height: u32,
-    tiles_x: u32,
-    tiles_y: u32,
-    count: u32,
-    degree: u32,
-    compensate: u32,
-    _pad1: u32,
+shader_struct! {
+    /// The WGSL `Camera` uniform of the projection shaders (forward and backward).
+    pub(crate) struct CameraParams {
+        rot0: Vec4,
+        rot1: Vec4,
+        rot2: Vec4,
+        trans: Vec4,
+        centre: Vec4,
+        fx: f32,
+        fy: f32,
+        px: f32,
+        py: f32,
+        tan_x: f32,
+        tan_y: f32,
+        near: f32,
+        dilation: f32,
+        width: u32,
+        height: u32,
+        tiles_x: u32,
+        tiles_y: u32,
+        count: u32,
+        degree: u32,
+        compensate: u32,
+    }
 }
 
 /// The camera uniform for `count` surfels projected with `settings`.
@@ -190,11 +192,15 @@ pub(crate) fn camera_params(
     count: u32,
 ) -> Result<CameraParams, GpuError> {
     let [width, height, tiles_x, tiles_y] = image_dims(cam)?;
-    let r = &cam.rot;
+    let [rot0, rot1, rot2] = cam.rot.map(|[x, y, z]| Vec4([x, y, z, 0.0]));
+    let [tx, ty, tz] = cam.trans;
+    let [cx, cy, cz] = cam.centre;
     Ok(CameraParams {
-        rot: [0, 1, 2].map(|i| [r[i][0], r[i][1], r[i][2], 0.0]),
-        trans: [cam.trans[0], cam.trans[1], cam.trans[2], 0.0],
-        centre: [cam.centre[0], cam.centre[1], cam.centre[2], 0.0],
+        rot0,
+        rot1,
+        rot2,
+        trans: Vec4([tx, ty, tz, 0.0]),
+        centre: Vec4([cx, cy, cz, 0.0]),
         fx: cam.fx,
         fy: cam.fy,
         px: cam.px,
@@ -210,7 +216,6 @@ pub(crate) fn camera_params(
         count,
         degree: settings.sh_degree as u32,
         compensate: u32::from(settings.opacity_compensation),
-        _pad1: 0,
     })
 }
 
@@ -283,7 +288,7 @@ pub(crate) fn record_project(
     }
     let params = camera_params(cam, settings, n)?;
     let kernel = ctx.kernel(&PROJECT)?;
-    let uniform = uniform_from(ctx, "project params", &params);
+    let uniform = uniform_from(ctx, "project params", &params)?;
     let bind = kernel.bind(
         ctx,
         &[

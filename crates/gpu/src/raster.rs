@@ -22,6 +22,7 @@ use crate::isosurface::GpuIsoMesh;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::ShaderConst;
 use crate::sort::sort_pairs;
+use crate::wgsl_types::{shader_struct, Vec4};
 use mesh::raster::{RasterError, RasterOutput, NO_FACE};
 use splat::CameraF;
 
@@ -45,7 +46,7 @@ pub(crate) static COVER: KernelSpec = KernelSpec {
     ),
     entry_points: &["clear_pixels", "setup_faces", "depth_test", "resolve_ids"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -65,7 +66,7 @@ pub(crate) static SHADE: KernelSpec = KernelSpec {
     ),
     entry_points: &["shade"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -84,7 +85,7 @@ pub(crate) static FACE_GRADS: KernelSpec = KernelSpec {
     ),
     entry_points: &["clear_boxes", "face_boxes", "face_grads"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -105,7 +106,7 @@ pub(crate) static VERTEX_GRADS: KernelSpec = KernelSpec {
     ),
     entry_points: &["check_corners", "gather"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -115,21 +116,22 @@ pub(crate) static VERTEX_GRADS: KernelSpec = KernelSpec {
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    rot: [[f32; 4]; 3],
-    trans: [f32; 4],
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    near: f32,
-    _pad: [f32; 3],
-    width: u32,
-    height: u32,
-    faces: u32,
-    vertices: u32,
+shader_struct! {
+    pub(crate) struct Params {
+        rot0: Vec4,
+        rot1: Vec4,
+        rot2: Vec4,
+        trans: Vec4,
+        fx: f32,
+        fy: f32,
+        cx: f32,
+        cy: f32,
+        near: f32,
+        width: u32,
+        height: u32,
+        faces: u32,
+        vertices: u32,
+    }
 }
 
 /// A mesh on the device: positions as three f32 per vertex, triangles as three u32 per face
@@ -257,12 +259,14 @@ fn check_sizes(camera: &CameraF<f64>, mesh: &MeshBuffers<'_>) -> Result<(), GpuE
 
 #[allow(clippy::cast_possible_truncation)]
 fn params(camera: &CameraF<f64>, near: f64, mesh: &MeshBuffers<'_>) -> Params {
-    let r = camera.rot.map(|row| row.map(|x| x as f32));
-    let t = camera.trans.map(|x| x as f32);
+    let xyz0 = |[x, y, z]: [f64; 3]| Vec4([x as f32, y as f32, z as f32, 0.0]);
+    let [rot0, rot1, rot2] = camera.rot.map(xyz0);
     // Sizes were checked to fit u32 (check_sizes).
     Params {
-        rot: r.map(|[a, b, c]| [a, b, c, 0.0]),
-        trans: [t[0], t[1], t[2], 0.0],
+        rot0,
+        rot1,
+        rot2,
+        trans: xyz0(camera.trans),
         fx: camera.fx as f32,
         fy: camera.fy as f32,
         // `CameraF` keeps the principal point in pixel-index coordinates; the CPU rasteriser
@@ -270,7 +274,6 @@ fn params(camera: &CameraF<f64>, near: f64, mesh: &MeshBuffers<'_>) -> Params {
         cx: (camera.px + 0.5) as f32,
         cy: (camera.py + 0.5) as f32,
         near: near as f32,
-        _pad: [0.0; 3],
         width: camera.width as u32,
         height: camera.height as u32,
         faces: mesh.triangle_count as u32,
@@ -344,7 +347,7 @@ pub fn rasterize_device(
     check_sizes(camera, &mesh)?;
     let pixels = camera.width * camera.height;
     let faces = mesh.triangle_count;
-    let uniform = uniform_from(ctx, "raster params", &params(camera, near, &mesh));
+    let uniform = uniform_from(ctx, "raster params", &params(camera, near, &mesh))?;
     let rays = storage_from(ctx, "raster rays", &rays(camera))?;
     // At least one record: the shader's binding size is one `Face`, even for an empty mesh.
     let face_records = storage_output::<u8>(ctx, "raster faces", faces.max(1) * FACE_BYTES)?;
@@ -501,7 +504,7 @@ pub fn rasterize_backward_device(
     let faces = mesh.triangle_count;
     let corners = 3 * faces;
     // The near plane plays no part in the backward.
-    let uniform = uniform_from(ctx, "raster params", &params(camera, 1.0, &mesh));
+    let uniform = uniform_from(ctx, "raster params", &params(camera, 1.0, &mesh))?;
     let rays = storage_from(ctx, "raster rays", &rays(camera))?;
     let boxes = storage_output::<[u32; 4]>(ctx, "raster face boxes", faces)?;
     let corner_grad = storage_output::<[f32; 4]>(ctx, "raster corner gradients", corners)?;

@@ -8,6 +8,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, ComputeKernel, KernelSpec};
 use crate::shader_constants::ShaderConst;
+use crate::wgsl_types::shader_struct;
 use std::sync::Arc;
 
 /// Values per block: one workgroup's share of the scan (its shader's `BLOCK`).
@@ -19,19 +20,18 @@ pub(crate) static SCAN: KernelSpec = KernelSpec {
     source: include_str!("shaders/scan.wgsl"),
     entry_points: &["reduce_blocks", "scan_block_sums", "scan_blocks"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageReadWrite,
         Binding::StorageReadWrite,
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    len: u32,
-    n_blocks: u32,
-    _pad: [u32; 2],
+shader_struct! {
+    pub(crate) struct Params {
+        len: u32,
+        n_blocks: u32,
+    }
 }
 
 /// A prepared scan of `len` values of `input` into `output`.
@@ -68,15 +68,7 @@ impl Scan {
         } else {
             storage_output::<u32>(ctx, "scan sums", n_blocks as usize + 1)?
         };
-        let uniform = uniform_from(
-            ctx,
-            "scan params",
-            &Params {
-                len: n,
-                n_blocks,
-                _pad: [0; 2],
-            },
-        );
+        let uniform = uniform_from(ctx, "scan params", &Params { len: n, n_blocks })?;
         let bind = kernel.bind(ctx, &[&uniform, input, output, &sums])?;
         Ok(Self {
             kernel,

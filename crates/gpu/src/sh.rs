@@ -8,6 +8,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::{ShaderConst, SH_BASIS};
+use crate::wgsl_types::{shader_struct, Vec4};
 use splat::sh::MAX_SH_DEGREE;
 use splat::SH_COEFFS;
 
@@ -22,20 +23,19 @@ pub(crate) static SH: KernelSpec = KernelSpec {
     ),
     entry_points: &["sh_colors"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    centre: [f32; 4],
-    count: u32,
-    degree: u32,
-    _pad: [u32; 2],
+shader_struct! {
+    pub(crate) struct Params {
+        centre: Vec4,
+        count: u32,
+        degree: u32,
+    }
 }
 
 /// Writes the clamped colour of each of `count` surfels seen from `centre` into `colors`
@@ -72,12 +72,11 @@ pub fn sh_colors(
         ctx,
         "sh params",
         &Params {
-            centre: [centre[0], centre[1], centre[2], 0.0],
+            centre: Vec4([centre[0], centre[1], centre[2], 0.0]),
             count: n,
             degree,
-            _pad: [0; 2],
         },
-    );
+    )?;
     let bind = kernel.bind(ctx, &[&uniform, means, sh, colors])?;
     let mut encoder = ctx.encoder("sh colors");
     {

@@ -17,6 +17,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::ShaderConst;
+use crate::wgsl_types::shader_struct;
 
 /// Pairs per block: one workgroup's share of a count or scatter (the shader's `BLOCK`).
 const BLOCK: u32 = 2048;
@@ -32,7 +33,7 @@ pub(crate) static RADIX: KernelSpec = KernelSpec {
     source: include_str!("shaders/radix_sort.wgsl"),
     entry_points: &["count", "scan", "scatter"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -48,15 +49,14 @@ pub fn tile_depth_key(tile: u32, depth: f32) -> u64 {
     (u64::from(tile) << 32) | u64::from(depth.to_bits())
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    len: u32,
-    shift: u32,
-    words: u32,
-    word: u32,
-    n_blocks: u32,
-    _pad: [u32; 3],
+shader_struct! {
+    pub(crate) struct Params {
+        len: u32,
+        shift: u32,
+        words: u32,
+        word: u32,
+        n_blocks: u32,
+    }
 }
 
 /// Sorts the first `len` pairs of `keys` (`key_words` u32 words per key: 1 or 2) and `values`
@@ -118,9 +118,8 @@ pub fn sort_pairs(
                 words: key_words,
                 word: bit / 32,
                 n_blocks,
-                _pad: [0; 3],
             },
-        );
+        )?;
         let (src_k, src_v, dst_k, dst_v) = if p % 2 == 0 {
             (keys, values, &keys_alt, &values_alt)
         } else {

@@ -10,6 +10,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::{ShaderConst, GRAD_LAYOUT};
+use crate::wgsl_types::shader_struct;
 
 const WORKGROUP: u32 = 256;
 
@@ -22,22 +23,21 @@ pub(crate) static STAGE2_TERMS: KernelSpec = KernelSpec {
     ),
     entry_points: &["masked_add", "zero_rotations"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    count: u32,
-    alpha_at: u32,
-    normal_at: u32,
-    depth_at: u32,
-    min_alpha: f32,
-    _pad: [u32; 3],
+shader_struct! {
+    pub(crate) struct Params {
+        count: u32,
+        alpha_at: u32,
+        normal_at: u32,
+        depth_at: u32,
+        min_alpha: f32,
+    }
 }
 
 fn u32_of(what: &'static str, v: usize) -> Result<u32, GpuError> {
@@ -70,10 +70,9 @@ pub fn encode_masked_add(
         normal_at: u32_of(what, 4 * n)?,
         depth_at: u32_of(what, 8 * n)?,
         min_alpha,
-        _pad: [0; 3],
     };
     let kernel = ctx.kernel(&STAGE2_TERMS)?;
-    let uniform = uniform_from(ctx, "masked add params", &params);
+    let uniform = uniform_from(ctx, "masked add params", &params)?;
     let bind = kernel.bind(ctx, &[&uniform, pixels, src, dst])?;
     let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
         label: Some("masked add"),
@@ -106,13 +105,12 @@ pub fn encode_zero_rotations(
         normal_at: 0,
         depth_at: 0,
         min_alpha: 0.0,
-        _pad: [0; 3],
     };
     if count == 0 {
         return Ok(());
     }
     let kernel = ctx.kernel(&STAGE2_TERMS)?;
-    let uniform = uniform_from(ctx, "rotation freeze params", &params);
+    let uniform = uniform_from(ctx, "rotation freeze params", &params)?;
     let bind = kernel.bind(ctx, &[&uniform, dummy, dummy, grads])?;
     let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
         label: Some("rotation freeze"),

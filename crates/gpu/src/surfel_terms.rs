@@ -26,6 +26,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::{ShaderConst, GRAD_LAYOUT};
+use crate::wgsl_types::shader_struct;
 
 const WORKGROUP: u32 = 256;
 /// f32 values of [`GpuScaleLoss::result`]: `[L_s, visible count]`.
@@ -46,7 +47,7 @@ pub(crate) static DENSITY_STATS: KernelSpec = KernelSpec {
     ),
     entry_points: &["accumulate"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<DensityParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -70,7 +71,7 @@ pub(crate) static SCALE_LOSS: KernelSpec = KernelSpec {
     ),
     entry_points: &["scale_partials", "scale_finish", "scale_grad"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<ScaleLossParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -90,7 +91,7 @@ pub(crate) static IMAGE_ERROR: KernelSpec = KernelSpec {
     ),
     entry_points: &["partials", "finish"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<ImageErrorParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -98,15 +99,28 @@ pub(crate) static IMAGE_ERROR: KernelSpec = KernelSpec {
     ],
 };
 
-/// The uniform of all three shaders (`Params` in each; unused fields are zero).
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    /// Surfels (density, scale) or image values (image error).
-    len: u32,
-    n_partials: u32,
-    weight: f32,
-    _pad: u32,
+shader_struct! {
+    /// The uniform of `density_stats.wgsl`.
+    pub(crate) struct DensityParams {
+        count: u32,
+    }
+}
+
+shader_struct! {
+    /// The uniform of `scale_loss.wgsl`.
+    pub(crate) struct ScaleLossParams {
+        count: u32,
+        n_partials: u32,
+        weight: f32,
+    }
+}
+
+shader_struct! {
+    /// The uniform of `image_error.wgsl`.
+    pub(crate) struct ImageErrorParams {
+        len: u32,
+        n_partials: u32,
+    }
 }
 
 /// `count` surfels as the shaders' u32, refusing counts whose packed records (`GRAD_STRIDE`
@@ -218,14 +232,9 @@ impl GpuDensityStats {
         if count == 0 {
             return Ok(());
         }
-        let params = Params {
-            len: count,
-            n_partials: 0,
-            weight: 0.0,
-            _pad: 0,
-        };
+        let params = DensityParams { count };
         let kernel = ctx.kernel(&DENSITY_STATS)?;
-        let uniform = uniform_from(ctx, "density params", &params);
+        let uniform = uniform_from(ctx, "density params", &params)?;
         let bind = kernel.bind(
             ctx,
             &[
@@ -312,15 +321,14 @@ impl GpuScaleLoss {
             encoder.clear_buffer(&self.result, 0, None);
             return Ok(());
         }
-        let params = Params {
-            len: count,
+        let params = ScaleLossParams {
+            count,
             n_partials: self.n_partials,
             weight,
-            _pad: 0,
         };
         let kernel = ctx.kernel(&SCALE_LOSS)?;
         // A fresh uniform per call, so two encodes before one submit keep their own weight.
-        let uniform = uniform_from(ctx, "scale loss params", &params);
+        let uniform = uniform_from(ctx, "scale loss params", &params)?;
         let bind = kernel.bind(
             ctx,
             &[
@@ -434,14 +442,12 @@ impl GpuImageError {
     ) -> Result<(), GpuError> {
         check_len("image error render", render, self.len())?;
         check_len("image error gt", gt, self.len())?;
-        let params = Params {
+        let params = ImageErrorParams {
             len: self.len,
             n_partials: self.n_partials,
-            weight: 0.0,
-            _pad: 0,
         };
         let kernel = ctx.kernel(&IMAGE_ERROR)?;
-        let uniform = uniform_from(ctx, "image error params", &params);
+        let uniform = uniform_from(ctx, "image error params", &params)?;
         let bind = kernel.bind(
             ctx,
             &[&uniform, render, gt, &self.partial_sums, &self.result],

@@ -15,6 +15,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::ShaderConst;
+use crate::wgsl_types::{shader_struct, Vec4};
 use mesh::tsdf::{DepthFrame, TsdfError, TsdfParams, TsdfVolume, BLOCK, BLOCK_VOXELS};
 use std::collections::HashMap;
 
@@ -34,7 +35,7 @@ pub(crate) static INTEGRATE: KernelSpec = KernelSpec {
     source: include_str!("shaders/tsdf_integrate.wgsl"),
     entry_points: &["integrate"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -45,22 +46,24 @@ pub(crate) static INTEGRATE: KernelSpec = KernelSpec {
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    step: [[f32; 4]; 3],
-    fx: f32,
-    fy: f32,
-    cx: f32,
-    cy: f32,
-    width_f: f32,
-    height_f: f32,
-    trunc: f32,
-    inv_trunc: f32,
-    width: u32,
-    height: u32,
-    voxels: u32,
-    has_color: u32,
+shader_struct! {
+    pub(crate) struct Params {
+        step0: Vec4,
+        step1: Vec4,
+        step2: Vec4,
+        fx: f32,
+        fy: f32,
+        cx: f32,
+        cy: f32,
+        width_f: f32,
+        height_f: f32,
+        trunc: f32,
+        inv_trunc: f32,
+        width: u32,
+        height: u32,
+        voxels: u32,
+        has_color: u32,
+    }
 }
 
 /// One touched block as the shader reads it (WGSL `Slot`: vec3 + u32, 16 bytes).
@@ -229,10 +232,13 @@ impl GpuTsdfVolume {
         else {
             return Err(invalid("no multiplier buffer".into()));
         };
-        let step = mesh::tsdf::voxel_steps(cam, voxel_length).map(|[x, y, z]| [x, y, z, 0.0]);
+        let [step0, step1, step2] =
+            mesh::tsdf::voxel_steps(cam, voxel_length).map(|[x, y, z]| Vec4([x, y, z, 0.0]));
         #[allow(clippy::cast_possible_truncation, clippy::cast_precision_loss)]
         let params = Params {
-            step,
+            step0,
+            step1,
+            step2,
             fx: cam.fx as f32,
             fy: cam.fy as f32,
             cx: cam.cx as f32,
@@ -246,7 +252,7 @@ impl GpuTsdfVolume {
             voxels,
             has_color: u32::from(frame.color.is_some()),
         };
-        let uniform = uniform_from(ctx, "tsdf params", &params);
+        let uniform = uniform_from(ctx, "tsdf params", &params)?;
         let slots = storage_from(ctx, "tsdf slots", &slots)?;
         let depth = storage_from(ctx, "tsdf depth", &depth)?;
         let color = storage_from(ctx, "tsdf frame colour", frame.color.unwrap_or(&[]))?;

@@ -19,11 +19,11 @@ use super::fft::FftBindings;
 use super::{
     dpsr_error, GpuDpsr, SpectralParams, FIXED_POINT_RANGE, SPECTRAL, WG_HEADER, WORKGROUP,
 };
-use crate::buffers::{read_back, storage_output, uniform_from};
+use crate::buffers::{read_back, storage_output, uniform_bytes, uniform_for, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
-use bytemuck::Zeroable;
+use crate::wgsl_types::shader_struct;
 use mesh::dpsr::{DpsrError, DpsrGrads};
 use std::sync::atomic::Ordering;
 
@@ -38,7 +38,7 @@ pub(crate) static GRID: KernelSpec = KernelSpec {
         "build_adjoint",
     ],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<BackwardParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -56,7 +56,7 @@ pub(crate) static POINTS: KernelSpec = KernelSpec {
     source: include_str!("../shaders/dpsr_backward_points.wgsl"),
     entry_points: &["scatter_ones", "shift_grad", "sample_channel"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<BackwardParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -77,19 +77,18 @@ const SCATTER_ONES: usize = 0;
 const SHIFT_GRAD: usize = 1;
 const SAMPLE_CHANNEL: usize = 2;
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct BackwardParams {
-    res: u32,
-    n_points: u32,
-    has_prior: u32,
-    n_nodes: u32,
-    res_f: f32,
-    n_partials: u32,
-    channel: u32,
-    scale: f32,
-    inv_scale: f32,
-    _pad: [u32; 3],
+shader_struct! {
+    pub(crate) struct BackwardParams {
+        res: u32,
+        n_points: u32,
+        has_prior: u32,
+        n_nodes: u32,
+        res_f: f32,
+        n_partials: u32,
+        channel: u32,
+        scale: f32,
+        inv_scale: f32,
+    }
 }
 
 /// Per-point gradient buffers (3 packed f32 per point), grown with the point count.
@@ -146,16 +145,17 @@ impl GpuDpsr {
                             accumulate: 0,
                             n_nodes: n as u32,
                         },
-                    );
+                    )?;
                     spectral.bind(ctx, &[&params, &self.tables, &self.grid_b, &self.spec])
                 })
                 .collect::<Result<Vec<_>, _>>()?;
-            let zero = BackwardParams::zeroed();
             self.backward = Some(BackwardState {
                 unblended: storage_output::<f32>(ctx, "dpsr unblended field", n)?,
                 partials: storage_output::<f32>(ctx, "dpsr backward partials", 2 * node_groups)?,
                 stats: storage_output::<f32>(ctx, "dpsr backward stats", 4)?,
-                params: [0, 1, 2].map(|_| uniform_from(ctx, "dpsr backward params", &zero)),
+                // Written by each backward.
+                params: [0, 1, 2]
+                    .map(|_| uniform_for::<BackwardParams>(ctx, "dpsr backward params")),
                 spectral_groups,
                 fft,
                 fft_input,
@@ -280,9 +280,8 @@ impl GpuDpsr {
                 channel: d as u32,
                 scale: scale as f32,
                 inv_scale: (1.0 / scale) as f32,
-                _pad: [0; 3],
             };
-            ctx.queue.write_buffer(params, 0, bytemuck::bytes_of(&p));
+            ctx.queue.write_buffer(params, 0, &uniform_bytes(&p)?);
         }
 
         let grid = ctx.kernel(&GRID)?;

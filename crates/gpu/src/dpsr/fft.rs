@@ -8,6 +8,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::ShaderConst;
+use crate::wgsl_types::shader_struct;
 
 pub(crate) static FFT: KernelSpec = KernelSpec {
     label: "fft_stockham",
@@ -15,7 +16,7 @@ pub(crate) static FFT: KernelSpec = KernelSpec {
     source: include_str!("../shaders/fft_stockham.wgsl"),
     entry_points: &["fft_pass"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<PassParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -27,17 +28,17 @@ const WORKGROUP: u32 = 64;
 /// The radices supported by the butterfly kernel (4 is two radix-2 stages in one pass).
 pub const SUPPORTED_FACTORS: &str = "2, 3 and 5";
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct PassParams {
-    n: u32,
-    radix: u32,
-    ns: u32,
-    stride: u32,
-    lines: u32,
-    count: u32,
-    tw_step: u32,
-    contiguous: u32,
+shader_struct! {
+    pub(crate) struct PassParams {
+        n: u32,
+        radix: u32,
+        ns: u32,
+        stride: u32,
+        lines: u32,
+        count: u32,
+        tw_step: u32,
+        contiguous: u32,
+    }
 }
 
 /// The pass radices of a length-`n` transform, or `None` if `n` has a prime factor above 5.
@@ -107,7 +108,7 @@ impl Fft3 {
                     contiguous: u32::from(stride == 1),
                 };
                 passes.push(Pass {
-                    params: uniform_from(ctx, "fft pass", &params),
+                    params: uniform_from(ctx, "fft pass", &params)?,
                     groups: count.div_ceil(WORKGROUP),
                 });
                 ns *= p;

@@ -13,7 +13,6 @@ struct Params {
     len: u32,
     period: u32,
     head_len: u32,
-    _pad: u32,
     lr_head: f32,
     lr_tail: f32,
     step_scale: f32,
@@ -21,11 +20,9 @@ struct Params {
     beta1: f32,
     beta2: f32,
     eps: f32,
-    _pad2: f32,
     g_width: u32,
     g_stride: u32,
     g_offset: u32,
-    _pad3: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

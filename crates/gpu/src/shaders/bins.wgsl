@@ -25,9 +25,6 @@ struct Params {
     tiles_y: u32,
     total: u32,
     n_tiles: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

@@ -26,5 +26,4 @@ struct Camera {
     // 1: scale opacities by sqrt(det(cov) / det(cov + dilation I))
     // (RenderSettings::opacity_compensation).
     compensate: u32,
-    _pad2: u32,
 }

@@ -44,8 +44,6 @@ struct Params {
     // Plane offsets into `out` for the loss.
     grad_normal_at: u32,
     grad_depth_at: u32,
-    _pad0: u32,
-    _pad1: u32,
     fx: f32,
     fy: f32,
     px: f32,
@@ -58,9 +56,6 @@ struct Params {
     inv_c: f32,
     scale: f32,
     min_alpha: f32,
-    _pad2: f32,
-    _pad3: f32,
-    _pad4: f32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

@@ -21,9 +21,6 @@ struct Params {
     channel: u32,
     scale: f32,
     inv_scale: f32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

@@ -15,8 +15,6 @@ struct Params {
     n_nodes: u32,
     res_f: f32,
     n_partials: u32,
-    _pad0: u32,
-    _pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

@@ -19,7 +19,6 @@ struct Params {
     scale: f32,
     inv_scale: f32,
     res_f: f32,
-    _pad: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

@@ -6,8 +6,6 @@
 struct Params {
     len: u32,
     n_partials: u32,
-    _pad0: u32,
-    _pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

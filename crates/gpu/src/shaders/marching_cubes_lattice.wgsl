@@ -18,8 +18,6 @@ struct Params {
     padded: u32,
     iso: f32,
     pad: f32,
-    _pad0: u32,
-    _pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

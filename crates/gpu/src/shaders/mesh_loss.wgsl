@@ -25,11 +25,9 @@ struct Params {
     grad_depth_at: u32,
     // FORM_CODE (constants header) for the code form, else the paper form.
     form: u32,
-    _pad0: u32,
     extent: f32,
     w_depth: f32,
     w_normal: f32,
-    _pad1: f32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

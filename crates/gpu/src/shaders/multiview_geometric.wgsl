@@ -52,17 +52,12 @@ struct Params {
     nb_depth_at: u32,
     up_depth_at: u32,
     nb_up_depth_at: u32,
-    _pad0: u32,
-    _pad1: u32,
     max_error: f32,
     // The term's weight in the total loss (gradients are scale dL/d depth).
     scale: f32,
     min_alpha: f32,
     min_neighbour_z: f32,
     min_z: f32,
-    _pad2: f32,
-    _pad3: f32,
-    _pad4: f32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

@@ -42,9 +42,6 @@ struct Params {
     alpha_at: u32,
     up_normal_at: u32,
     up_distance_at: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
     // Grey size over render size per axis (the host's f32 division, as the CPU's).
     sx: f32,
     sy: f32,
@@ -54,7 +51,6 @@ struct Params {
     keep_below: f32,
     min_z: f32,
     eps: f32,
-    _pad3: f32,
 }
 
 // One sample's result, 32 bytes.

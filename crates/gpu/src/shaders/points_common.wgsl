@@ -11,7 +11,6 @@ struct Params {
     mode: u32,
     // Workgroups of a per-surfel dispatch (= partials of each reduction).
     n_partials: u32,
-    _pad0: u32,
     // Surfels with opacity <= min_opacity are skipped (the host refuses negative values, so a kept
     // opacity is > 0).
     min_opacity: f32,
@@ -23,7 +22,6 @@ struct Params {
     centre_x: f32,
     centre_y: f32,
     centre_z: f32,
-    _pad1: f32,
 }
 
 // The constants header (crate::points) gives MODE_PAPER and MODE_CENTRE, NONE ("no surfel":

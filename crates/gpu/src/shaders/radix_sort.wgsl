@@ -33,9 +33,6 @@ struct Params {
     words: u32,
     word: u32,
     n_blocks: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

@@ -18,7 +18,6 @@ struct Params {
     count: u32,
     n_partials: u32,
     weight: f32,
-    _pad: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

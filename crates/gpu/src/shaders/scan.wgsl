@@ -14,8 +14,6 @@ const PER: u32 = BLOCK / WG;
 struct Params {
     len: u32,
     n_blocks: u32,
-    _pad0: u32,
-    _pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

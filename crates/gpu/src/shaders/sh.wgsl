@@ -8,8 +8,6 @@ struct Params {
     centre: vec4<f32>,
     count: u32,
     degree: u32,
-    _pad0: u32,
-    _pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

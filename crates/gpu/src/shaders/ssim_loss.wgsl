@@ -28,9 +28,6 @@ struct Params {
     channels: u32,
     len: u32,
     n_partials: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
     lambda: f32,
     // 1 / len (as the CPU's f64 reciprocal rounded to f32): scales the map's partials.
     inv_n: f32,
@@ -41,7 +38,6 @@ struct Params {
     exp_b: f32,
     c1: f32,
     c2: f32,
-    _pad3: f32,
     // The 2 RADIUS + 1 normalised Gaussian taps (computed on the host in f64 as the CPU does),
     // zero-padded to TAP_VEC4S vec4s.
     taps: array<vec4<f32>, TAP_VEC4S>,

@@ -14,9 +14,6 @@ struct Params {
     normal_at: u32,
     depth_at: u32,
     min_alpha: f32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
 }
 
 // The packed gradient record (GRAD_STRIDE, ROTATIONS_AT) is crate::backward's, in the constants

@@ -14,7 +14,6 @@ struct Params {
     count: u32,
     isect_begin: u32,
     isect_end: u32,
-    _pad0: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
