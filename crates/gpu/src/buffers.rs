@@ -8,7 +8,7 @@
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use bytemuck::Pod;
-use encase::internal::WriteInto;
+use encase::internal::{CreateFrom, WriteInto};
 use encase::{ShaderSize, ShaderType};
 
 /// Usage of every storage buffer made here.
@@ -126,6 +126,33 @@ pub fn uniform_for<T: ShaderSize>(ctx: &GpuContext, what: &'static str) -> wgpu:
 /// Bytes of one `T` in a WGSL storage array (its array stride), for sizing a buffer of records.
 pub const fn stride<T: ShaderSize>() -> usize {
     T::SHADER_SIZE.get() as usize
+}
+
+/// A storage buffer holding `records` laid out as a WGSL `array<T>` (one zeroed record when
+/// `records` is empty: a binding of an array of structs must hold one).
+pub fn storage_from_records<T: ShaderSize + WriteInto>(
+    ctx: &GpuContext,
+    what: &'static str,
+    records: &[T],
+) -> Result<wgpu::Buffer, GpuError> {
+    let mut bytes = encase::StorageBuffer::new(Vec::<u8>::new());
+    bytes.write(records)?;
+    storage_from(ctx, what, &bytes.into_inner())
+}
+
+/// Reads the first `len` records of a WGSL `array<T>` back from `buffer`, as [`read_back`].
+pub fn read_records<T: ShaderSize + CreateFrom>(
+    ctx: &GpuContext,
+    what: &'static str,
+    buffer: &wgpu::Buffer,
+    len: usize,
+) -> Result<Vec<T>, GpuError> {
+    if len == 0 {
+        // encase sizes a runtime array as holding at least one record.
+        return Ok(Vec::new());
+    }
+    let bytes: Vec<u8> = read_back(ctx, what, buffer, len * stride::<T>())?;
+    Ok(encase::StorageBuffer::new(bytes).create()?)
 }
 
 /// Reads the first `len` values of `T` back from `buffer` (which needs `COPY_SRC`), through a

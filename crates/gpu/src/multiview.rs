@@ -49,7 +49,7 @@
 //! term, both f32 sides are within 3e-5 of the maximum elsewhere.
 
 use crate::backward::{upstream_len, GpuSurfelGrads, GRAD_OFFSETS, GRAD_STRIDE};
-use crate::buffers::{check_len, read_back, storage_output, storage_zeroed, uniform_from};
+use crate::buffers::{check_len, read_back, storage_output, storage_zeroed, stride, uniform_from};
 use crate::composite::{ALPHA_PLANE, DEPTH_PLANE, DISTANCE_PLANE, NORMAL_PLANE};
 use crate::context::GpuContext;
 use crate::error::GpuError;
@@ -73,9 +73,7 @@ pub const RESULT_LEN: usize = 4;
 /// the state the gradient kernels read; the shaders' `PARTIALS`).
 const HEADER: usize = 2;
 /// u32 words per reference pixel of [`GpuMultiViewLoss::geo`] (the shader's `GeoRec`).
-pub const GEO_RECORD_WORDS: usize = 8;
-/// u32 words per sample of the NCC records (the shader's `NccRec`).
-pub(crate) const NCC_RECORD_WORDS: usize = 8;
+pub const GEO_RECORD_WORDS: usize = stride::<GeoRec>() / 4;
 
 /// Planes of a render read here (up to the depth plane).
 const PLANES_READ: usize = DEPTH_PLANE + 1;
@@ -232,6 +230,35 @@ shader_struct! {
         stride: u32,
         skip_from: u32,
         skip_to: u32,
+    }
+}
+
+shader_struct! {
+    /// One reference pixel of the geometric term as the shaders store it (`GeoRec` of
+    /// `multiview_common.wgsl`); the host sizes the records and reads them as words.
+    pub(crate) struct GeoRec {
+        valid: u32,
+        tap: u32,
+        weight: f32,
+        error: f32,
+        d_reference: f32,
+        d_sample: f32,
+        fx: f32,
+        fy: f32,
+    }
+}
+
+shader_struct! {
+    /// One NCC sample as the forward stores it for the gradient pass (`NccRec` of
+    /// `multiview_ncc.wgsl`); the host only allocates the records.
+    pub(crate) struct NccRec {
+        keep: u32,
+        ncc: f32,
+        weight: f32,
+        d_distance: f32,
+        d_normal_x: f32,
+        d_normal_y: f32,
+        d_normal_z: f32,
     }
 }
 
@@ -431,7 +458,7 @@ impl GpuMultiViewLoss {
             )?,
             accumulator: storage_zeroed::<u32>(ctx, "multiview neighbour accumulator", 2 * nn)?,
             samples: storage_output::<u32>(ctx, "multiview samples", 1)?,
-            ncc_records: storage_output::<u32>(ctx, "multiview ncc records", NCC_RECORD_WORDS)?,
+            ncc_records: storage_output::<u8>(ctx, "multiview ncc records", stride::<NccRec>())?,
             sample_capacity: 1,
             chosen: Vec::new(),
             pixels: Vec::new(),
@@ -671,7 +698,7 @@ impl GpuMultiViewLoss {
             let cap = self.chosen.len().next_power_of_two().min(n);
             self.samples = storage_output::<u32>(ctx, "multiview samples", cap)?;
             self.ncc_records =
-                storage_output::<u32>(ctx, "multiview ncc records", NCC_RECORD_WORDS * cap)?;
+                storage_output::<u8>(ctx, "multiview ncc records", stride::<NccRec>() * cap)?;
             self.sample_capacity = cap;
         }
         ctx.queue

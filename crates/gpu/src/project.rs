@@ -8,7 +8,10 @@
 //! `exp`, `log`, `sqrt` or division round differently from Rust's (a few ulp), or where a driver
 //! contracts a multiply-add. See the test for the measured differences.
 
-use crate::buffers::{read_back, storage_from, storage_output, uniform_from};
+use crate::buffers::{
+    read_back, read_records, storage_from, storage_from_records, storage_output, stride,
+    uniform_from,
+};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
@@ -41,31 +44,61 @@ pub(crate) static PROJECT: KernelSpec = KernelSpec {
     ],
 };
 
-/// One projected splat as the shaders store it (the WGSL `Splat` of `common.wgsl`): the fields
-/// of [`splat::project::Splat`] flattened into 19 four-byte scalars.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct GpuSplat {
-    pub xy: [f32; 2],
-    pub conic: [f32; 3],
-    pub opacity: f32,
-    /// rgb, camera-space normal, plane distance.
-    pub feat: [f32; 7],
-    pub depth: f32,
-    /// Inclusive pixel box `[x0, x1, y0, y1]` (empty when x0 > x1).
-    pub bbox: [i32; 4],
-    pub radius: u32,
+shader_struct! {
+    /// One projected splat as the shaders store it (the WGSL `Splat` of `common.wgsl`): the
+    /// fields of [`splat::project::Splat`] flattened into 19 four-byte scalars.
+    #[derive(Clone, Copy, Debug, Default, PartialEq)]
+    pub struct GpuSplat {
+        pub x: f32,
+        pub y: f32,
+        pub conic_a: f32,
+        pub conic_b: f32,
+        pub conic_c: f32,
+        pub opacity: f32,
+        pub r: f32,
+        pub g: f32,
+        pub b: f32,
+        /// Camera-space normal.
+        pub nx: f32,
+        pub ny: f32,
+        pub nz: f32,
+        /// Plane distance.
+        pub dist: f32,
+        pub depth: f32,
+        /// Inclusive pixel box (empty when bx0 > bx1).
+        pub bx0: i32,
+        pub bx1: i32,
+        pub by0: i32,
+        pub by1: i32,
+        pub radius: u32,
+    }
 }
 
 impl From<&Splat<f32>> for GpuSplat {
     fn from(s: &Splat<f32>) -> Self {
+        let [x, y] = s.xy;
+        let [conic_a, conic_b, conic_c] = s.conic;
+        let [r, g, b, nx, ny, nz, dist] = s.feat;
+        let [bx0, bx1, by0, by1] = s.bbox;
         Self {
-            xy: s.xy,
-            conic: s.conic,
+            x,
+            y,
+            conic_a,
+            conic_b,
+            conic_c,
             opacity: s.opacity,
-            feat: s.feat,
+            r,
+            g,
+            b,
+            nx,
+            ny,
+            nz,
+            dist,
             depth: s.depth,
-            bbox: s.bbox,
+            bx0,
+            bx1,
+            by0,
+            by1,
             radius: s.radius,
         }
     }
@@ -74,12 +107,12 @@ impl From<&Splat<f32>> for GpuSplat {
 impl From<GpuSplat> for Splat<f32> {
     fn from(s: GpuSplat) -> Self {
         Self {
-            xy: s.xy,
-            conic: s.conic,
+            xy: [s.x, s.y],
+            conic: [s.conic_a, s.conic_b, s.conic_c],
             opacity: s.opacity,
-            feat: s.feat,
+            feat: [s.r, s.g, s.b, s.nx, s.ny, s.nz, s.dist],
             depth: s.depth,
-            bbox: s.bbox,
+            bbox: [s.bx0, s.bx1, s.by0, s.by1],
             radius: s.radius,
         }
     }
@@ -134,14 +167,10 @@ impl GpuSplats {
     /// Uploads splats projected elsewhere (the CPU's, to test binning and compositing apart
     /// from projection).
     pub fn upload(ctx: &GpuContext, splats: &[Splat<f32>]) -> Result<Self, GpuError> {
-        let mut gs: Vec<GpuSplat> = splats.iter().map(GpuSplat::from).collect();
-        if gs.is_empty() {
-            // A binding of an array of 76-byte structs must hold at least one.
-            gs.push(GpuSplat::default());
-        }
+        let gs: Vec<GpuSplat> = splats.iter().map(GpuSplat::from).collect();
         let radii: Vec<u32> = splats.iter().map(|s| s.radius).collect();
         Ok(Self {
-            splats: storage_from(ctx, "splats", &gs)?,
+            splats: storage_from_records(ctx, "splats", &gs)?,
             radii: storage_from(ctx, "splat radii", &radii)?,
             count: splats.len(),
         })
@@ -149,7 +178,7 @@ impl GpuSplats {
 
     /// Reads the splats back in `splat`'s type.
     pub fn read(&self, ctx: &GpuContext) -> Result<Vec<Splat<f32>>, GpuError> {
-        let gs: Vec<GpuSplat> = read_back(ctx, "splats", &self.splats, self.count)?;
+        let gs: Vec<GpuSplat> = read_records(ctx, "splats", &self.splats, self.count)?;
         Ok(gs.into_iter().map(Splat::from).collect())
     }
 
@@ -244,8 +273,8 @@ pub fn project(
 ) -> Result<GpuSplats, GpuError> {
     let _span = tracing::trace_span!("gpu_project", count = surfels.count).entered();
     let out = GpuSplats {
-        // At least one element: a binding of an array of 76-byte structs must hold one.
-        splats: storage_output::<GpuSplat>(ctx, "splats", surfels.count.max(1))?,
+        // At least one element: a binding of an array of structs must hold one.
+        splats: storage_output::<u8>(ctx, "splats", surfels.count.max(1) * stride::<GpuSplat>())?,
         radii: storage_output::<u32>(ctx, "splat radii", surfels.count)?,
         count: surfels.count,
     };

@@ -15,21 +15,20 @@
 //! radix sort of the corners by vertex ([`crate::sort::sort_pairs`]). Like the CPU it has no
 //! silhouette term.
 
-use crate::buffers::{read_back, storage_from, storage_output, storage_zeroed, uniform_from};
+use crate::buffers::{
+    read_back, storage_from, storage_output, storage_zeroed, stride, uniform_from,
+};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::isosurface::GpuIsoMesh;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::ShaderConst;
 use crate::sort::sort_pairs;
-use crate::wgsl_types::{shader_struct, Vec4};
+use crate::wgsl_types::{shader_struct, UVec4, Vec4};
 use mesh::raster::{RasterError, RasterOutput, NO_FACE};
 use splat::CameraF;
 
 const WORKGROUP: u32 = 64;
-
-/// Bytes of one WGSL `Face` record.
-pub(crate) const FACE_BYTES: usize = 64;
 
 /// The header of every raster shader (`raster_common.wgsl`).
 static CONSTANTS: &[&[ShaderConst]] = &[&[
@@ -131,6 +130,17 @@ shader_struct! {
         height: u32,
         faces: u32,
         vertices: u32,
+    }
+}
+
+shader_struct! {
+    /// One face as the cover pass stores it for the later passes (the WGSL `Face` of
+    /// `raster_common.wgsl`); the host only allocates the records.
+    pub(crate) struct Face {
+        s01: Vec4,
+        s2: Vec4,
+        plane: Vec4,
+        bounds: UVec4,
     }
 }
 
@@ -350,7 +360,7 @@ pub fn rasterize_device(
     let uniform = uniform_from(ctx, "raster params", &params(camera, near, &mesh))?;
     let rays = storage_from(ctx, "raster rays", &rays(camera))?;
     // At least one record: the shader's binding size is one `Face`, even for an empty mesh.
-    let face_records = storage_output::<u8>(ctx, "raster faces", faces.max(1) * FACE_BYTES)?;
+    let face_records = storage_output::<u8>(ctx, "raster faces", faces.max(1) * stride::<Face>())?;
     let depth_bits = storage_output::<u32>(ctx, "raster depth bits", pixels)?;
     let status = storage_from(ctx, "raster status", &[u32::MAX])?;
     let out = GpuRaster {

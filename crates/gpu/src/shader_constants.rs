@@ -372,6 +372,7 @@ mod tests {
 
     #[test]
     fn shader_records_have_the_sizes_the_host_allocates() {
+        use crate::buffers::stride;
         for (spec, name, bytes) in [
             (
                 &crate::multiview::GEOMETRIC,
@@ -381,13 +382,22 @@ mod tests {
             (
                 &crate::multiview::NCC,
                 "NccRec",
-                4 * crate::multiview::NCC_RECORD_WORDS,
+                stride::<crate::multiview::NccRec>(),
             ),
-            (&crate::raster::COVER, "Face", crate::raster::FACE_BYTES),
+            (
+                &crate::raster::COVER,
+                "Face",
+                stride::<crate::raster::Face>(),
+            ),
             (
                 &crate::project::PROJECT,
                 "Splat",
-                std::mem::size_of::<crate::project::GpuSplat>(),
+                stride::<crate::project::GpuSplat>(),
+            ),
+            (
+                &crate::tsdf::INTEGRATE,
+                "Slot",
+                stride::<crate::tsdf::Slot>(),
             ),
         ] {
             assert_eq!(struct_size(spec, name) as usize, bytes, "{name}");

@@ -10,12 +10,12 @@
 //! the host by the CPU's own functions). Extraction also stays on the CPU for now:
 //! [`GpuTsdfVolume::download`] gives back a `mesh::tsdf::TsdfVolume` for `extract_mesh`.
 
-use crate::buffers::{storage_from, storage_zeroed, uniform_from};
+use crate::buffers::{storage_from, storage_from_records, storage_zeroed, uniform_from};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::ShaderConst;
-use crate::wgsl_types::{shader_struct, Vec4};
+use crate::wgsl_types::{shader_struct, Vec3, Vec4};
 use mesh::tsdf::{DepthFrame, TsdfError, TsdfParams, TsdfVolume, BLOCK, BLOCK_VOXELS};
 use std::collections::HashMap;
 
@@ -66,12 +66,13 @@ shader_struct! {
     }
 }
 
-/// One touched block as the shader reads it (WGSL `Slot`: vec3 + u32, 16 bytes).
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Slot {
-    base: [f32; 3],
-    block: u32,
+shader_struct! {
+    /// One touched block as the shader reads it (WGSL `Slot`: the block's camera-space origin
+    /// and its index; `block` fills the vec3's fourth lane).
+    pub(crate) struct Slot {
+        base: Vec3,
+        block: u32,
+    }
 }
 
 /// The voxel buffers of a volume, room for `capacity` blocks: block `b`'s voxel `n` (x slowest,
@@ -207,7 +208,7 @@ impl GpuTsdfVolume {
                     self.keys.len() + fresh_keys.len() - 1
                 });
                 Slot {
-                    base: mesh::tsdf::block_base(cam, voxel_length, key),
+                    base: Vec3(mesh::tsdf::block_base(cam, voxel_length, key)),
                     // Fits: checked against `blocks` above.
                     block: index as u32,
                 }
@@ -253,7 +254,7 @@ impl GpuTsdfVolume {
             has_color: u32::from(frame.color.is_some()),
         };
         let uniform = uniform_from(ctx, "tsdf params", &params)?;
-        let slots = storage_from(ctx, "tsdf slots", &slots)?;
+        let slots = storage_from_records(ctx, "tsdf slots", &slots)?;
         let depth = storage_from(ctx, "tsdf depth", &depth)?;
         let color = storage_from(ctx, "tsdf frame colour", frame.color.unwrap_or(&[]))?;
         let kernel = ctx.kernel(&INTEGRATE)?;

@@ -3,7 +3,8 @@
 //! A twin is declared through [`shader_struct!`], which derives `encase::ShaderType`: encase
 //! places every member where WGSL's alignment rules do, so neither side spells out padding and a
 //! member can be added without recounting pads. The bytes a kernel reads come from
-//! [`crate::buffers::uniform_bytes`].
+//! [`crate::buffers::uniform_bytes`] and, for records, `storage_from_records` and
+//! `read_records` beside it.
 
 /// The WGSL vector types the twins use, as newtypes encase can lay out (its own vector support
 /// comes through math crates this crate does not use).
@@ -37,10 +38,22 @@ macro_rules! wgsl_vector {
 }
 
 wgsl_vector!(
+    /// WGSL `vec3<f32>`: 12 bytes aligned to 16, so a scalar after it takes the fourth lane.
+    Vec3,
+    3,
+    f32
+);
+wgsl_vector!(
     /// WGSL `vec4<f32>`.
     Vec4,
     4,
     f32
+);
+wgsl_vector!(
+    /// WGSL `vec4<u32>`.
+    UVec4,
+    4,
+    u32
 );
 
 /// Declares a struct shared with WGSL: the struct as written, deriving `encase::ShaderType`.

@@ -4,8 +4,7 @@
 // (same association order, same f32 constants) so GPU and CPU round the same way wherever the
 // driver does not contract multiplies and adds into FMAs.
 
-// One projected splat, 19 scalars (the host's `GpuSplat`, 76 bytes, all members 4-aligned so the
-// storage array stride is exactly 76). Culled splats are all zero with the empty box
+// One projected splat, 19 scalars (the host twin is `project::GpuSplat`). Culled splats are all zero with the empty box
 // (0, -1, 0, -1) and radius 0, as `splat::project::Splat::default()` plus `EMPTY_BOX`.
 struct Splat {
     x: f32,

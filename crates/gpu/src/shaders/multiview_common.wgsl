@@ -4,8 +4,8 @@
 // `ViewPair::rotate`), operation for operation in f32 so GPU and CPU round alike wherever the
 // driver does not contract multiplies and adds.
 
-// `GeoPixel` of one reference pixel, 32 bytes (the host allocates 8 u32 per pixel). Every field
-// is 0 where `valid` is 0.
+// `GeoPixel` of one reference pixel (the host twin is `multiview::GeoRec`). Every field is 0
+// where `valid` is 0.
 struct GeoRec {
     // 1: in the mask (in bounds, neighbour z > 0.1, forward-backward error below the threshold).
     valid: u32,

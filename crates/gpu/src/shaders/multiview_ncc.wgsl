@@ -53,7 +53,7 @@ struct Params {
     eps: f32,
 }
 
-// One sample's result, 32 bytes.
+// One sample's result (the host twin is `multiview::NccRec`).
 struct NccRec {
     // 1: valid and ncc < keep_below.
     keep: u32,
@@ -63,7 +63,6 @@ struct NccRec {
     d_normal_x: f32,
     d_normal_y: f32,
     d_normal_z: f32,
-    _pad: f32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -239,7 +238,6 @@ fn ncc_forward(
             smp.d_normal.x,
             smp.d_normal.y,
             smp.d_normal.z,
-            0.0,
         );
         // The CPU's f32 product `rec.ncc * s.weight`.
         term = select(0.0, smp.ncc * weight, keep == 1u);

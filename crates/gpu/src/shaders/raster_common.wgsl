@@ -28,7 +28,7 @@ struct Face {
     // s2.xy, area sign, unused.
     s2: vec4<f32>,
     plane: vec4<f32>,
-    box: vec4<u32>,
+    bounds: vec4<u32>,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;

@@ -56,7 +56,7 @@ fn setup_faces(
         return;
     }
     var out: Face;
-    out.box = vec4<u32>(1u, 0u, 1u, 0u);
+    out.bounds = vec4<u32>(1u, 0u, 1u, 0u);
     let t = vec3<u32>(triangles[3u * f], triangles[3u * f + 1u], triangles[3u * f + 2u]);
     if any(t >= vec3<u32>(params.vertices)) {
         atomicMin(&status[0], f);
@@ -92,7 +92,7 @@ fn setup_faces(
     out.s01 = vec4<f32>(s0, s1);
     out.s2 = vec4<f32>(s2, select(-1.0, 1.0, area > 0.0), 0.0);
     out.plane = vec4<f32>(n, dot(n, c0));
-    out.box = vec4<u32>(cols, rows);
+    out.bounds = vec4<u32>(cols, rows);
     faces[f] = out;
 }
 
@@ -135,7 +135,7 @@ fn depth_test(
         return;
     }
     let face = faces[f];
-    let b = face.box;
+    let b = face.bounds;
     if b.x > b.y {
         return;
     }
@@ -160,7 +160,7 @@ fn resolve_ids(
         return;
     }
     let face = faces[f];
-    let b = face.box;
+    let b = face.bounds;
     if b.x > b.y {
         return;
     }
