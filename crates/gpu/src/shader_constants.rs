@@ -154,7 +154,7 @@ pub static GRAD_LAYOUT: [ShaderConst; 8] = {
 };
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::pipeline::KernelSpec;
     use std::collections::BTreeSet;
@@ -163,7 +163,7 @@ mod tests {
 
     /// Every kernel of the crate (checked against the sources by
     /// `every_kernel_spec_of_the_crate_is_listed`).
-    fn kernels() -> Vec<&'static KernelSpec> {
+    pub(crate) fn kernels() -> Vec<&'static KernelSpec> {
         vec![
             &crate::adam::ADAM,
             &crate::backward::COMPOSITE_BACKWARD,
@@ -212,7 +212,7 @@ mod tests {
         spec.constants.iter().flat_map(|g| g.iter())
     }
 
-    fn parse(what: &str, source: &str) -> naga::Module {
+    pub(crate) fn parse(what: &str, source: &str) -> naga::Module {
         naga::front::wgsl::parse_str(source)
             .unwrap_or_else(|e| panic!("{what}: {}", e.emit_to_string(source)))
     }
@@ -357,50 +357,6 @@ mod tests {
                 "{}: {got:?} from {source}",
                 c.name
             );
-        }
-    }
-
-    /// Byte size of the WGSL struct `name` of `spec`.
-    fn struct_size(spec: &KernelSpec, name: &str) -> u32 {
-        let module = parse(spec.label, &spec.wgsl());
-        let size = module.types.iter().find_map(|(_, t)| match t.inner {
-            naga::TypeInner::Struct { span, .. } if t.name.as_deref() == Some(name) => Some(span),
-            _ => None,
-        });
-        size.unwrap_or_else(|| panic!("{}: no struct {name}", spec.label))
-    }
-
-    #[test]
-    fn shader_records_have_the_sizes_the_host_allocates() {
-        use crate::buffers::stride;
-        for (spec, name, bytes) in [
-            (
-                &crate::multiview::GEOMETRIC,
-                "GeoRec",
-                4 * crate::multiview::GEO_RECORD_WORDS,
-            ),
-            (
-                &crate::multiview::NCC,
-                "NccRec",
-                stride::<crate::multiview::NccRec>(),
-            ),
-            (
-                &crate::raster::COVER,
-                "Face",
-                stride::<crate::raster::Face>(),
-            ),
-            (
-                &crate::project::PROJECT,
-                "Splat",
-                stride::<crate::project::GpuSplat>(),
-            ),
-            (
-                &crate::tsdf::INTEGRATE,
-                "Slot",
-                stride::<crate::tsdf::Slot>(),
-            ),
-        ] {
-            assert_eq!(struct_size(spec, name) as usize, bytes, "{name}");
         }
     }
 }
