@@ -14,6 +14,7 @@ use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::{ShaderConst, IMAGE_PLANES};
+use crate::wgsl_types::shader_struct;
 use splat::mask_loss::ALPHA_CLAMP;
 
 const WORKGROUP: u32 = 256;
@@ -34,7 +35,7 @@ pub(crate) static MASK_LOSS: KernelSpec = KernelSpec {
     ),
     entry_points: &["partials", "finish"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<Params>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageReadWrite,
@@ -43,13 +44,13 @@ pub(crate) static MASK_LOSS: KernelSpec = KernelSpec {
     ],
 };
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    pixels: u32,
-    n_partials: u32,
-    weight: f32,
-    inv: f32,
+shader_struct! {
+    pub(crate) struct Params {
+        pixels: u32,
+        n_partials: u32,
+        weight: f32,
+        inv: f32,
+    }
 }
 
 /// The scratch of the mask loss for renders of one size.
@@ -106,7 +107,7 @@ impl GpuMaskLoss {
         };
         let kernel = ctx.kernel(&MASK_LOSS)?;
         // A fresh uniform per call, so two encodes before one submit keep their own weight.
-        let uniform = uniform_from(ctx, "mask loss params", &params);
+        let uniform = uniform_from(ctx, "mask loss params", &params)?;
         let bind = kernel.bind(
             ctx,
             &[

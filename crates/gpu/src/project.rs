@@ -8,11 +8,15 @@
 //! `exp`, `log`, `sqrt` or division round differently from Rust's (a few ulp), or where a driver
 //! contracts a multiply-add. See the test for the measured differences.
 
-use crate::buffers::{read_back, storage_from, storage_output, uniform_from};
+use crate::buffers::{
+    read_back, read_records, storage_from, storage_from_records, storage_output, stride,
+    uniform_from,
+};
 use crate::context::GpuContext;
 use crate::error::GpuError;
 use crate::pipeline::{dispatch, Binding, KernelSpec};
 use crate::shader_constants::{ShaderConst, SH_BASIS, TILING};
+use crate::wgsl_types::{shader_struct, Vec4};
 use splat::project::Splat;
 use splat::{CameraF, RenderSettings, SurfelParams, SH_COEFFS, TILE};
 
@@ -29,7 +33,7 @@ pub(crate) static PROJECT: KernelSpec = KernelSpec {
     ),
     entry_points: &["project"],
     bindings: &[
-        Binding::Uniform,
+        Binding::uniform::<CameraParams>(),
         Binding::StorageRead,
         Binding::StorageRead,
         Binding::StorageRead,
@@ -40,31 +44,61 @@ pub(crate) static PROJECT: KernelSpec = KernelSpec {
     ],
 };
 
-/// One projected splat as the shaders store it (the WGSL `Splat` of `common.wgsl`): the fields
-/// of [`splat::project::Splat`] flattened into 19 four-byte scalars.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
-pub struct GpuSplat {
-    pub xy: [f32; 2],
-    pub conic: [f32; 3],
-    pub opacity: f32,
-    /// rgb, camera-space normal, plane distance.
-    pub feat: [f32; 7],
-    pub depth: f32,
-    /// Inclusive pixel box `[x0, x1, y0, y1]` (empty when x0 > x1).
-    pub bbox: [i32; 4],
-    pub radius: u32,
+shader_struct! {
+    /// One projected splat as the shaders store it (the WGSL `Splat` of `common.wgsl`): the
+    /// fields of [`splat::project::Splat`] flattened into 19 four-byte scalars.
+    #[derive(Clone, Copy, Debug, Default, PartialEq)]
+    pub struct GpuSplat {
+        pub x: f32,
+        pub y: f32,
+        pub conic_a: f32,
+        pub conic_b: f32,
+        pub conic_c: f32,
+        pub opacity: f32,
+        pub r: f32,
+        pub g: f32,
+        pub b: f32,
+        /// Camera-space normal.
+        pub nx: f32,
+        pub ny: f32,
+        pub nz: f32,
+        /// Plane distance.
+        pub dist: f32,
+        pub depth: f32,
+        /// Inclusive pixel box (empty when bx0 > bx1).
+        pub bx0: i32,
+        pub bx1: i32,
+        pub by0: i32,
+        pub by1: i32,
+        pub radius: u32,
+    }
 }
 
 impl From<&Splat<f32>> for GpuSplat {
     fn from(s: &Splat<f32>) -> Self {
+        let [x, y] = s.xy;
+        let [conic_a, conic_b, conic_c] = s.conic;
+        let [r, g, b, nx, ny, nz, dist] = s.feat;
+        let [bx0, bx1, by0, by1] = s.bbox;
         Self {
-            xy: s.xy,
-            conic: s.conic,
+            x,
+            y,
+            conic_a,
+            conic_b,
+            conic_c,
             opacity: s.opacity,
-            feat: s.feat,
+            r,
+            g,
+            b,
+            nx,
+            ny,
+            nz,
+            dist,
             depth: s.depth,
-            bbox: s.bbox,
+            bx0,
+            bx1,
+            by0,
+            by1,
             radius: s.radius,
         }
     }
@@ -73,12 +107,12 @@ impl From<&Splat<f32>> for GpuSplat {
 impl From<GpuSplat> for Splat<f32> {
     fn from(s: GpuSplat) -> Self {
         Self {
-            xy: s.xy,
-            conic: s.conic,
+            xy: [s.x, s.y],
+            conic: [s.conic_a, s.conic_b, s.conic_c],
             opacity: s.opacity,
-            feat: s.feat,
+            feat: [s.r, s.g, s.b, s.nx, s.ny, s.nz, s.dist],
             depth: s.depth,
-            bbox: s.bbox,
+            bbox: [s.bx0, s.bx1, s.by0, s.by1],
             radius: s.radius,
         }
     }
@@ -133,14 +167,10 @@ impl GpuSplats {
     /// Uploads splats projected elsewhere (the CPU's, to test binning and compositing apart
     /// from projection).
     pub fn upload(ctx: &GpuContext, splats: &[Splat<f32>]) -> Result<Self, GpuError> {
-        let mut gs: Vec<GpuSplat> = splats.iter().map(GpuSplat::from).collect();
-        if gs.is_empty() {
-            // A binding of an array of 76-byte structs must hold at least one.
-            gs.push(GpuSplat::default());
-        }
+        let gs: Vec<GpuSplat> = splats.iter().map(GpuSplat::from).collect();
         let radii: Vec<u32> = splats.iter().map(|s| s.radius).collect();
         Ok(Self {
-            splats: storage_from(ctx, "splats", &gs)?,
+            splats: storage_from_records(ctx, "splats", &gs)?,
             radii: storage_from(ctx, "splat radii", &radii)?,
             count: splats.len(),
         })
@@ -148,7 +178,7 @@ impl GpuSplats {
 
     /// Reads the splats back in `splat`'s type.
     pub fn read(&self, ctx: &GpuContext) -> Result<Vec<Splat<f32>>, GpuError> {
-        let gs: Vec<GpuSplat> = read_back(ctx, "splats", &self.splats, self.count)?;
+        let gs: Vec<GpuSplat> = read_records(ctx, "splats", &self.splats, self.count)?;
         Ok(gs.into_iter().map(Splat::from).collect())
     }
 
@@ -158,29 +188,30 @@ impl GpuSplats {
     }
 }
 
-/// The WGSL `Camera` uniform of the projection shaders (forward and backward).
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-pub(crate) struct CameraParams {
-    rot: [[f32; 4]; 3],
-    trans: [f32; 4],
-    centre: [f32; 4],
-    fx: f32,
-    fy: f32,
-    px: f32,
-    py: f32,
-    tan_x: f32,
-    tan_y: f32,
-    near: f32,
-    dilation: f32,
-    width: u32,
-    height: u32,
-    tiles_x: u32,
-    tiles_y: u32,
-    count: u32,
-    degree: u32,
-    compensate: u32,
-    _pad1: u32,
+shader_struct! {
+    /// The WGSL `Camera` uniform of the projection shaders (forward and backward).
+    pub(crate) struct CameraParams {
+        rot0: Vec4,
+        rot1: Vec4,
+        rot2: Vec4,
+        trans: Vec4,
+        centre: Vec4,
+        fx: f32,
+        fy: f32,
+        px: f32,
+        py: f32,
+        tan_x: f32,
+        tan_y: f32,
+        near: f32,
+        dilation: f32,
+        width: u32,
+        height: u32,
+        tiles_x: u32,
+        tiles_y: u32,
+        count: u32,
+        degree: u32,
+        compensate: u32,
+    }
 }
 
 /// The camera uniform for `count` surfels projected with `settings`.
@@ -190,11 +221,15 @@ pub(crate) fn camera_params(
     count: u32,
 ) -> Result<CameraParams, GpuError> {
     let [width, height, tiles_x, tiles_y] = image_dims(cam)?;
-    let r = &cam.rot;
+    let [rot0, rot1, rot2] = cam.rot.map(|[x, y, z]| Vec4([x, y, z, 0.0]));
+    let [tx, ty, tz] = cam.trans;
+    let [cx, cy, cz] = cam.centre;
     Ok(CameraParams {
-        rot: [0, 1, 2].map(|i| [r[i][0], r[i][1], r[i][2], 0.0]),
-        trans: [cam.trans[0], cam.trans[1], cam.trans[2], 0.0],
-        centre: [cam.centre[0], cam.centre[1], cam.centre[2], 0.0],
+        rot0,
+        rot1,
+        rot2,
+        trans: Vec4([tx, ty, tz, 0.0]),
+        centre: Vec4([cx, cy, cz, 0.0]),
         fx: cam.fx,
         fy: cam.fy,
         px: cam.px,
@@ -210,7 +245,6 @@ pub(crate) fn camera_params(
         count,
         degree: settings.sh_degree as u32,
         compensate: u32::from(settings.opacity_compensation),
-        _pad1: 0,
     })
 }
 
@@ -239,8 +273,8 @@ pub fn project(
 ) -> Result<GpuSplats, GpuError> {
     let _span = tracing::trace_span!("gpu_project", count = surfels.count).entered();
     let out = GpuSplats {
-        // At least one element: a binding of an array of 76-byte structs must hold one.
-        splats: storage_output::<GpuSplat>(ctx, "splats", surfels.count.max(1))?,
+        // At least one element: a binding of an array of structs must hold one.
+        splats: storage_output::<u8>(ctx, "splats", surfels.count.max(1) * stride::<GpuSplat>())?,
         radii: storage_output::<u32>(ctx, "splat radii", surfels.count)?,
         count: surfels.count,
     };
@@ -283,7 +317,7 @@ pub(crate) fn record_project(
     }
     let params = camera_params(cam, settings, n)?;
     let kernel = ctx.kernel(&PROJECT)?;
-    let uniform = uniform_from(ctx, "project params", &params);
+    let uniform = uniform_from(ctx, "project params", &params)?;
     let bind = kernel.bind(
         ctx,
         &[

@@ -42,9 +42,6 @@ struct Params {
     alpha_at: u32,
     up_normal_at: u32,
     up_distance_at: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
     // Grey size over render size per axis (the host's f32 division, as the CPU's).
     sx: f32,
     sy: f32,
@@ -54,10 +51,9 @@ struct Params {
     keep_below: f32,
     min_z: f32,
     eps: f32,
-    _pad3: f32,
 }
 
-// One sample's result, 32 bytes.
+// One sample's result (the host twin is `multiview::NccRec`).
 struct NccRec {
     // 1: valid and ncc < keep_below.
     keep: u32,
@@ -67,7 +63,6 @@ struct NccRec {
     d_normal_x: f32,
     d_normal_y: f32,
     d_normal_z: f32,
-    _pad: f32,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
@@ -243,7 +238,6 @@ fn ncc_forward(
             smp.d_normal.x,
             smp.d_normal.y,
             smp.d_normal.z,
-            0.0,
         );
         // The CPU's f32 product `rec.ncc * s.weight`.
         term = select(0.0, smp.ncc * weight, keep == 1u);

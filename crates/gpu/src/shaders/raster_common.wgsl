@@ -14,9 +14,6 @@ struct Params {
     cx: f32,
     cy: f32,
     near: f32,
-    _pad0: f32,
-    _pad1: f32,
-    _pad2: f32,
     width: u32,
     height: u32,
     faces: u32,
@@ -31,7 +28,7 @@ struct Face {
     // s2.xy, area sign, unused.
     s2: vec4<f32>,
     plane: vec4<f32>,
-    box: vec4<u32>,
+    bounds: vec4<u32>,
 }
 
 @group(0) @binding(0) var<uniform> params: Params;
