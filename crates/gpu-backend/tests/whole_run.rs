@@ -1,10 +1,13 @@
-//! A whole warm-up on the wgpu backend against the same run on the CPU, on the tiny synthetic
-//! sphere (16 views at 48 px): densification, opacity reset, trimming, the single-view and scale
-//! losses all run, the model crossing to the host and back at each. The two runs differ only by
-//! float rounding (the kernels match their CPU twins within 1e-5 or so), which training
-//! amplifies, so the comparison is of the results: test PSNR, surfel count, final-mesh Chamfer;
-//! and, step by step over short runs with `--exposure` and with the multi-view losses, of the
-//! losses and learnt exposures; and a whole run with stage 2 on the device.
+//! Whole runs on the wgpu backend against the same runs on the CPU, on the tiny synthetic sphere.
+//! One run of both stages (16 views at 48 px): densification, opacity reset, trimming, the
+//! single-view and scale losses, then stage 2, the model crossing to the host and back at each
+//! density event. The two runs differ only by float rounding (the kernels match their CPU twins
+//! within 1e-5 or so), which training amplifies, so the comparison is of the results: test PSNR,
+//! final-mesh Chamfer, the proxy. Step by step over short runs with `--exposure`, the multi-view
+//! losses and the mask loss, of the losses and learnt exposures. And resumed runs, in either
+//! stage, against uninterrupted ones, byte for byte. Since both backends execute the trainer's
+//! one `StepPlan`, a term's parity is a kernel's (tested beside it); these runs check the
+//! composition.
 
 use gpu::testing::test_context;
 use gpu_backend::WgpuBackend;
@@ -72,39 +75,6 @@ fn trainer_pair(scene: &scene::Scene, config: TrainConfig) -> (Trainer<'_>, Trai
         .with_backend(device)
         .expect("device trainer");
     (cpu, gpu)
-}
-
-#[test]
-fn a_warmup_on_wgpu_matches_the_cpu_run() {
-    let Some(ctx) = test_context() else { return };
-    drop(ctx);
-    let (scene, _) = sphere_scene(16, 48, 400, 4);
-    let (cpu, cpu_chamfer, cpu_s, _) = run(&scene, config(), false);
-    let (gpu, gpu_chamfer, gpu_s, _) = run(&scene, config(), true);
-    let psnr = |s: &RunSummary| s.test_psnr.expect("test views");
-    eprintln!(
-        "cpu: test PSNR {:.3}, {} surfels, chamfer {cpu_chamfer:.5}, {cpu_s:.1} s ({})\n\
-         gpu: test PSNR {:.3}, {} surfels, chamfer {gpu_chamfer:.5}, {gpu_s:.1} s ({})",
-        psnr(&cpu),
-        cpu.surfels,
-        cpu.backend,
-        psnr(&gpu),
-        gpu.surfels,
-        gpu.backend,
-    );
-    assert_eq!(cpu.backend, "cpu");
-    assert!(gpu.backend.starts_with("wgpu"), "{}", gpu.backend);
-    assert!(gpu.finished && gpu.iterations == 600);
-    // Measured on lavapipe: test PSNR 23.91 (cpu) / 23.68 (gpu), 8388 / 8312 surfels, Chamfer
-    // 0.0262 / 0.0267; the cpu run took 3.4 s, the gpu run 80 s (lavapipe).
-    assert!(psnr(&cpu) > 20.0 && psnr(&gpu) > 20.0);
-    assert!((psnr(&gpu) - psnr(&cpu)).abs() < 0.5);
-    let count_ratio = gpu.surfels as f64 / cpu.surfels as f64;
-    assert!((0.9..1.1).contains(&count_ratio), "surfels {count_ratio}");
-    assert!(
-        (gpu_chamfer - cpu_chamfer).abs() < 0.1 * cpu_chamfer,
-        "{gpu_chamfer} vs {cpu_chamfer}"
-    );
 }
 
 #[test]
@@ -297,11 +267,13 @@ fn a_run_with_stage_2_on_wgpu_matches_the_cpu_run() {
     let Some(ctx) = test_context() else { return };
     drop(ctx);
     let (scene, _) = sphere_scene(16, 48, 400, 4);
+    // The warm-up resets opacity and trims once each, as a longer warm-up would.
     let config = TrainConfig {
         iterations: 300,
         densify_until: 250,
-        opacity_reset_interval: 0,
-        trim_interval: 0,
+        opacity_reset_interval: 150,
+        trim_interval: 100,
+        trim_until: 250,
         stage2: Stage2Config {
             stage2_iterations: 300,
             mesh_loss_from: 50,
@@ -336,8 +308,10 @@ fn a_run_with_stage_2_on_wgpu_matches_the_cpu_run() {
         gpu.surfels,
         s2(&gpu).mesh_iterations,
     );
-    // Measured on lavapipe: PSNR 22.06 (cpu) / 21.98 (gpu), Chamfer 0.02752 / 0.02767, both
-    // 20k surfels (the cap), proxies of 8180 / 8648 faces; 18 s on the cpu, 192 s on lavapipe.
+    // Measured on lavapipe (with the reset and the trim, which cost this short run quality but
+    // check that both backends cross them alike): PSNR 19.68 (cpu) / 19.61 (gpu), Chamfer
+    // 0.0773 / 0.0743, 15456 / 15309 surfels, proxies of 8284 / 8348 faces, 250 mesh iterations
+    // each; 23 s on the cpu, 470 s on lavapipe beside the other tests.
     assert!(gpu.finished && gpu.iterations == 600);
     assert_eq!(s2(&gpu).mesh_iterations, s2(&cpu).mesh_iterations);
     assert!(s2(&gpu).mesh_iterations >= 200);
