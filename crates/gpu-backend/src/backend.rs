@@ -2,13 +2,13 @@
 //! `train --backend wgpu` runs every iteration of both stages on the GPU with the model, its
 //! Adam moments and the density accumulators resident there. It executes the trainer's
 //! `StepPlan` as `train::CpuBackend` does, in the same order: render; L1 (with the view's
-//! exposure) + SSIM, PGSR's single-view term, the mask loss; the multi-view losses against a neighbour render; stage 2's co-evolution
-//! terms ([`crate::coevolution`]); the render backward(s), the mesh-side chain, the scale loss,
-//! the density accumulators, Adam per group. Per step one small read-back of the loss values and
-//! PSNR (plus the multi-view mask and the mesh-loss values when those run). Ground truth, its
-//! edge weight, its grey image and its object mask are uploaded once per view. Density control, the orientation
-//! refresh and the mesh-guided density stay on the host (`train` downloads and re-uploads around
-//! them).
+//! exposure) + SSIM, PGSR's single-view term, the mask loss; the multi-view losses against a
+//! neighbour render; stage 2's co-evolution terms ([`crate::coevolution`]); the render
+//! backward(s), the mesh-side chain, the scale loss, the density accumulators, Adam per group.
+//! Per step one small read-back of the loss values and PSNR (plus the multi-view mask and the
+//! mesh-loss values when those run). Ground truth, its edge weight, its grey image and its
+//! object mask are uploaded once per view. Density control, the orientation refresh and the
+//! mesh-guided density stay on the host (`train` downloads and re-uploads around them).
 
 use crate::coevolution::GpuCoEvolution;
 use crate::convert::{density_stats, model_moments, set_density_stats, set_model_moments};

@@ -9,10 +9,9 @@
 //!
 //! Also here, below both the trainer and the wgpu kernels so that each is defined once: the
 //! optimiser's settings, rates and moments with its CPU step ([`adam`]), the mask loss on the
-//! render's alpha ([`mask_loss`]), the two-view geometry,
-//! pixel sampling, grey images and settings of the multi-view losses ([`multiview`]),
-//! the SSIM window ([`ssim_window`]) and the plane depth's gradient gate
-//! ([`plane_depth::DEPTH_GRADIENT_MIN_ALPHA`]).
+//! render's alpha ([`mask_loss`]), the two-view geometry, pixel sampling, grey images and
+//! settings of the multi-view losses ([`multiview`]), the SSIM window ([`ssim_window`]) and the
+//! plane depth's gradient gate ([`plane_depth::DEPTH_GRADIENT_MIN_ALPHA`]).
 
 pub mod adam;
 pub mod camera_f;

@@ -3,8 +3,8 @@
 //! the renderer's pixel-index coordinates ([`Pinhole`], [`ViewPair`]), the per-pixel state of the
 //! geometric term that the NCC term samples from ([`GeoPixel`], [`sample_pixels`] with the
 //! trainer's generator), the grey images the NCC term compares ([`grey_size`], [`grey_image`]),
-//! the terms' settings ([`MultiViewSettings`]) and the constants of both terms. See `train::losses::multiview` for the terms themselves and
-//! their conventions.
+//! the terms' settings ([`MultiViewSettings`]) and the constants of both terms. See
+//! `train::losses::multiview` for the terms themselves and their conventions.
 
 use crate::Real;
 use num_traits::Float;
