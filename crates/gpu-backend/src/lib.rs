@@ -18,7 +18,7 @@
 //!
 //! The tests that compare a kernel with its CPU reference in `train` live here too
 //! (`tests/`, one file per kernel family), and so does the whole-run comparison of the two
-//! backends (`tests/whole_run.rs`).
+//! backends (`tests/integration/whole_run.rs`).
 
 pub mod backend;
 pub mod coevolution;

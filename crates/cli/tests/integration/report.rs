@@ -4,9 +4,7 @@
 //! writes the same page at the end; a real headless browser (when one is installed) draws it as
 //! a picture that is not blank; a folder that is not a run is refused with a clear message.
 
-mod common;
-
-use common::run;
+use crate::common::run;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::OnceLock;

@@ -1,8 +1,6 @@
 //! Every kind of bad input is an error naming the file and the problem, never a panic.
 
-mod common;
-
-use common::{model, write_colmap_scene, write_png};
+use crate::common::{model, write_colmap_scene, write_png};
 use scene::{load_cameras, load_scene, LoadOptions, SceneError, SceneFormat};
 use std::path::Path;
 

@@ -4,9 +4,7 @@
 //! test does not lean on the writer it would otherwise be checking through. `--visible-from
 //! SCENE` restricts completeness and recall to what the scene's training cameras observe.
 
-mod common;
-
-use common::run;
+use crate::common::run;
 use std::path::{Path, PathBuf};
 
 /// The cube `[lo, hi]^3` as ASCII PLY, 12 outward triangles; `drop_top` leaves the z = hi face

@@ -1,5 +1,4 @@
-//! Helpers shared by the mesh integration tests (`mod common;` in each test file).
-#![allow(dead_code)]
+//! Helpers shared by the mesh integration tests (`crate::common`).
 
 use mesh::isosurface::IsoMesh;
 use mesh::Mesh;

@@ -1,6 +1,5 @@
 //! Test helpers shared by the splat integration tests: a tiny `.npy` reader, the reference
 //! fixture's cameras, and seeded random scenes.
-#![allow(dead_code)]
 
 use glam::{DMat4, DVec4};
 use scene::Camera;

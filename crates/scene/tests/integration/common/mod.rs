@@ -1,7 +1,5 @@
 //! Small synthetic scenes written to a temp folder, shared by the integration tests.
 
-#![allow(dead_code)] // each test binary uses a different subset
-
 use scene::colmap::binary::write_model;
 use scene::colmap::{ColmapCamera, ColmapImage, ColmapModel, ColmapPoint, Observation};
 use std::path::Path;

@@ -2,9 +2,7 @@
 //! Python has it), the quality on spot against the synthesiser's own reproduction limit, and the
 //! bad-input contract (exit 1, one `error:` line naming the file or value, never a panic).
 
-mod common;
-
-use common::run;
+use crate::common::run;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

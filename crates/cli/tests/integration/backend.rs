@@ -1,9 +1,7 @@
 //! `train --backend`: the choice is printed, `wgpu` trains (the multi-view losses too) and says
 //! where, and without an adapter it fails with a message, not a panic.
 
-mod common;
-
-use common::run;
+use crate::common::run;
 
 #[test]
 fn the_backend_is_chosen_aloud_and_wgpu_trains() {

@@ -4,7 +4,7 @@
 //! opacity 0.1-0.5 (alpha far from the 0.99 clamp, T far from 1e-4), SH colours far from the
 //! clamp at 0, central differences with h = 1e-6 (too small to flip a 1/255 or tile decision).
 
-mod common;
+use crate::common;
 
 use scene::rng::SplitMix64;
 use splat::{

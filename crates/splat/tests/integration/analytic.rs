@@ -3,7 +3,7 @@
 //! empty view (background), two layers (plane depth blends them, median depth picks the one where
 //! the transmittance crosses 0.5), reuse of a state, thread-count determinism, and typed errors.
 
-mod common;
+use crate::common;
 
 use glam::{DMat3, DVec3};
 use scene::rng::SplitMix64;

@@ -2,7 +2,7 @@
 //! 600 splats of SH degree 3, four 80x64 views, white background; depth with the rays through the
 //! pixel centres (`view*_depth_consistent_rays.npy`).
 
-mod common;
+use crate::common;
 
 use scene::test_data::data_path;
 use splat::{render, RenderSettings, RenderState};

@@ -4,7 +4,6 @@
 use mesh::dpsr::{prior::surface_prior_keep, DpsrError, DpsrSolver};
 use std::path::Path;
 
-mod common;
 use scene::rng::SplitMix64;
 
 /// Tiny `.npy` reader for little-endian float64 C-order arrays.

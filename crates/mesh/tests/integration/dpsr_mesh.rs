@@ -6,8 +6,7 @@ use mesh::dpsr::{poisson_mesh, DpsrError, PoissonOptions};
 use mesh::spatial::FaceIndex;
 use mesh::Mesh;
 
-mod common;
-use common::{assert_closed_oriented, signed_volume};
+use crate::common::{assert_closed_oriented, signed_volume};
 use scene::rng::SplitMix64;
 
 /// `n` points on the mesh by area, with the faces' unit normals.

@@ -5,7 +5,6 @@ use glam::{DMat3, DVec3};
 use mesh::raster::{rasterize, rasterize_backward, shade, shade_backward, RasterError, NO_FACE};
 use scene::Camera;
 
-mod common;
 use scene::rng::SplitMix64;
 
 /// A camera at the origin looking along +z (world = camera axes), `w x h`, centred.

@@ -2,9 +2,7 @@
 //! number, an image-folder override with smaller images scales the intrinsics, instant-ngp
 //! per-frame intrinsics and the `camera_angle_x` fallback, and distorted images are undistorted.
 
-mod common;
-
-use common::{model, write_colmap_scene, write_png, H, W};
+use crate::common::{model, write_colmap_scene, write_png, H, W};
 use scene::{load_cameras, load_scene, LoadOptions, SceneFormat};
 
 #[test]

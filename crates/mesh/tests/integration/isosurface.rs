@@ -6,8 +6,8 @@ use mesh::isosurface::{
     vertex_positions_backward, IsoMesh,
 };
 
-mod common;
-use common::signed_volume;
+use crate::common;
+use crate::common::signed_volume;
 use scene::rng::SplitMix64;
 
 /// Asserts no face repeats a vertex, then that the mesh is closed and consistently oriented;

@@ -10,7 +10,6 @@ use mesh::points::{sample_points, sample_points_backward, SampleMode, SurfelArra
 use mesh::raster::{rasterize, shade, shade_backward, NO_FACE};
 use scene::Camera;
 
-mod common;
 use scene::rng::SplitMix64;
 
 #[test]

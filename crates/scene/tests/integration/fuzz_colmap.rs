@@ -2,7 +2,7 @@
 //! small valid model (bit flips, overwritten words, cuts, insertions, huge counts) must each give
 //! a value or an error, never a panic. A smaller share goes through the whole loader.
 
-mod common;
+use crate::common;
 
 use scene::colmap::binary::{
     encode_cameras, encode_images, encode_points3d, parse_cameras, parse_images, parse_points3d,

@@ -1,0 +1,10 @@
+//! The crate's integration tests, one module per file, linked into one test binary (one
+//! link of the workspace instead of one per file; `cargo test -p CRATE --test integration
+//! MODULE::` runs one file's tests).
+
+mod common;
+mod dpsr;
+mod dpsr_chain;
+mod dpsr_mesh;
+mod isosurface;
+mod raster;
