@@ -116,6 +116,7 @@ impl GpuContext {
         what: &'static str,
         encoder: wgpu::CommandEncoder,
     ) -> Result<(), GpuError> {
+        let _span = tracing::trace_span!("submit_and_wait", what).entered();
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         self.queue.submit(Some(encoder.finish()));
         if let Some(e) = pollster::block_on(scope.pop()) {

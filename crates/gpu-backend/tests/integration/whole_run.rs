@@ -267,28 +267,33 @@ fn a_run_with_stage_2_on_wgpu_matches_the_cpu_run() {
     let Some(ctx) = test_context() else { return };
     drop(ctx);
     let (scene, _) = sphere_scene(16, 48, 400, 4);
-    // The warm-up resets opacity and trims once each, as a longer warm-up would.
+    // The warm-up resets opacity and trims once each, as a longer warm-up would; stage 2 has
+    // four mesh-guided density rounds and 175 iterations with the mesh losses. Lavapipe's time
+    // goes mostly by dispatch (about a millisecond each, some 300 per stage-2 iteration) and
+    // then by surfel, so the run is short and capped at 6000 surfels: the composition under
+    // test does not change with either.
     let config = TrainConfig {
         iterations: 300,
+        max_surfels: 6000,
         densify_until: 250,
         opacity_reset_interval: 150,
         trim_interval: 100,
         trim_until: 250,
         stage2: Stage2Config {
-            stage2_iterations: 300,
-            mesh_loss_from: 50,
-            stage2_densify_until: 150,
+            stage2_iterations: 200,
+            mesh_loss_from: 25,
+            stage2_densify_until: 100,
             dpsr_res: 32,
-            geo_interval: 50,
-            freeze_rotation_for: 50,
-            proxy_snapshot_interval: 300,
+            geo_interval: 25,
+            freeze_rotation_for: 25,
+            proxy_snapshot_interval: 200,
             ..Stage2Config::default()
         },
         ..config()
     };
     let go = |device: bool| {
         let (s, chamfer, seconds, dir) = run(&scene, config.clone(), device);
-        let path = dir.path().join("mesh/proxy_iteration_300.ply");
+        let path = dir.path().join("mesh/proxy_iteration_200.ply");
         let proxy = mesh::io::read_mesh(&path).expect("proxy snapshot");
         let watertight = mesh::cleanup::edge_manifold_report(&proxy).is_watertight();
         (s, chamfer, proxy.face_count(), watertight, seconds)
@@ -309,12 +314,13 @@ fn a_run_with_stage_2_on_wgpu_matches_the_cpu_run() {
         s2(&gpu).mesh_iterations,
     );
     // Measured on lavapipe (with the reset and the trim, which cost this short run quality but
-    // check that both backends cross them alike): PSNR 19.68 (cpu) / 19.61 (gpu), Chamfer
-    // 0.0773 / 0.0743, 15456 / 15309 surfels, proxies of 8284 / 8348 faces, 250 mesh iterations
-    // each; 23 s on the cpu, 470 s on lavapipe beside the other tests.
-    assert!(gpu.finished && gpu.iterations == 600);
+    // check that both backends cross them alike): PSNR 17.55 (cpu) / 17.48 (gpu), Chamfer
+    // 0.1224 / 0.1214, 6000 surfels each, proxies of 9204 / 9344 faces, 175 mesh iterations
+    // each; 3.4 s on the cpu, 60 s on lavapipe (2 cores). The run of 6000 surfels and 300
+    // stage-2 iterations this replaced agreed as closely (Chamfer 0.0970 / 0.1000) in 147 s.
+    assert!(gpu.finished && gpu.iterations == 500);
     assert_eq!(s2(&gpu).mesh_iterations, s2(&cpu).mesh_iterations);
-    assert!(s2(&gpu).mesh_iterations >= 200);
+    assert!(s2(&gpu).mesh_iterations >= 150);
     assert!(cpu_tight && gpu_tight && gpu_faces > 100);
     assert!((psnr(&gpu) - psnr(&cpu)).abs() < 0.5);
     assert!(
