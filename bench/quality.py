@@ -10,7 +10,10 @@ synth command is unchanged; meshes come from ../shared/data/meshes (TOPOSURFEL_D
 built-in shapes, so nothing else is needed. Per row: Chamfer, accuracy, completeness, F1 at the
 row's tau, signed bias (median signed distance of the mesh's surface samples to the watertight
 GT, inside negative; also in pixels of the footprint at the object's distance), test PSNR/SSIM,
-surfels, stage times, wall time, peak RSS, and the exact commands. Rows already finished in
+surfels, stage times, wall time, peak RSS, and the exact commands. On Blender-layout scenes
+(`transforms_test.json`, as every synthesised one) each row's mesh is also textured
+(`toposurfel texture`, the paper's mesh-based NVS protocol, section C.3) and the textured mesh's
+test PSNR/SSIM are its mesh-NVS columns (`--no-mesh-nvs` skips them). Rows already finished in
 OUT by the same binary (its SHA-256) with the same command are not rerun: delete OUT/runs/ROW
 to force it. Rows from another binary are rerun unless `--reuse-stale` keeps them; the table
 names each row's commit, so a mixed table says so.
@@ -302,6 +305,33 @@ def add_scores(result: dict, binary: str, mesh: Path, scene: Path, run: Path) ->
     return result
 
 
+# The texture command's defaults (2048^2 texels, 3000 steps) are the paper's protocol; they are
+# spelled out so the cache sees a change of them.
+MESH_NVS_FLAGS = ["--size", "2048", "--iterations", "3000", "--seed", "0"]
+
+
+def mesh_nvs_command(glob: list[str], model: Path, mesh: Path, run: Path) -> list[str]:
+    """Textures `mesh` against the run's training images; `model` is the train output whose
+    scene, resolution and background it uses (an extraction row's base run)."""
+    return glob + ["texture", "-m", str(model), "--mesh", str(mesh), "-o", str(run / "texture"),
+                   *MESH_NVS_FLAGS]
+
+
+def add_mesh_nvs(result: dict, cmd: list[str], run: Path) -> dict:
+    """Mesh-based novel-view synthesis of the row's mesh: test PSNR/SSIM of the textured mesh."""
+    code, wall, _ = run_measured(cmd, run / "texture.log")
+    result["mesh_nvs_command"] = shlex.join(cmd)
+    result["mesh_nvs_s"] = round(wall, 1)
+    if code != 0:
+        result["mesh_nvs_error"] = f"exit {code}: see {run / 'texture.log'}"
+        result["mesh_nvs_psnr"] = result["mesh_nvs_ssim"] = None
+        return result
+    m = json.loads((run / "texture" / "metrics.json").read_text())
+    result.pop("mesh_nvs_error", None)
+    result["mesh_nvs_psnr"], result["mesh_nvs_ssim"] = m.get("psnr"), m.get("ssim")
+    return result
+
+
 def binary_identity(binary: str) -> dict:
     """What a finished row was produced by: the binary's SHA-256 (the cache key) and the commit
     the tree was at (with `-dirty` when tracked files differ), for the table."""
@@ -315,7 +345,8 @@ def binary_identity(binary: str) -> dict:
 
 
 def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: dict,
-            identity: dict, rescore_only: bool = False, reuse_stale: bool = False) -> dict:
+            identity: dict, rescore_only: bool = False, reuse_stale: bool = False,
+            mesh_nvs: bool = True) -> dict:
     if r.get("home"):
         suite, run_name = r["home"]
         out = out.parent / suite
@@ -334,6 +365,9 @@ def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: 
         mesh = run / "mesh" / "final.ply"
         cmd = glob + ["train", "-s", str(scene), "-o", str(run), *r["flags"]]
         base_result = {}
+    model = out / "runs" / r["base"] if r["base"] else run
+    nvs_cmd = (mesh_nvs_command(glob, model, mesh, run)
+               if mesh_nvs and (scene / "transforms_test.json").is_file() else None)
     done = run / "quality_row.json"
     if done.exists():
         prev = json.loads(done.read_text())
@@ -342,8 +376,14 @@ def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: 
         if (same_args and "error" not in prev
                 and (same_binary or reuse_stale or rescore_only)):
             # Trained with this command already; rescore if the evaluation changed.
+            changed = False
             if prev.get("eval_command") != shlex.join(eval_command(binary, mesh, scene, r["tau"])):
                 add_scores(prev, binary, mesh, scene, run)
+                changed = True
+            if nvs_cmd and prev.get("mesh_nvs_command") != shlex.join(nvs_cmd):
+                add_mesh_nvs(prev, nvs_cmd, run)
+                changed = True
+            if changed:
                 done.write_text(json.dumps(prev, indent=1))
             return prev
     if rescore_only:
@@ -371,6 +411,8 @@ def run_row(binary: str, r: dict, out: Path, threads: int | None, rows_by_name: 
         "stage2_s": stage2.get("seconds"), "mesh_faces": metrics.get("mesh_faces"),
     })
     add_scores(result, binary, mesh, scene, run)
+    if nvs_cmd:
+        add_mesh_nvs(result, nvs_cmd, run)
     if r["base"]:
         # The model's figures are the base run's; the mesh is this row's own.
         result["wall_s"] = round(wall + (base_result.get("wall_s") or 0.0), 1)
@@ -406,20 +448,24 @@ def markdown(suite: str, results: list[dict], meta: dict) -> str:
              f"(SHA-256 {meta['binary_sha']}); {stale_note(results, meta)}",
              "Completeness and recall over the GT samples the training cameras see (observed share "
              "in brackets); bias = median signed distance (inside negative), in pixels of the "
-             "footprint at the object's distance in brackets.",
+             "footprint at the object's distance in brackets. Mesh NVS: test PSNR / SSIM of the "
+             "row's mesh textured from the training images (`toposurfel texture`, "
+             f"`{shlex.join(MESH_NVS_FLAGS)}`; `-` where not run).",
              "", "| row | Chamfer | acc | comp (obs) | F1 (tau) | bias (px) | test PSNR | SSIM "
-             "| surfels | train s | stage 2 s | wall s | peak MiB |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| mesh NVS PSNR / SSIM | surfels | train s | stage 2 s | wall s | peak MiB |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         if "error" in r:
-            lines.append(f"| {r['name']} | failed: {r['error']} |" + " |" * 11)
+            lines.append(f"| {r['name']} | failed: {r['error']} |" + " |" * 12)
             continue
+        nvs = (f"failed: {r['mesh_nvs_error']}" if r.get("mesh_nvs_error") else
+               f"{fmt(r.get('mesh_nvs_psnr'), 2)} / {fmt(r.get('mesh_nvs_ssim'), 3)}")
         lines.append(
             f"| {r['name']} | {fmt(r['chamfer'], 5)} | {fmt(r['accuracy'], 5)} "
             f"| {fmt(r['completeness'], 5)} ({fmt(r.get('observed'), 2)}) "
             f"| {fmt(r['f1'], 3)} ({r['tau']}) "
             f"| {fmt(r['bias'], 5)} ({fmt(r['bias_px'], 2)}) | {fmt(r['test_psnr'], 2)} "
-            f"| {fmt(r['test_ssim'], 3)} | {fmt(r['surfels'], 0)} | {fmt(r['train_s'], 0)} "
+            f"| {fmt(r['test_ssim'], 3)} | {nvs} | {fmt(r['surfels'], 0)} | {fmt(r['train_s'], 0)} "
             f"| {fmt(r['stage2_s'], 0)} | {fmt(r['wall_s'], 0)} | {fmt(r['peak_rss_mib'], 0)} |")
     lines += ["", "Commands (synth, then the row's), and the commit each row ran at:", ""]
     for r in results:
@@ -440,6 +486,8 @@ def main() -> int:
     ap.add_argument("--list", action="store_true", help="print the suite's rows and exit")
     ap.add_argument("--rescore-only", action="store_true",
                     help="never train: rescore finished rows, report the others as missing")
+    ap.add_argument("--no-mesh-nvs", action="store_true",
+                    help="do not texture the rows' meshes (no mesh-NVS columns)")
     ap.add_argument("--reuse-stale", action="store_true",
                     help="keep finished rows that another binary produced (the table says which)")
     args = ap.parse_args()
@@ -482,7 +530,8 @@ def main() -> int:
         for stage in (False, True):
             batch = [r for r in ordered if bool(r["base"]) == stage]
             futures = {pool.submit(run_row, binary, r, out, threads, results, identity,
-                                   args.rescore_only, args.reuse_stale): r for r in batch}
+                                   args.rescore_only, args.reuse_stale,
+                                   not args.no_mesh_nvs): r for r in batch}
             for f in concurrent.futures.as_completed(futures):
                 r = futures[f]
                 try:
@@ -495,7 +544,8 @@ def main() -> int:
                     results[r["name"]] = {"name": r["name"], "error": str(e)}
                 res = results[r["name"]]
                 print(f"{r['name']}: chamfer {fmt(res.get('chamfer'), 5)} "
-                      f"psnr {fmt(res.get('test_psnr'), 2)} wall {fmt(res.get('wall_s'), 0)} s",
+                      f"psnr {fmt(res.get('test_psnr'), 2)} mesh-nvs psnr "
+                      f"{fmt(res.get('mesh_nvs_psnr'), 2)} wall {fmt(res.get('wall_s'), 0)} s",
                       flush=True)
     ordered_results = [results[r["name"]] for r in rows]
     meta = {"suite": args.suite, "date": datetime.date.today().isoformat(),
