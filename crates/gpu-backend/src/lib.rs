@@ -17,8 +17,8 @@
 //!   from the kernels' types.
 //!
 //! The tests that compare a kernel with its CPU reference in `train` live here too
-//! (`tests/`, one file per kernel family), and so does the whole-run comparison of the two
-//! backends (`tests/integration/whole_run.rs`).
+//! (`tests/integration/`, one module per kernel family), and so does the whole-run comparison
+//! of the two backends (`tests/integration/whole_run.rs`).
 
 pub mod backend;
 pub mod coevolution;

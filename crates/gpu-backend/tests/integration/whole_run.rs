@@ -316,8 +316,9 @@ fn a_run_with_stage_2_on_wgpu_matches_the_cpu_run() {
     // Measured on lavapipe (with the reset and the trim, which cost this short run quality but
     // check that both backends cross them alike): PSNR 17.55 (cpu) / 17.48 (gpu), Chamfer
     // 0.1224 / 0.1214, 6000 surfels each, proxies of 9204 / 9344 faces, 175 mesh iterations
-    // each; 3.4 s on the cpu, 60 s on lavapipe (2 cores). The run of 6000 surfels and 300
-    // stage-2 iterations this replaced agreed as closely (Chamfer 0.0970 / 0.1000) in 147 s.
+    // each; 3.4 s on the cpu, 60 s on lavapipe (2 cores). With 300 stage-2 iterations the same
+    // run agreed as closely (Chamfer 0.0970 / 0.1000) in 147 s, as did 20,000 surfels (0.0773 /
+    // 0.0743) in 140-180 s.
     assert!(gpu.finished && gpu.iterations == 500);
     assert_eq!(s2(&gpu).mesh_iterations, s2(&cpu).mesh_iterations);
     assert!(s2(&gpu).mesh_iterations >= 150);
